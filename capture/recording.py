@@ -493,6 +493,7 @@ class RecordingWriter:
             None if self._poses is None else self._channel(TRUTH_POSES_TOPIC, POSES_SCHEMA, {})
         )
         self._truth_channel: int | None = None  # registered by the first write_truth()
+        self._own_topics: set[str] = set()  # add_channel's
         self._mcap.add_metadata(METADATA_NAME, dict(metadata or {}))
 
     def _check_arguments(
@@ -581,6 +582,24 @@ class RecordingWriter:
             self._check_open()
             self._truth_channel = self._channel(TRUTH_JOINTS_TOPIC, TRUTH_SCHEMA, {})
         self._add(self._truth_channel, int(frame.time_ns), int(frame.time_ns), data, 0)
+
+    def add_channel(self, topic: str, schema_name: str, encoding: str = "json") -> int:
+        """A channel of the caller's own (scores, an expert clip): its id for
+        :meth:`write_message`. Readers of studio recordings skip it; :meth:`Recording.raw_messages`
+        gives its messages back."""
+        self._check_open()
+        if topic in self._own_topics or not topic.startswith("/session/"):
+            raise RecordingError(
+                f"{self.path}: channel {topic!r} exists already or is not under /session/"
+            )
+        schema_id = self._mcap.register_schema(schema_name, encoding, b"")
+        self._own_topics.add(topic)
+        return self._mcap.register_channel(topic, encoding, schema_id, {})
+
+    def write_message(self, channel: int, log_ns: int, data: bytes) -> None:
+        """One message on a channel made by :meth:`add_channel`."""
+        self._check_open()
+        self._add(channel, log_ns, log_ns, data, 0)
 
     def _sensor_info(self, sensor_id: str) -> SensorInfo:
         for s in self._sensors:

@@ -7,6 +7,7 @@ import sys
 from collections.abc import Sequence
 
 from trainer import commands_bench, commands_calibrate, commands_reconstruct, commands_studio
+from trainer.commands_node import add_bench_network, add_node_command, add_studio_network_commands
 from trainer.commands_score import add_bench_scoring, add_eval_scoring, add_score_commands
 from trainer.demo import run_demo
 from trainer.errors import UserError
@@ -21,31 +22,46 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser(
         "demo",
-        help="run the simulated studio end to end on a bundled clip and print its summary",
-        description="Simulate the eight-sensor studio on a bundled clip and summarise the "
-        "recording and the simulated trackers' errors; calibrate the studio from a simulated "
-        "wand; capture a student, fuse the sensors and score them against the expert take. "
-        "Needs no hardware, display or network.",
+        help="the main job end to end in the simulated studio: calibrate, two sessions, reports",
+        description="Calibrate the simulated eight-sensor studio from its wand, run a complete "
+        "Taekwondo session and a salsa session for simulated students (real recordings of "
+        "other performers, captured through the simulated sensors, fused and scored live), "
+        "then write the session reports, the students' progress pages and the instructor's "
+        "dashboard, and print where they are. Needs no hardware, display or network; with a "
+        "display it shows the window.",
     )
     demo.add_argument(
-        "--out-dir", help="keep the recording in this folder (default: a temp folder)"
+        "--out-dir",
+        help="the folder for everything the demo writes (default: a new folder in the "
+        "system's temp folder, kept and printed)",
     )
-    demo.add_argument("--seconds", type=float, default=8.0, help="seconds of motion (default 8)")
+    demo.add_argument(
+        "--headless", action="store_true", help="no window even where a display exists"
+    )
     demo.set_defaults(func=run_demo)
 
     studio = sub.add_parser("studio", help="the simulated capture studio and its recordings")
     studio_sub = studio.add_subparsers(dest="studio_command", metavar="ACTION", required=True)
     commands_studio.add_studio_commands(studio_sub)
+    add_studio_network_commands(studio_sub)
 
     commands_calibrate.add_calibrate_command(sub)
     commands_reconstruct.add_reconstruct_command(sub)
+    add_node_command(sub)
     add_library_commands(sub)
     add_score_commands(sub)
+    from trainer.commands_report import add_report_commands  # report, progress, dashboard
+
+    add_report_commands(sub)
+    from trainer.commands_train import add_train_commands  # train, replay
+
+    add_train_commands(sub)
 
     bench = sub.add_parser("bench", help="speed benchmarks that print figures")
     bench_sub = bench.add_subparsers(dest="bench_command", metavar="WHAT", required=True)
     commands_bench.add_bench_commands(bench_sub)
     add_bench_scoring(bench_sub)
+    add_bench_network(bench_sub)
     evaluate = sub.add_parser("eval", help="evaluations on the simulated studio, against the truth")
     eval_sub = evaluate.add_subparsers(dest="eval_command", metavar="WHAT", required=True)
     add_eval_commands(eval_sub)

@@ -1,0 +1,286 @@
+"""Training sessions: the routine played out, the engine's phases, the session file, the
+loop's endings (finished, window closed, Ctrl-C), and `dojo train` / `dojo replay`."""
+
+from __future__ import annotations
+
+import itertools
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from capture.calibration_file import load_calibration
+from capture.clip import clip_from_positions
+from capture.frames import SkeletonFrame
+from capture.live import LiveCapture
+from capture.poses import standing_pose, t_pose_joints
+from content.model import Routine, Segment
+from trainer.cli import main
+from trainer.commands_train import session_path, train_once
+from trainer.progress_store import ProgressStore
+from trainer.routine_timeline import TRANSITION_S, TimelineError, build_timeline
+from trainer.session_engine import SessionEngine, SessionPlan
+from trainer.session_file import read_session
+from trainer.session_run import RunOptions, run_session
+from trainer.session_setup import (
+    load_routine,
+    routine_clips,
+    routine_timeline,
+    simulated_student,
+    studio_layout,
+)
+from trainer.ui.snapshots import Command, PracticeSnapshot
+
+# A one-kick routine keeps a whole session (2 s T-pose, 3 s countdown, 1.6 s kick, 1 s
+# tail) under 8 s of simulated time.
+SHORT_ROUTINE = """
+id = "test-one-kick"
+title = "One front kick"
+style = "taekwondo"
+level = "beginner"
+
+[[segment]]
+clip = "precog-front-kick-p3"
+start_s = 0.0
+end_s = 1.567
+repetitions = 1
+tempo = 1.0
+mirror = false
+"""
+
+
+def _two_pose_clip(seconds: float, fps: float = 30.0):
+    a = t_pose_joints().astype(np.float64)
+    b = standing_pose().astype(np.float64)
+    n = round(seconds * fps)
+    return clip_from_positions(np.stack([a if i < n // 2 else b for i in range(n)]), fps)
+
+
+def test_timeline_repeats_slows_and_joins_without_jumps() -> None:
+    clip = _two_pose_clip(2.0)
+    routine = Routine(
+        "r",
+        "R",
+        "dance",
+        "beginner",
+        (Segment("c", 0.0, 1.0, repetitions=2, tempo=0.5), Segment("c", 0.0, 2.0, mirror=True)),
+    )
+    tl = build_timeline(routine, {"c": clip}, practice_tempo=1.0)
+    assert [p.segment_index for p in tl.parts] == [0, 0, 1]
+    # 1 s at half speed lasts 2 s; each join adds TRANSITION_S.
+    first = tl.parts[0]
+    assert first.end_s - first.start_s == pytest.approx(2.0, abs=0.04)
+    assert tl.parts[1].start_s - tl.parts[0].end_s == pytest.approx(TRANSITION_S, abs=0.04)
+    assert tl.duration_s == pytest.approx(2.0 + 2.0 + 2.0 + 2 * TRANSITION_S, abs=0.1)
+    # No frame-to-frame jump larger than the clip's own single change of pose would make.
+    steps = np.linalg.norm(np.diff(tl.clip.positions_m, axis=0), axis=-1).max(axis=1)
+    own = np.linalg.norm(clip.positions_m[-1] - clip.positions_m[0], axis=-1).max()
+    assert steps.max() <= own + 1e-9
+    slower = build_timeline(routine, {"c": clip}, practice_tempo=0.5)
+    assert slower.duration_s > 1.9 * (tl.duration_s - 2 * TRANSITION_S)
+
+
+def test_timeline_rejects_bad_input() -> None:
+    clip = _two_pose_clip(1.0)
+    long = Routine("r", "R", "dance", "beginner", (Segment("c", 0.0, 5.0),))
+    with pytest.raises(TimelineError, match=r"ends at 5\.000 s"):
+        build_timeline(long, {"c": clip})
+    with pytest.raises(TimelineError, match="not in the library"):
+        build_timeline(long, {})
+    with pytest.raises(TimelineError, match="outside"):
+        build_timeline(long, {"c": clip}, practice_tempo=0.2)
+
+
+@pytest.fixture()
+def data_dir(tmp_path: Path) -> Path:
+    folder = tmp_path / "data"
+    (folder / "content" / "routines").mkdir(parents=True)
+    (folder / "content" / "routines" / "one_kick.toml").write_text(SHORT_ROUTINE)
+    return folder
+
+
+def _session_parts(data_dir: Path, calibration: Path):
+    import argparse
+
+    from trainer.commands_expert import open_store
+
+    routine = load_routine("test-one-kick", data_dir)
+    layout = studio_layout("four")
+    with open_store(argparse.Namespace(data_dir=str(data_dir))) as store:
+        get = routine_clips(store)
+        timeline = routine_timeline(routine, get, 1.0)
+        capture = simulated_student(routine, timeline, get, layout, 0, seed=1)
+    cal = load_calibration(calibration)
+    return timeline, capture, cal
+
+
+class ScriptedScreen:
+    """A screen that records what it is given and sends scripted commands."""
+
+    def __init__(self, commands: dict[int, Command] | None = None) -> None:
+        self.snapshots: list[object] = []
+        self.calls = 0
+        self.script = commands or {}
+
+    def draw(self, snapshot: object) -> None:
+        self.snapshots.append(snapshot)
+
+    def commands(self) -> list[Command]:
+        self.calls += 1
+        command = self.script.get(self.calls)
+        return [command] if command is not None else []
+
+    def save_png(self, path: str | Path) -> Path:
+        return Path(path)
+
+
+def test_engine_runs_every_phase_and_scores_the_other_performer(
+    data_dir: Path, four_calibration: Path
+) -> None:
+    timeline, capture, cal = _session_parts(data_dir, four_calibration)
+    engine = SessionEngine(SessionPlan("Kim", timeline), LiveCapture(cal))
+    screen = ScriptedScreen()
+    outcome, stats = run_session(engine, capture.frames(), screen, RunOptions(fast=True))
+    phases = {type(s).__name__ for s in screen.snapshots}
+    assert {"TPoseSnapshot", "CountdownSnapshot", "PracticeSnapshot"} <= phases
+    assert outcome.complete and outcome.reason == "completed"
+    assert engine.bone_lengths is not None
+    # The thigh of a real adult, measured in the T-pose.
+    assert 0.3 < engine.bone_lengths["HipLeft-KneeLeft"] < 0.6
+    assert outcome.score is not None
+    # Another performer's front kick: close, not identical.
+    assert 80.0 < outcome.score.overall_pct < 99.5
+    # The student follows the screen a reaction time late.
+    assert 100.0 < outcome.score.lag_ms < 450.0
+    live = [s for s in screen.snapshots if isinstance(s, PracticeSnapshot)]
+    assert any(np.isfinite(s.similarity_pct) for s in live)
+    assert stats.fused > 150
+
+
+def test_window_closed_mid_session_is_saved_incomplete(
+    data_dir: Path, four_calibration: Path
+) -> None:
+    timeline, capture, cal = _session_parts(data_dir, four_calibration)
+    path = session_path(data_dir, "Kim", timeline.routine_id, __import__("datetime").datetime.now())
+    from trainer.session_file import SessionWriter
+
+    writer = SessionWriter(path, capture.sensors(), {"student": "Kim"}, timeline.clip, 0)
+    engine = SessionEngine(SessionPlan("Kim", timeline), LiveCapture(cal), writer)
+    # Each sensor frame asks for commands once; quit after about 6 s of eight... four sensors.
+    screen = ScriptedScreen({4 * 30 * 6: Command.QUIT})
+    outcome, _ = run_session(engine, capture.frames(), screen, RunOptions(fast=True))
+    writer.finish(outcome.result_dict())
+    assert not outcome.complete and outcome.reason == "window closed"
+    assert outcome.score is not None  # a second of practice was captured and scored
+    session = read_session(path)
+    assert session.result is not None and session.result["complete"] is False
+    assert session.result["reason"] == "window closed"
+    assert len(session.fused_frames()) > 60
+    assert session.expert.frame_count == timeline.clip.frame_count
+    # A second session at the same second gets its own file.
+    again = session_path(
+        data_dir, "Kim", timeline.routine_id, __import__("datetime").datetime.now()
+    )
+    assert again != path or not path.exists()
+
+
+def _interrupting(frames: Iterator[SkeletonFrame], after: int) -> Iterator[SkeletonFrame]:
+    for i, frame in enumerate(frames):
+        if i == after:
+            raise KeyboardInterrupt
+        yield frame
+
+
+def test_ctrl_c_keeps_what_was_captured(data_dir: Path, four_calibration: Path) -> None:
+    timeline, capture, cal = _session_parts(data_dir, four_calibration)
+    engine = SessionEngine(SessionPlan("Kim", timeline), LiveCapture(cal))
+    logged: list[str] = []
+    outcome, stats = run_session(
+        engine,
+        _interrupting(capture.frames(), 4 * 30 * 3),
+        None,
+        RunOptions(fast=True, log=logged.append),
+    )
+    assert outcome.reason == "interrupted (Ctrl-C)" and not outcome.complete
+    assert stats.frames == 4 * 30 * 3
+    assert any("interrupted" in line for line in logged)
+
+
+def test_sensors_that_stop_end_the_session(data_dir: Path, four_calibration: Path) -> None:
+    timeline, capture, cal = _session_parts(data_dir, four_calibration)
+    engine = SessionEngine(SessionPlan("Kim", timeline), LiveCapture(cal))
+    frames = itertools.islice(capture.frames(), 4 * 30 * 6)
+    outcome, _ = run_session(engine, frames, None, RunOptions(fast=True))
+    assert outcome.reason == "sensors stopped sending" and not outcome.complete
+
+
+def test_missing_sensor_is_named_while_fusing_goes_on(
+    data_dir: Path, four_calibration: Path
+) -> None:
+    timeline, capture, cal = _session_parts(data_dir, four_calibration)
+    engine = SessionEngine(SessionPlan("Kim", timeline), LiveCapture(cal))
+    frames = (f for f in capture.frames() if not (f.sensor_id == "back" and f.host_time_ns > 5.5e9))
+    screen = ScriptedScreen()
+    outcome, _ = run_session(engine, frames, screen, RunOptions(fast=True))
+    late = [s for s in screen.snapshots if isinstance(s, PracticeSnapshot) and s.time_s > 1.0]
+    assert late and all(s.missing_sensors == ("back",) for s in late)
+    assert outcome.complete and outcome.score is not None and outcome.score.overall_pct > 80
+
+
+def test_train_and_replay_commands(
+    data_dir: Path, four_calibration: Path, tmp_path: Path, capsys
+) -> None:
+    frames = tmp_path / "frames"
+    result = train_once(
+        student="Kim Lee",
+        routine_id="test-one-kick",
+        data_dir=data_dir,
+        layout_name="four",
+        calibration_file=four_calibration,
+        frames_dir=frames,
+        fast=True,
+        log=lambda _text: None,
+    )
+    assert result.outcome.complete and result.recording is not None
+    assert result.results_png is not None and result.results_png.stat().st_size > 1000
+    assert len(list(frames.glob("*.png"))) >= 4
+    with ProgressStore.open(data_dir) as store:
+        entry = store.session(result.session_id)
+    assert (
+        entry.complete and entry.student == "Kim Lee" and entry.recording == str(result.recording)
+    )
+    assert entry.overall_pct == pytest.approx(result.outcome.score.overall_pct)
+    assert len(entry.worst_moments) == len(result.outcome.worst) > 0
+    capsys.readouterr()
+    assert main(["replay", str(result.recording), "--headless", "--fast", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    # The same frames through the same pipeline: the same verdict.
+    assert report["replayed_overall_pct"] == pytest.approx(report["recorded_overall_pct"], abs=0.05)
+
+
+def test_train_refuses_bad_input(data_dir: Path, capsys) -> None:
+    assert (
+        main(
+            [
+                "train",
+                "--student",
+                "Kim",
+                "--routine",
+                "nope",
+                "--headless",
+                "--data-dir",
+                str(data_dir),
+            ]
+        )
+        == 2
+    )
+    assert "no routine 'nope'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["train", "--student", "Kim", "--routine", "x", "--tempo", "2"])
+    assert "tempo must be within" in capsys.readouterr().err
+    not_a_session = data_dir / "x.mcap"
+    not_a_session.write_bytes(b"nope")
+    assert main(["replay", str(not_a_session), "--headless"]) == 2
+    assert "not an MCAP file" in capsys.readouterr().err

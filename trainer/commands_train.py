@@ -1,0 +1,529 @@
+"""``dojo train`` (a live session) and ``dojo replay`` (a recorded one, re-scored).
+
+The flow of a session: the studio's calibration (loaded and its verdict shown, or made
+from the wand in the simulated studio), a T-pose to measure the student, a countdown, the
+routine with live feedback, and the results, stored in the progress store beside the
+session recording. Without sensors the same flow runs on the simulated studio, with a
+real recording of someone other than the expert as the student.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+import time
+import tomllib
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from capture.calibration_file import calibration_to_toml, parse_calibration
+from capture.live import LiveCapture
+from scoring.features import FEATURE_NAMES
+from trainer.commands_content import data_dir_from
+from trainer.commands_expert import open_store
+from trainer.errors import UserError
+from trainer.progress_store import (
+    ProgressStore,
+    SessionEntry,
+    WorstMomentRecord,
+    clean_student_name,
+)
+from trainer.routine_timeline import PRACTICE_TEMPO_MAX, PRACTICE_TEMPO_MIN
+from trainer.session_engine import SessionEngine, SessionOutcome, SessionPlan
+from trainer.session_file import SessionFileError, SessionWriter, read_session
+from trainer.session_run import RunOptions, RunStats, run_session
+from trainer.session_setup import (
+    StudioCalibration,
+    file_calibration,
+    load_routine,
+    routine_clips,
+    routine_timeline,
+    simulated_calibration,
+    simulated_student,
+    studio_layout,
+)
+from trainer.ui.snapshots import MomentView, ResultsSnapshot
+
+SLOW_TEMPO = 0.75
+SESSIONS_FOLDER = "sessions"
+RESULTS_PNG = "results.png"
+
+
+def _tempo(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"tempo must be a number, got {text!r}") from None
+    if not PRACTICE_TEMPO_MIN <= value <= PRACTICE_TEMPO_MAX:
+        raise argparse.ArgumentTypeError(
+            f"tempo must be within {PRACTICE_TEMPO_MIN:g}..{PRACTICE_TEMPO_MAX:g}, got {value:g}"
+        )
+    return value
+
+
+def _data_dir_arg(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--data-dir",
+        help="the data folder holding the library, the progress store and the sessions "
+        "(default: $DOJO_DATA_DIR, else $XDG_DATA_HOME/dojo, else ~/.local/share/dojo)",
+    )
+
+
+def add_train_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    train = sub.add_parser(
+        "train",
+        help="a training session: follow a routine's expert with live feedback",
+        description="Check the studio's calibration, measure the student in a T-pose, count "
+        "down, play the routine's expert with live per-limb feedback and a similarity meter, "
+        "then show and store the results. Keys: space pause, m mirror, s slow practice, "
+        "r restart, q or Esc quit. With --studio sim (the default) the sensors are "
+        "simulated and the student is a real recording of another performer.",
+    )
+    train.add_argument(
+        "--student", required=True, help="the student's name (as in the progress store)"
+    )
+    train.add_argument("--routine", required=True, help="routine id (see 'dojo content list')")
+    train.add_argument(
+        "--studio",
+        default="sim",
+        help="'sim' for the simulated studio (default), or a networked studio's file",
+    )
+    train.add_argument(
+        "--layout",
+        default="eight",
+        choices=("four", "eight"),
+        help="the simulated studio's layout (default eight sensors)",
+    )
+    train.add_argument(
+        "--calibration",
+        help="the studio's calibration (TOML from 'dojo calibrate'); without it the simulated "
+        "studio is calibrated from its wand once and the result kept in the data folder",
+    )
+    train.add_argument(
+        "--mirror",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="compare against the expert's mirror image (the usual way facing a screen)",
+    )
+    train.add_argument(
+        "--tempo",
+        type=_tempo,
+        default=1.0,
+        help=f"practice speed, {PRACTICE_TEMPO_MIN:g}..{PRACTICE_TEMPO_MAX:g} (default 1.0)",
+    )
+    train.add_argument(
+        "--headless", action="store_true", help="no window (frames can be saved with --frames-dir)"
+    )
+    train.add_argument(
+        "--frames-dir", help="save the screen as PNG at each phase and every few seconds here"
+    )
+    train.add_argument(
+        "--record",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="record the session (every sensor's frames, the fused skeleton, the scores) "
+        "as MCAP in the data folder (default on)",
+    )
+    train.add_argument(
+        "--fast", action="store_true", help="run as fast as the machine can, not at real-time pace"
+    )
+    train.add_argument(
+        "--seed", type=int, default=0, help="the simulated student's seed (default 0)"
+    )
+    train.add_argument(
+        "--studio-seed",
+        type=int,
+        default=0,
+        help="which simulated installation (sensor placement) to use (default 0)",
+    )
+    _data_dir_arg(train)
+    train.set_defaults(func=run_train)
+
+    replay = sub.add_parser(
+        "replay",
+        help="replay a recorded session through the pipeline and score it again",
+        description="Play a session recording's sensor frames through sync, fusion and live "
+        "scoring as they were captured, show it (or save frames with --frames-dir), and "
+        "compare the new score with the recorded one.",
+    )
+    replay.add_argument("session", help="a session recording (.mcap) written by 'dojo train'")
+    replay.add_argument("--headless", action="store_true", help="no window")
+    replay.add_argument("--fast", action="store_true", help="as fast as possible")
+    replay.add_argument("--frames-dir", help="save the screen as PNG here")
+    replay.add_argument("--json", action="store_true", help="print the comparison as JSON")
+    replay.set_defaults(func=run_replay)
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _log(text: str) -> None:
+    print(text, file=sys.stderr)
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")[:40] or "student"
+
+
+def session_path(data_dir: Path, student: str, routine_id: str, when: datetime) -> Path:
+    """A new, unused file name for a session recording."""
+    folder = data_dir / SESSIONS_FOLDER / _slug(student)
+    folder.mkdir(parents=True, exist_ok=True)
+    base = f"{when.strftime('%Y%m%d-%H%M%S')}-{_slug(routine_id)}"
+    path = folder / f"{base}.mcap"
+    n = 2
+    while path.exists() or path.with_name(path.name + ".partial").exists():
+        path = folder / f"{base}-{n}.mcap"
+        n += 1
+    return path
+
+
+def _window(headless: bool) -> Any:
+    from trainer.ui.window import Window
+
+    return Window(headless=headless)
+
+
+def _joints_list(joints: np.ndarray | None) -> list[list[float]]:
+    if joints is None:
+        return [[float("nan")] * 3 for _ in range(25)]
+    return [[float(v) for v in row] for row in np.asarray(joints, dtype=np.float64)]
+
+
+def session_entry(
+    student: str,
+    plan: SessionPlan,
+    outcome: SessionOutcome,
+    mirror: bool,
+    recording: Path | None,
+) -> SessionEntry:
+    score = outcome.score
+    per_limb: dict[str, float | None] = dict.fromkeys(FEATURE_NAMES)
+    if score is not None:
+        per_limb = {
+            k: (float(v) if np.isfinite(v) else None) for k, v in score.per_limb_pct.items()
+        }
+    return SessionEntry(
+        student=student,
+        routine_id=plan.timeline.routine_id,
+        routine_title=plan.timeline.title,
+        started_at=outcome.started_at,
+        ended_at=outcome.ended_at,
+        complete=outcome.complete,
+        overall_pct=None if score is None else float(score.overall_pct),
+        per_limb_pct=per_limb,
+        lag_ms=None if score is None else float(score.lag_ms),
+        timing_score_pct=None if score is None else float(score.timing_score_pct),
+        tempo_ratio=None if score is None else float(score.tempo_ratio),
+        mirror=mirror,
+        practice_tempo=plan.timeline.practice_tempo,
+        recording=None if recording is None else str(recording),
+        worst_moments=tuple(
+            WorstMomentRecord(
+                m.start_s,
+                m.end_s,
+                m.limb,
+                m.similarity_pct,
+                _joints_list(m.expert_joints),
+                _joints_list(m.student_joints),
+            )
+            for m in outcome.worst
+        ),
+        timeline=outcome.timeline_pct,
+    )
+
+
+def results_snapshot(
+    plan: SessionPlan, outcome: SessionOutcome, earlier: list[SessionEntry]
+) -> ResultsSnapshot:
+    score = outcome.score
+    nan = float("nan")
+    scored = [e.overall_pct for e in earlier if e.complete and e.overall_pct is not None]
+    return ResultsSnapshot(
+        routine_title=plan.timeline.title,
+        complete=outcome.complete,
+        overall_pct=nan if score is None else score.overall_pct,
+        per_limb_pct=dict.fromkeys(FEATURE_NAMES, nan) if score is None else score.per_limb_pct,
+        lag_ms=0.0 if score is None else score.lag_ms,
+        timing_score_pct=nan if score is None else score.timing_score_pct,
+        worst=tuple(
+            MomentView(
+                m.start_s, m.end_s, m.limb, m.similarity_pct, m.expert_joints, m.student_joints
+            )
+            for m in outcome.worst
+        ),
+        earlier_pct=tuple(float(v) for v in scored),
+        previous_best_pct=max(scored) if scored else None,
+    )
+
+
+def outcome_text(plan: SessionPlan, outcome: SessionOutcome, earlier: list[SessionEntry]) -> str:
+    lines = [
+        f"{plan.student}: {plan.timeline.title} "
+        f"({'complete' if outcome.complete else 'incomplete: ' + outcome.reason})"
+    ]
+    if outcome.score is None:
+        lines.append("  too little was captured to score")
+    else:
+        lines += ["  " + line for line in outcome.score.to_text().splitlines()]
+    best = [e.overall_pct for e in earlier if e.complete and e.overall_pct is not None]
+    if best and outcome.score is not None:
+        lines.append(
+            f"  earlier sessions of this routine: {len(best)}, best {max(best):.1f} % "
+            f"({outcome.score.overall_pct - max(best):+.1f} points today)"
+        )
+    elif outcome.score is not None:
+        lines.append("  the first session of this routine")
+    return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What a session left behind (used by the demo and the tests)."""
+
+    session_id: int
+    recording: Path | None
+    outcome: SessionOutcome
+    stats: RunStats
+    results_png: Path | None
+
+
+def train_once(
+    *,
+    student: str,
+    routine_id: str,
+    data_dir: Path,
+    layout_name: str = "eight",
+    calibration_file: Path | None = None,
+    mirror: bool = False,
+    tempo: float = 1.0,
+    headless: bool = True,
+    frames_dir: Path | None = None,
+    record: bool = True,
+    fast: bool = True,
+    seed: int = 0,
+    studio_seed: int = 0,
+    window: Any = None,
+    log: Any = _log,
+) -> TrainResult:
+    """One whole session in the simulated studio (see :func:`run_train`)."""
+    name = clean_student_name(student)
+    layout = studio_layout(layout_name)
+    routine = load_routine(routine_id, data_dir)
+    with open_store(argparse.Namespace(data_dir=str(data_dir))) as store:
+        get = routine_clips(store)
+        timeline = routine_timeline(routine, get, tempo)
+        if calibration_file is not None:
+            cal = file_calibration(calibration_file, layout.sensor_ids)
+        else:
+            cal = simulated_calibration(layout, studio_seed, data_dir, log)
+        capture = simulated_student(routine, timeline, get, layout, studio_seed, seed)
+    own_window = window is None
+    screen = _window(headless) if own_window else window
+    try:
+        screen.draw(cal.snapshot())
+        if frames_dir is not None:
+            screen.save_png(frames_dir / "000-calibration.png")
+        log(f"{name}: {routine.title}; the simulated student is {capture.performer}")
+        return _run_and_store(
+            name,
+            timeline,
+            cal,
+            capture,
+            mirror,
+            data_dir,
+            screen,
+            record,
+            fast,
+            frames_dir,
+            {"studio": f"sim:{layout.name}#{studio_seed}", "student_source": capture.performer},
+            log,
+        )
+    finally:
+        if own_window:
+            screen.close()
+
+
+def _run_and_store(
+    name: str,
+    timeline: Any,
+    cal: StudioCalibration,
+    capture: Any,
+    mirror: bool,
+    data_dir: Path,
+    screen: Any,
+    record: bool,
+    fast: bool,
+    frames_dir: Path | None,
+    extra: dict[str, str],
+    log: Any,
+) -> TrainResult:
+    plan = SessionPlan(name, timeline, mirror)
+    started = datetime.now(UTC)
+    path = session_path(data_dir, name, timeline.routine_id, started) if record else None
+    writer = None
+    if path is not None:
+        info = {
+            "student": name,
+            "routine_id": timeline.routine_id,
+            "routine_title": timeline.title,
+            "mirror": mirror,
+            "practice_tempo": timeline.practice_tempo,
+            "method": "robust",
+            "started_at": started.isoformat(),
+            "tpose_s": plan.tpose_s,
+            "countdown_s": plan.countdown_s,
+            "calibration_toml": calibration_to_toml(cal.calibration),
+            **extra,
+        }
+        writer = SessionWriter(path, capture.sensors(), info, timeline.clip, 0)
+    engine = SessionEngine(plan, LiveCapture(cal.calibration), writer)
+    try:
+        outcome, stats = run_session(
+            engine, capture.frames(), screen, RunOptions(fast=fast, frames_dir=frames_dir, log=log)
+        )
+    except BaseException as exc:
+        if writer is not None:
+            writer.abort(exc)
+        raise
+    if writer is not None:
+        writer.finish(outcome.result_dict())
+        log(f"session recorded: {path}")
+    with ProgressStore.open(data_dir) as progress:
+        earlier = progress.sessions(student=name, routine_id=timeline.routine_id)
+        session_id = progress.add_session(session_entry(name, plan, outcome, engine.mirror, path))
+    snapshot = results_snapshot(plan, outcome, earlier)
+    screen.draw(snapshot)
+    png = None
+    if frames_dir is not None:
+        png = screen.save_png(frames_dir / RESULTS_PNG)
+    print(outcome_text(plan, outcome, earlier))
+    print(f"  session {session_id} stored in {data_dir}")
+    return TrainResult(session_id, path, outcome, stats, png)
+
+
+def run_train(args: argparse.Namespace) -> int:
+    data_dir = data_dir_from(args)
+    if args.studio != "sim":
+        raise UserError(
+            f"--studio {args.studio}: networked studios are started with their studio file "
+            "once the nodes run ('dojo node'); this build trains in the simulated studio "
+            "(--studio sim)"
+        )
+    frames_dir = Path(args.frames_dir) if args.frames_dir else None
+    tempo = args.tempo
+    mirror = args.mirror
+    window = _window(args.headless)
+    try:
+        while True:
+            result = train_once(
+                student=args.student,
+                routine_id=args.routine,
+                data_dir=data_dir,
+                layout_name=args.layout,
+                calibration_file=Path(args.calibration) if args.calibration else None,
+                mirror=mirror,
+                tempo=tempo,
+                frames_dir=frames_dir,
+                record=args.record,
+                fast=args.fast,
+                seed=args.seed,
+                studio_seed=args.studio_seed,
+                window=window,
+            )
+            if result.stats.restart is None:
+                break
+            if result.stats.restart == "slow":
+                tempo = SLOW_TEMPO if tempo > SLOW_TEMPO else 1.0
+            print(f"restarting ({result.stats.restart}, tempo {tempo:g})", file=sys.stderr)
+        if not window.headless:
+            _wait_for_key(window)
+    finally:
+        window.close()
+    return 0
+
+
+def _wait_for_key(window: Any, timeout_s: float = 600.0) -> None:
+    """Keep the results on screen until a key (or the window is closed)."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if window.commands():
+            return
+        time.sleep(0.05)
+
+
+# ----------------------------------------------------------------------------- replay
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    import json
+
+    try:
+        session = read_session(args.session)
+    except SessionFileError as exc:
+        raise UserError(str(exc)) from exc
+    info = session.info
+    try:
+        calibration = parse_calibration(
+            tomllib.loads(str(info["calibration_toml"])), f"{args.session} (calibration)"
+        )
+    except (KeyError, ValueError) as exc:
+        raise UserError(
+            f"{args.session}: the session holds no readable calibration ({exc})"
+        ) from exc
+    from trainer.routine_timeline import Timeline
+
+    timeline = Timeline(
+        str(info.get("routine_id", "")),
+        str(info.get("routine_title", "")),
+        session.expert,
+        (),
+        float(info.get("practice_tempo", 1.0)),
+    )
+    plan = SessionPlan(
+        str(info.get("student", "")),
+        timeline,
+        bool(info.get("mirror", False)),
+        float(info.get("tpose_s", 2.0)),
+        float(info.get("countdown_s", 3.0)),
+    )
+    engine = SessionEngine(plan, LiveCapture(calibration))
+    screen = _window(args.headless)
+    try:
+        outcome, stats = run_session(
+            engine,
+            session.sensor_frames(),
+            screen,
+            RunOptions(
+                fast=args.fast, frames_dir=Path(args.frames_dir) if args.frames_dir else None
+            ),
+        )
+        screen.draw(results_snapshot(plan, outcome, []))
+    finally:
+        screen.close()
+    recorded = (session.result or {}).get("score") or {}
+    new = outcome.score.to_dict() if outcome.score is not None else {}
+    report = {
+        "session": str(args.session),
+        "recorded_complete": (session.result or {}).get("complete"),
+        "recorded_overall_pct": recorded.get("overall_pct"),
+        "replayed_overall_pct": new.get("overall_pct"),
+        "recorded_per_limb_pct": recorded.get("per_limb_pct"),
+        "replayed_per_limb_pct": new.get("per_limb_pct"),
+        "frames": stats.frames,
+        "fused": stats.fused,
+    }
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        rec_pct = report["recorded_overall_pct"]
+        new_pct = report["replayed_overall_pct"]
+        print(f"replayed {args.session}: {stats.frames} sensor frames, {stats.fused} fused")
+        print(f"  recorded score: {'-' if rec_pct is None else f'{rec_pct:.1f} %'}")
+        print(f"  replayed score: {'-' if new_pct is None else f'{new_pct:.1f} %'}")
+    return 0

@@ -1,0 +1,322 @@
+"""One training session as a state machine over the studio's frames.
+
+Phases, by the session's own clock (the first synced instant is 0):
+
+1. ``tpose``: for ``tpose_s`` the student holds a T-pose; the reference model (bone
+   lengths) is measured from it at the end;
+2. ``countdown``: ``countdown_s`` in the ready stance, the fused skeleton already shown;
+3. ``practice``: the expert's motion plays for the routine's length plus ``TAIL_S``; each
+   fused frame is scored live (:class:`scoring.live.LiveScorer`) and kept;
+4. ``done``: the kept frames become the student's clip, scored against the expert with
+   :func:`scoring.session.score_session`.
+
+The engine does no I/O of its own: frames are pushed in (:meth:`SessionEngine.feed`),
+snapshots for the screen are pulled out (:meth:`SessionEngine.snapshot`), and a
+:class:`trainer.session_file.SessionWriter`, when given, records as it goes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from capture.clip import MotionClip, clip_from_positions
+from capture.frames import SkeletonFrame
+from capture.live import LiveCapture, WorldInstant
+from capture.reconstruct import ReconstructionError
+from capture.skeleton import BONES, JOINT_COUNT, Joint
+from scoring.features import FEATURE_NAMES, SCORING_FPS, ScoringError
+from scoring.live import LiveScorer
+from scoring.session import SessionScore, score_session
+from trainer.errors import UserError
+from trainer.routine_timeline import Timeline
+from trainer.session_file import SessionWriter
+from trainer.ui.snapshots import (
+    CountdownSnapshot,
+    MomentView,
+    PracticeSnapshot,
+    TPoseSnapshot,
+)
+
+Array = npt.NDArray[np.float64]
+
+TPOSE_S = 2.0
+COUNTDOWN_S = 3.0
+# The practice runs on this long after the expert's motion ends, so a student reacting
+# late still finishes the last move on the record.
+TAIL_S = 1.0
+# Fewer scored frames than this (a session stopped in its first second) get no score.
+MIN_SCORED_FRAMES = 15
+LIVE_WINDOW_S = 2.0
+
+
+class SessionError(UserError):
+    """The session cannot go on (no T-pose seen, no frames)."""
+
+
+@dataclass(frozen=True)
+class SessionPlan:
+    student: str
+    timeline: Timeline
+    mirror: bool = False
+    tpose_s: float = TPOSE_S
+    countdown_s: float = COUNTDOWN_S
+
+    @property
+    def practice_s(self) -> float:
+        return self.timeline.duration_s + TAIL_S
+
+    @property
+    def total_s(self) -> float:
+        return self.tpose_s + self.countdown_s + self.practice_s
+
+
+@dataclass(frozen=True)
+class SessionOutcome:
+    """How a session ended and what it scored (``score`` None when too little was seen)."""
+
+    complete: bool
+    reason: str
+    started_at: datetime
+    ended_at: datetime
+    score: SessionScore | None
+    student_clip: MotionClip | None
+    worst: tuple[MomentView, ...]
+    timeline_pct: tuple[tuple[float, float], ...]
+
+    def result_dict(self) -> dict[str, Any]:
+        return {
+            "complete": self.complete,
+            "reason": self.reason,
+            "started_at": self.started_at.isoformat(),
+            "ended_at": self.ended_at.isoformat(),
+            "score": None if self.score is None else self.score.to_dict(),
+            "timeline_pct": [list(p) for p in self.timeline_pct],
+        }
+
+
+def bone_lengths_by_name(lengths: Array) -> dict[str, float]:
+    return {
+        f"{Joint(a).name}-{Joint(b).name}": float(v)
+        for (a, b), v in zip(BONES, lengths, strict=True)
+    }
+
+
+class SessionEngine:
+    def __init__(
+        self,
+        plan: SessionPlan,
+        capture: LiveCapture,
+        writer: SessionWriter | None = None,
+        clock: Any = None,
+    ) -> None:
+        self.plan = plan
+        self.capture = capture
+        self.writer = writer
+        self._now = clock or (lambda: datetime.now(UTC))
+        self.started_at: datetime = self._now()
+        self.phase = "tpose"
+        self.mirror = plan.mirror
+        self.paused = False
+        self._t0_ns: int | None = None
+        self._tpose: list[WorldInstant] = []
+        self._last_joints: Array | None = None
+        self._last_time_s = 0.0
+        self._scorer = LiveScorer(plan.timeline.clip, LIVE_WINDOW_S, mirror=self.mirror)
+        self._live: dict[str, Any] = {}
+        self._kept_t: list[float] = []
+        self._kept: list[Array] = []
+        self._kept_pct: list[tuple[float, float]] = []
+        self.bone_lengths: dict[str, float] | None = None
+        self.fused_count = 0
+        self.last_instant_ns: int | None = None  # the common time of the newest instant
+
+    # ----- time -----
+    @property
+    def practice_start_s(self) -> float:
+        return self.plan.tpose_s + self.plan.countdown_s
+
+    def practice_time_s(self) -> float:
+        return self._last_time_s - self.practice_start_s
+
+    # ----- input -----
+    def feed(self, frame: SkeletonFrame) -> int:
+        """One sensor frame; returns how many synced instants it completed (each one a
+        new picture: a T-pose frame or a fused skeleton; :attr:`fused_count` counts these)."""
+        if self.writer is not None:
+            self.writer.write_frame(frame)
+        instants = self.capture.push(frame)
+        for instant in instants:
+            self.last_instant_ns = instant.time_ns
+            if self._t0_ns is None:
+                self._t0_ns = instant.time_ns
+            self._last_time_s = (instant.time_ns - self._t0_ns) / 1e9
+            self.fused_count += self._step(instant)
+        return len(instants)
+
+    def _step(self, instant: WorldInstant) -> int:
+        t = self._last_time_s
+        if self.phase == "tpose":
+            if t < self.plan.tpose_s:
+                self._tpose.append(instant)
+                return 0
+            try:
+                reference = self.capture.reference_from(self._tpose)
+            except ReconstructionError as exc:
+                raise SessionError(
+                    f"the T-pose was not seen ({exc}); stand facing the front sensor with "
+                    "arms out to the sides, then start again"
+                ) from exc
+            self.bone_lengths = bone_lengths_by_name(reference.bone_lengths_m)
+            self.phase = "countdown"
+        if self.phase == "done":
+            return 0
+        frame = self.capture.fuse(instant)
+        self._last_joints = frame.joints
+        if self.writer is not None:
+            self.writer.write_fused(instant.time_ns, frame.joints, frame.tracking)
+        if self.phase == "countdown" and t >= self.practice_start_s:
+            self.phase = "practice"
+        if self.phase == "practice":
+            pt = t - self.practice_start_s
+            if pt > self.plan.practice_s:
+                self.phase = "done"
+                return 1
+            live = self._scorer.update(frame.joints, pt)
+            self._live = {
+                "time_s": pt,
+                "similarity_pct": live.similarity_pct,
+                "per_limb_pct": dict(live.per_limb_pct),
+                "lag_ms": live.lag_ms,
+            }
+            self._kept_t.append(pt)
+            self._kept.append(frame.joints.astype(np.float64))
+            if np.isfinite(live.similarity_pct):
+                self._kept_pct.append((pt, float(live.similarity_pct)))
+            if self.writer is not None:
+                self.writer.write_live(instant.time_ns, self._live)
+        return 1
+
+    def set_mirror(self, mirror: bool) -> None:
+        """Switch mirror mode; the live meter starts afresh (the comparison changed)."""
+        if mirror != self.mirror:
+            self.mirror = mirror
+            self._scorer = LiveScorer(self.plan.timeline.clip, LIVE_WINDOW_S, mirror=mirror)
+
+    @property
+    def done(self) -> bool:
+        return self.phase == "done"
+
+    # ----- output -----
+    def expert_at(self, time_s: float) -> Array:
+        clip = self.plan.timeline.clip
+        i = int(np.clip(round(time_s * clip.fps), 0, clip.frame_count - 1))
+        return np.asarray(clip.positions_m[i], dtype=np.float64)
+
+    def snapshot(self) -> TPoseSnapshot | CountdownSnapshot | PracticeSnapshot:
+        t = self._last_time_s
+        if self.phase == "tpose":
+            left = max(0.0, self.plan.tpose_s - t)
+            return TPoseSnapshot(
+                student_joints=self._tpose[-1].joints[0] if self._tpose else None,
+                progress=min(1.0, t / self.plan.tpose_s),
+                seconds_left=left,
+                message="Stand facing the screen, arms out to the sides",
+                bone_lengths_m=self.bone_lengths,
+            )
+        if self.phase == "countdown":
+            return CountdownSnapshot(
+                routine_title=self.plan.timeline.title,
+                seconds_left=int(np.ceil(max(0.0, self.practice_start_s - t))),
+                expert_joints=self.expert_at(0.0),
+            )
+        pt = max(0.0, t - self.practice_start_s)
+        live = self._live
+        return PracticeSnapshot(
+            routine_title=self.plan.timeline.title,
+            time_s=pt,
+            duration_s=self.plan.timeline.duration_s,
+            expert_joints=self.expert_at(pt),
+            student_joints=self._last_joints,
+            limb_pct={
+                k: float(v) if v is not None else float("nan")
+                for k, v in live.get("per_limb_pct", dict.fromkeys(FEATURE_NAMES)).items()
+            },
+            similarity_pct=float(live.get("similarity_pct", float("nan"))),
+            lag_ms=float(live.get("lag_ms", 0.0)),
+            paused=self.paused,
+            mirror=self.mirror,
+            tempo=self.plan.timeline.practice_tempo,
+            missing_sensors=self.capture.missing_sensors(),
+        )
+
+    def student_clip(self) -> MotionClip | None:
+        """The practice's fused frames on a regular grid at ``SCORING_FPS`` (a slot no
+        frame fell in stays missing, so the clip keeps the session's time)."""
+        if len(self._kept) < 2:
+            return None
+        slots = np.rint(np.array(self._kept_t) * SCORING_FPS).astype(np.int64)
+        keep = slots >= 0
+        count = int(slots[keep].max()) + 1
+        positions = np.full((count, JOINT_COUNT, 3), np.nan)
+        positions[slots[keep]] = np.array(self._kept)[keep]
+        return clip_from_positions(positions, SCORING_FPS)
+
+    def finish(self, reason: str = "completed") -> SessionOutcome:
+        """Score what was captured. ``reason`` other than "completed" marks it incomplete."""
+        complete = reason == "completed" and self.phase == "done"
+        clip = self.student_clip()
+        score: SessionScore | None = None
+        worst: tuple[MomentView, ...] = ()
+        if clip is not None and np.isfinite(clip.positions_m).all(axis=(1, 2)).sum() >= (
+            MIN_SCORED_FRAMES
+        ):
+            try:
+                score = score_session(self.plan.timeline.clip, clip, mirror=self.mirror)
+            except ScoringError:
+                score = None
+        if score is not None and clip is not None:
+            worst = tuple(self._moment(m, clip, score.lag_ms) for m in score.worst_moments)
+        return SessionOutcome(
+            complete,
+            reason,
+            self.started_at,
+            self._now(),
+            score,
+            clip,
+            worst,
+            _coarse(self._kept_pct),
+        )
+
+    def _moment(self, moment: Any, clip: MotionClip, lag_ms: float) -> MomentView:
+        mid = 0.5 * (moment.start_s + moment.end_s)
+        j = int(np.clip(round((mid + lag_ms / 1000.0) * clip.fps), 0, clip.frame_count - 1))
+        student = clip.positions_m[j]
+        return MomentView(
+            start_s=moment.start_s,
+            end_s=moment.end_s,
+            limb=moment.limb,
+            similarity_pct=moment.similarity_pct,
+            expert_joints=self.expert_at(mid),
+            student_joints=student if np.isfinite(student).any() else None,
+        )
+
+
+def _coarse(
+    points: list[tuple[float, float]], step_s: float = 1.0
+) -> tuple[tuple[float, float], ...]:
+    """About one (time, similarity) point per ``step_s``: the mean of each bin."""
+    if not points:
+        return ()
+    t = np.array([p[0] for p in points])
+    v = np.array([p[1] for p in points])
+    bins = np.floor(t / step_s).astype(np.int64)
+    out = []
+    for b in np.unique(bins):
+        sel = bins == b
+        out.append((round(float((b + 0.5) * step_s), 3), round(float(v[sel].mean()), 2)))
+    return tuple(out)

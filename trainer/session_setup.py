@@ -1,0 +1,211 @@
+"""Everything a session needs before it starts: the routine played out, the studio, its
+calibration, and (in the simulated studio) the student who steps in.
+
+Kept apart from the loop that runs the session (``trainer.session_run``) so that tests and
+the benchmark can build a session without a window or a command line.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from capture.calibration import calibrate, gather_calibration_data, verdict
+from capture.calibration_file import (
+    Calibration,
+    CalibrationFileError,
+    load_calibration,
+    write_calibration,
+)
+from capture.clip import MotionClip
+from capture.extrinsics import CalibrationError
+from capture.frames import DepthFrame, SensorInfo, SkeletonFrame
+from capture.layout import LayoutError, StudioLayout, load_layout
+from capture.sim.studio import TPOSE_BLEND_S, SimulatedStudio, SimulationConfig
+from content.loader import BUNDLED_CONTENT, load_folders
+from content.model import Routine
+from expert_db.store import ClipStore
+from trainer.errors import UserError
+from trainer.motion_input import load_motion
+from trainer.routine_timeline import Timeline, TimelineError, build_timeline
+from trainer.session_engine import COUNTDOWN_S, TAIL_S, TPOSE_S
+from trainer.sim_students import StudentPerformance, load_students, student_motion
+from trainer.ui.snapshots import CalibrationSnapshot, SensorStatus
+
+ASSETS = Path(__file__).resolve().parent.parent / "assets"
+WAND_CLIP = ASSETS / "clips" / "Seq1_1.csv"
+# The simulated studio's wand phase: 8 s gives about 160 samples a sensor, enough for
+# sub-degree poses (docs/calibration.md); a real calibration records 16 s.
+SIM_WAND_SECONDS = 8.0
+USER_CONTENT_FOLDER = "content"
+
+
+@dataclass(frozen=True)
+class StudioCalibration:
+    calibration: Calibration
+    path: Path
+    made_now: bool
+
+    def snapshot(self, message: str = "") -> CalibrationSnapshot:
+        sensors = tuple(
+            SensorStatus(
+                s.sensor_id,
+                verdict(s.residual_rms_mm, s.samples) != "redo",
+                f"{verdict(s.residual_rms_mm, s.samples)}: {s.residual_rms_mm:.1f} mm, "
+                f"{s.samples} samples",
+            )
+            for s in self.calibration.sensors
+        )
+        ok = all(s.ok for s in sensors)
+        return CalibrationSnapshot(
+            verdict="calibration good" if ok else "calibrate again",
+            ok=ok,
+            sensors=sensors,
+            message=message or f"{self.path.name}, made {self.calibration.made_at}",
+        )
+
+
+def load_routine(routine_id: str, data_dir: Path) -> Routine:
+    content = load_folders([BUNDLED_CONTENT, data_dir / USER_CONTENT_FOLDER])
+    routine = content.routine(routine_id)
+    if routine is None:
+        known = ", ".join(sorted(content.routine_ids))
+        raise UserError(f"no routine {routine_id!r}; the routines are: {known}")
+    return routine
+
+
+def routine_clips(store: ClipStore) -> Callable[[str], MotionClip]:
+    """Library clips by their stable name, loaded once each."""
+    cache: dict[str, MotionClip] = {}
+
+    def get(name: str) -> MotionClip:
+        if name not in cache:
+            clip_id = store.find_name(name)
+            if clip_id is None:
+                raise UserError(
+                    f"the routine names clip {name!r}, which is not in the library "
+                    "(see 'dojo expert list')"
+                )
+            cache[name] = store.get(clip_id)[0]
+        return cache[name]
+
+    return get
+
+
+def routine_timeline(
+    routine: Routine, get: Callable[[str], MotionClip], practice_tempo: float
+) -> Timeline:
+    try:
+        return build_timeline(routine, get, practice_tempo)
+    except TimelineError as exc:
+        raise UserError(f"routine {routine.id!r}: {exc}") from exc
+
+
+def studio_layout(name: str) -> StudioLayout:
+    try:
+        return load_layout(name)
+    except (LayoutError, OSError) as exc:
+        raise UserError(f"studio layout {name!r}: {exc}") from exc
+
+
+def calibrate_simulated(
+    layout: StudioLayout, placement_seed: int, wand_seconds: float = SIM_WAND_SECONDS
+) -> Calibration:
+    """The wand phase in the simulated studio, calibrated from depth alone."""
+    config = SimulationConfig(
+        seconds=0.3,
+        seed=placement_seed + 1000,
+        placement_seed=placement_seed,
+        depth="calibration",
+        wand=True,
+        wand_seconds=wand_seconds,
+        calibration_pose_seconds=0.0,
+    )
+    studio = SimulatedStudio(load_motion(WAND_CLIP), layout, config)
+    skeletons = (f for f in studio.frames(("skeleton",)) if isinstance(f, SkeletonFrame))
+    depths = (f for f in studio.frames(("depth",)) if isinstance(f, DepthFrame))
+    sensors = [(s.sensor_id, s.intrinsics) for s in studio.sensors()]
+    try:
+        data = gather_calibration_data(sensors, skeletons, depths, "simulated wand phase")
+        outcome = calibrate(data, layout.reference_sensor)
+    except CalibrationError as exc:
+        raise UserError(f"the simulated studio's wand calibration failed: {exc}") from exc
+    return outcome.to_calibration(f"simulated wand phase, studio '{layout.name}' #{placement_seed}")
+
+
+def simulated_calibration(
+    layout: StudioLayout, placement_seed: int, data_dir: Path, log: Callable[[str], None]
+) -> StudioCalibration:
+    """The simulated studio's calibration: kept in the data folder once made, as a real
+    studio keeps its calibration until a sensor is moved."""
+    path = data_dir / "calibrations" / f"sim-{layout.name}-{placement_seed}.toml"
+    if path.exists():
+        try:
+            return StudioCalibration(load_calibration(path, layout.sensor_ids), path, False)
+        except CalibrationFileError as exc:
+            log(f"the kept calibration {path} is unreadable ({exc}); calibrating again")
+            path = path.with_name(f"{path.stem}-{time.strftime('%Y%m%d-%H%M%S')}.toml")
+    log(
+        f"calibrating the simulated '{layout.name}' studio from a {SIM_WAND_SECONDS:g} s "
+        "wand phase ..."
+    )
+    start = time.perf_counter()
+    calibration = calibrate_simulated(layout, placement_seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_calibration(calibration, path)
+    log(f"calibrated in {time.perf_counter() - start:.1f} s; kept in {path}")
+    return StudioCalibration(calibration, path, True)
+
+
+def file_calibration(path: Path, sensor_ids: tuple[str, ...] | None) -> StudioCalibration:
+    try:
+        return StudioCalibration(load_calibration(path, sensor_ids), path, False)
+    except (CalibrationFileError, OSError) as exc:
+        raise UserError(f"{path}: {exc}") from exc
+
+
+@dataclass
+class SimulatedCapture:
+    """A simulated student in the simulated studio: the frames a session would receive."""
+
+    studio: SimulatedStudio
+    performer: str
+
+    def sensors(self) -> tuple[SensorInfo, ...]:
+        return self.studio.sensors()
+
+    def frames(self) -> Iterator[SkeletonFrame]:
+        for f in self.studio.frames(("skeleton",)):
+            if isinstance(f, SkeletonFrame):
+                yield f
+
+
+def simulated_student(
+    routine: Routine,
+    timeline: Timeline,
+    get: Callable[[str], MotionClip],
+    layout: StudioLayout,
+    placement_seed: int,
+    seed: int,
+) -> SimulatedCapture:
+    """The routine done by someone other than the expert, captured by the studio.
+
+    The student holds a T-pose for ``TPOSE_S``, waits out the countdown in the ready
+    stance, follows the routine a reaction time late, and holds the last pose a little
+    past the end.
+    """
+    performance = StudentPerformance(load_students())
+    clips = {name: get(name) for name in routine.clip_names}
+    motion = student_motion(
+        timeline,
+        performance,
+        clips,
+        [(s.start_s, s.end_s) for s in routine.segments],
+        lead_in_s=COUNTDOWN_S - TPOSE_BLEND_S,
+        tail_s=TAIL_S + 0.5,
+    )
+    performers = sorted({performance.performer(name) for name in routine.clip_names})
+    config = SimulationConfig(seed=seed, placement_seed=placement_seed, tpose_seconds=TPOSE_S)
+    return SimulatedCapture(SimulatedStudio(motion, layout, config), ", ".join(performers))

@@ -1,0 +1,33 @@
+"""The countdown: a giant number, and the expert's start pose to get into."""
+
+from __future__ import annotations
+
+from trainer.ui._pygame import pygame
+from trainer.ui.skeleton_view import draw_skeleton
+from trainer.ui.snapshots import CountdownSnapshot
+from trainer.ui.theme import EXPERT, TEXT, Theme
+from trainer.ui.widgets import frame_rects, header, panel
+
+
+def draw(surface: pygame.Surface, snap: CountdownSnapshot, theme: Theme) -> None:
+    frame = frame_rects(surface.get_size())
+    header(surface, theme, frame, snap.routine_title)
+    body = frame.body
+    m = frame.margin
+    if snap.expert_joints is not None:
+        side = pygame.Rect(0, 0, round(body.width * 0.35), body.height)
+        side.topright = body.topright
+        inner = panel(surface, theme, side, "Start pose")
+        draw_skeleton(surface, snap.expert_joints, inner, EXPERT)
+        centre = pygame.Rect(body.left, body.top, side.left - m - body.left, body.height)
+    else:
+        centre = body
+    ready = theme.text(surface, "Get ready", "title", TEXT, midtop=centre.midtop)
+    number = str(max(0, int(snap.seconds_left)))
+    theme.text(
+        surface,
+        number,
+        "giant",
+        TEXT,
+        center=(centre.centerx, (ready.bottom + centre.bottom) // 2),
+    )

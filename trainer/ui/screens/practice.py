@@ -1,0 +1,225 @@
+"""The practice screen: the expert and the student, live per-limb colours, the meter."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from trainer.ui._pygame import pygame
+from trainer.ui.skeleton_view import draw_skeleton, line_width
+from trainer.ui.snapshots import FAIR_PCT, GOOD_PCT, LIMBS, PracticeSnapshot, limb_level
+from trainer.ui.theme import (
+    BACKGROUND,
+    BANNER,
+    DIM_TEXT,
+    EXPERT,
+    TEXT,
+    Theme,
+    level_colour,
+)
+from trainer.ui.widgets import (
+    LimbRow,
+    badge,
+    bar,
+    draw_limb_rows,
+    fmt_lag,
+    fmt_pct,
+    frame_rects,
+    limb_rows,
+    panel,
+    panel_inner,
+)
+
+# The left part of the body holds the skeletons, the right part the numbers.
+SKELETON_SHARE = 0.64
+OVERLAY_EXPERT_WIDTH = 1.8  # the expert is a wide grey band behind the student in overlay
+
+
+@dataclass(frozen=True)
+class PracticeLayout:
+    """Where everything on the practice screen goes, for one window size and layout.
+
+    ``expert_panel`` and ``student_panel`` are the areas the skeletons are fitted to (the
+    same area in the overlay layout); pass them to ``skeleton_view.project`` to know
+    where a joint is drawn.
+    """
+
+    header: pygame.Rect
+    time_bar: pygame.Rect
+    banner: pygame.Rect
+    expert_frame: pygame.Rect
+    student_frame: pygame.Rect
+    expert_panel: pygame.Rect
+    student_panel: pygame.Rect
+    meter_label: pygame.Rect
+    meter: pygame.Rect
+    limbs: dict[str, LimbRow]
+    lag: pygame.Rect
+    help: pygame.Rect
+
+
+def practice_layout(size: tuple[int, int], layout: str = "beside") -> PracticeLayout:
+    if layout not in ("beside", "overlay"):
+        raise ValueError(f"practice layout must be 'beside' or 'overlay', got {layout!r}")
+    w, h = size
+    frame = frame_rects(size)
+    m = frame.margin
+    time_bar = pygame.Rect(m, frame.header.bottom, w - 2 * m, max(3, round(0.018 * h)))
+    banner = pygame.Rect(m, time_bar.bottom + m, w - 2 * m, round(0.075 * h))
+    top = banner.bottom + m
+    bottom = frame.help.top - m
+    left_w = round(w * SKELETON_SHARE) - m
+    main = pygame.Rect(m, top, left_w, bottom - top)
+    if layout == "beside":
+        half = (main.width - m) // 2
+        expert_frame = pygame.Rect(main.left, main.top, half, main.height)
+        student_frame = pygame.Rect(main.right - half, main.top, half, main.height)
+    else:
+        expert_frame = student_frame = main.copy()
+
+    def inner(r: pygame.Rect) -> pygame.Rect:
+        return panel_inner(r, h)
+
+    right = pygame.Rect(main.right + 2 * m, top, w - main.right - 3 * m, bottom - top)
+    meter_label = pygame.Rect(right.left, right.top, right.width, round(0.20 * h))
+    meter = pygame.Rect(right.left, meter_label.bottom, right.width, round(0.055 * h))
+    rows_top = meter.bottom + round(0.045 * h)
+    row_h = round(0.062 * h)
+    rows = limb_rows(pygame.Rect(right.left, rows_top, right.width, row_h * 5), row_h)
+    lag = pygame.Rect(right.left, rows_top + 5 * row_h, right.width, bottom - rows_top - 5 * row_h)
+    return PracticeLayout(
+        header=frame.header,
+        time_bar=time_bar,
+        banner=banner,
+        expert_frame=expert_frame,
+        student_frame=student_frame,
+        expert_panel=inner(expert_frame),
+        student_panel=inner(student_frame),
+        meter_label=meter_label,
+        meter=meter,
+        limbs=rows,
+        lag=lag,
+        help=frame.help,
+    )
+
+
+def student_colours(limb_pct: dict[str, float]) -> dict[str, tuple[int, int, int]]:
+    """Each limb's colour from its live level (unknown where no number)."""
+    return {limb: level_colour(limb_pct.get(limb, math.nan)) for limb in LIMBS}
+
+
+def warning_limbs(limb_pct: dict[str, float]) -> frozenset[str]:
+    return frozenset(
+        limb for limb in LIMBS if limb_level(limb_pct.get(limb, math.nan)) == "warning"
+    )
+
+
+def banner_text(missing: tuple[str, ...]) -> str:
+    names = ", ".join(missing)
+    noun = "Sensor" if len(missing) == 1 else "Sensors"
+    return f"{noun} lost: {names}. Keep going; tracking may be less accurate."
+
+
+def draw(surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme) -> None:
+    lay = practice_layout(surface.get_size(), snap.layout)
+    m = theme.px(0.02)
+    _draw_header(surface, snap, theme, lay, m)
+    frac = snap.time_s / snap.duration_s if snap.duration_s > 0 else math.nan
+    bar(surface, lay.time_bar, frac, DIM_TEXT)
+    if snap.missing_sensors:
+        pygame.draw.rect(surface, BANNER, lay.banner, border_radius=theme.px(0.01))
+        theme.text(
+            surface,
+            banner_text(snap.missing_sensors),
+            "body",
+            BACKGROUND,
+            max_width=lay.banner.width - 2 * m,
+            center=lay.banner.center,
+        )
+
+    # Skeletons.
+    colours = student_colours(snap.limb_pct)
+    thick = warning_limbs(snap.limb_pct)
+    if snap.layout == "overlay":
+        panel(surface, theme, lay.expert_frame, "Expert (grey) and you")
+        width = line_width(lay.student_panel)
+        draw_skeleton(
+            surface,
+            snap.expert_joints,
+            lay.expert_panel,
+            EXPERT,
+            width=round(width * OVERLAY_EXPERT_WIDTH),
+            reflect=snap.mirror,
+        )
+    else:
+        panel(surface, theme, lay.expert_frame, "Expert (mirrored)" if snap.mirror else "Expert")
+        panel(surface, theme, lay.student_frame, "You")
+        draw_skeleton(surface, snap.expert_joints, lay.expert_panel, EXPERT, reflect=snap.mirror)
+    draw_skeleton(surface, snap.student_joints, lay.student_panel, colours, thick=thick)
+    if snap.student_joints is None or not _any_finite(snap.student_joints):
+        theme.text(surface, "Looking for you...", "body", DIM_TEXT, center=lay.student_panel.center)
+    if snap.paused:
+        main = lay.expert_frame.union(lay.student_frame)
+        badge(surface, theme, "PAUSED", "title", True, center=main.center)
+
+    # The meter and the numbers.
+    colour = level_colour(snap.similarity_pct)
+    theme.text(surface, "Similarity", "body", TEXT, topleft=lay.meter_label.topleft)
+    theme.text(
+        surface,
+        fmt_pct(snap.similarity_pct),
+        "huge",
+        colour,
+        bottomleft=(lay.meter_label.left, lay.meter_label.bottom),
+    )
+    bar(surface, lay.meter, snap.similarity_pct / 100.0, colour)
+    _threshold_ticks(surface, lay.meter, theme)
+    draw_limb_rows(surface, theme, lay.limbs, snap.limb_pct)
+    theme.text(
+        surface,
+        f"Timing: {fmt_lag(snap.lag_ms)}",
+        "small",
+        DIM_TEXT,
+        midleft=(lay.lag.left, lay.lag.top + lay.lag.height // 2),
+    )
+
+
+def _any_finite(joints: object) -> bool:
+    return bool(np.isfinite(np.asarray(joints)).any())
+
+
+def _draw_header(
+    surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme, lay: PracticeLayout, m: int
+) -> None:
+    r = lay.header
+    time_text = f"{max(0.0, snap.time_s):.1f} / {snap.duration_s:.1f} s"
+    rect = theme.text(surface, time_text, "large", TEXT, midright=(r.right - m, r.centery))
+    x = rect.left - m
+    flags = []
+    if snap.tempo < 1.0:
+        flags.append((f"tempo x{snap.tempo:.2f}".rstrip("0"), False))
+    if snap.mirror:
+        flags.append(("MIRROR", False))
+    if snap.paused:
+        flags.append(("PAUSED", True))
+    for text, filled in flags:
+        box = badge(surface, theme, text, "small", filled, midright=(x, r.centery))
+        x = box.left - m
+    theme.text(
+        surface,
+        snap.routine_title,
+        "title",
+        TEXT,
+        max_width=max(10, x - 2 * m),
+        midleft=(r.left + m, r.centery),
+    )
+
+
+def _threshold_ticks(surface: pygame.Surface, meter: pygame.Rect, theme: Theme) -> None:
+    """Marks under the meter where fair and good begin, so the goal is visible."""
+    tick_h = theme.px(0.015)
+    for pct in (FAIR_PCT, GOOD_PCT):
+        x = meter.left + round(meter.width * pct / 100.0)
+        pygame.draw.line(surface, TEXT, (x, meter.bottom), (x, meter.bottom + tick_h), 2)

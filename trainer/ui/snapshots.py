@@ -1,0 +1,221 @@
+"""What each screen draws: read-only snapshots of the pipeline, one frozen dataclass a screen.
+
+The session engine builds a snapshot per frame and hands it to ``Window.draw``; the UI never
+reaches back into the pipeline. No pygame here: the engine imports this module.
+
+Joint arrays are ``(25, 3)`` float64 in world metres (x left/right, y up, z toward the front
+sensor; ``docs/conventions.md``), in ``capture.skeleton.Joint`` order, NaN where missing.
+Each one is copied into a read-only array when the snapshot is made, so a snapshot cannot
+change under the screen that draws it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from enum import Enum
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from capture.skeleton import JOINT_COUNT, SCORING_SEGMENTS
+
+Joints = npt.NDArray[np.float64]
+Level = Literal["good", "fair", "warning", "unknown"]
+
+# The five scoring limbs, in scoring.features.FEATURE_NAMES order (same source).
+LIMBS: tuple[str, ...] = tuple(name for name, _, _ in SCORING_SEGMENTS)
+LIMB_LABELS: dict[str, str] = {
+    "left_arm": "Left arm",
+    "right_arm": "Right arm",
+    "left_leg": "Left leg",
+    "right_leg": "Right leg",
+    "torso": "Torso",
+}
+
+# Limb levels on the paper's eq. 10, s = (cos(angle) + 1) / 2: the angle between the
+# student's and the expert's limb direction is arccos(2 s - 1). 96 % is 23 degrees,
+# 90 % is 37 degrees: the spread two trained performers show doing the same move, so
+# "good" means "as close as another expert would be". 75 % is 60 degrees: the limb points
+# clearly elsewhere (two thirds of the way to perpendicular), which a student sees at once
+# when told; below that it is a warning.
+GOOD_PCT = 90.0
+FAIR_PCT = 75.0
+
+
+def limb_level(pct: float | None) -> Level:
+    """The feedback level of a similarity percentage (NaN or None: nothing to compare)."""
+    if pct is None or not math.isfinite(pct):
+        return "unknown"
+    if pct >= GOOD_PCT:
+        return "good"
+    if pct >= FAIR_PCT:
+        return "fair"
+    return "warning"
+
+
+class Command(Enum):
+    """What the student asked for, whichever key or window event it came from."""
+
+    PAUSE = "pause"
+    MIRROR = "mirror"
+    SLOW = "slow"
+    RESTART = "restart"
+    QUIT = "quit"
+    UP = "up"
+    DOWN = "down"
+    CONFIRM = "confirm"
+
+
+def _frozen_joints(owner: object, name: str, value: object) -> Joints | None:
+    """A read-only float64 ``(25, 3)`` copy of ``value`` (None stays None)."""
+    if value is None:
+        return None
+    arr = np.array(value, dtype=np.float64)
+    if arr.shape != (JOINT_COUNT, 3):
+        raise ValueError(
+            f"{type(owner).__name__}.{name}: expected joints of shape ({JOINT_COUNT}, 3), "
+            f"got {arr.shape}"
+        )
+    arr.flags.writeable = False
+    return arr
+
+
+class _FreezesJoints:
+    """Copies every field whose name ends in ``joints`` into a read-only array.
+
+    Snapshots holding arrays are ``eq=False``: an array has no single truth value, so
+    identity is the only comparison that cannot raise.
+    """
+
+    def __post_init__(self) -> None:
+        for f in fields(self):  # type: ignore[arg-type]
+            if f.name.endswith("joints"):
+                value = getattr(self, f.name)
+                object.__setattr__(self, f.name, _frozen_joints(self, f.name, value))
+
+
+@dataclass(frozen=True)
+class MenuSnapshot:
+    title: str
+    items: tuple[str, ...]
+    selected: int
+    student: str
+    message: str = ""  # a line under the list (e.g. why a routine cannot start)
+
+
+@dataclass(frozen=True)
+class SensorStatus:
+    sensor_id: str
+    ok: bool
+    detail: str
+
+
+@dataclass(frozen=True)
+class CalibrationSnapshot:
+    verdict: str
+    ok: bool
+    sensors: tuple[SensorStatus, ...]
+    message: str
+    progress: float | None = None  # 0..1 while calibrating
+
+
+@dataclass(frozen=True, eq=False)
+class TPoseSnapshot(_FreezesJoints):
+    student_joints: Joints | None
+    progress: float  # 0..1 of the hold
+    seconds_left: float
+    message: str
+    bone_lengths_m: dict[str, float] | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class CountdownSnapshot(_FreezesJoints):
+    routine_title: str
+    seconds_left: int
+    expert_joints: Joints | None = None  # the expert's start pose
+
+
+@dataclass(frozen=True, eq=False)
+class PracticeSnapshot(_FreezesJoints):
+    """One live frame. ``expert_joints`` is the clip as recorded; with ``mirror`` on the
+    screen draws it reflected, so that copying the picture is performing the mirror image.
+    ``limb_pct`` keys are ``LIMBS`` (the student's own limbs), NaN where unknown."""
+
+    routine_title: str
+    time_s: float
+    duration_s: float
+    expert_joints: Joints | None
+    student_joints: Joints | None
+    limb_pct: dict[str, float]
+    similarity_pct: float  # live meter, NaN before known
+    lag_ms: float  # positive: the student is late
+    paused: bool
+    mirror: bool
+    tempo: float  # 1.0 full speed, 0.75 slow practice
+    missing_sensors: tuple[str, ...] = ()
+    layout: str = "beside"  # or "overlay"
+
+
+@dataclass(frozen=True, eq=False)
+class MomentView(_FreezesJoints):
+    start_s: float
+    end_s: float
+    limb: str  # the weakest limb of the stretch
+    similarity_pct: float
+    expert_joints: Joints | None
+    student_joints: Joints | None
+    # Per-limb similarity of the stretch, when known: colours the small render by level;
+    # without it only the weakest limb is marked (in the warning colour).
+    limb_pct: dict[str, float] | None = None
+
+
+@dataclass(frozen=True)
+class ResultsSnapshot:
+    routine_title: str
+    complete: bool
+    overall_pct: float
+    per_limb_pct: dict[str, float]
+    lag_ms: float  # positive: the student was late
+    timing_score_pct: float
+    worst: tuple[MomentView, ...]
+    earlier_pct: tuple[float, ...]  # the student's earlier sessions of this routine, oldest first
+    previous_best_pct: float | None
+
+
+@dataclass(frozen=True)
+class ProgressSnapshot:
+    student: str
+    routine_title: str
+    days: tuple[tuple[str, float], ...]  # (ISO date, best %), oldest first
+
+
+Snapshot = (
+    MenuSnapshot
+    | CalibrationSnapshot
+    | TPoseSnapshot
+    | CountdownSnapshot
+    | PracticeSnapshot
+    | ResultsSnapshot
+    | ProgressSnapshot
+)
+
+# The screen name of each snapshot type (key help, dispatch, file names of saved frames).
+SCREEN_NAMES: dict[type, str] = {
+    MenuSnapshot: "menu",
+    CalibrationSnapshot: "calibration",
+    TPoseSnapshot: "tpose",
+    CountdownSnapshot: "countdown",
+    PracticeSnapshot: "practice",
+    ResultsSnapshot: "results",
+    ProgressSnapshot: "progress",
+}
+
+
+def screen_name(snapshot: Snapshot) -> str:
+    """``"menu"``, ``"practice"``, ... for a snapshot."""
+    try:
+        return SCREEN_NAMES[type(snapshot)]
+    except KeyError:
+        raise TypeError(f"not a UI snapshot: {type(snapshot).__name__}") from None

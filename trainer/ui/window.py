@@ -1,0 +1,148 @@
+"""The window: shows a snapshot, turns keys into commands, saves frames as PNG.
+
+Headless (``headless=True``, or no display to open) it draws into SDL's dummy video driver:
+nothing appears, everything is drawn the same, and frames can be saved. The engine calls
+``commands()`` once a frame: it also keeps a real window responsive.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from trainer.ui import screens
+from trainer.ui._pygame import pygame
+from trainer.ui.snapshots import Command, Snapshot
+from trainer.ui.theme import Theme
+
+CAPTION = "Dojo studio"
+
+# Physical keys -> commands (the labels shown for them are in trainer.ui.keys).
+KEY_BINDINGS: dict[int, Command] = {
+    pygame.K_SPACE: Command.PAUSE,
+    pygame.K_m: Command.MIRROR,
+    pygame.K_s: Command.SLOW,
+    pygame.K_r: Command.RESTART,
+    pygame.K_q: Command.QUIT,
+    pygame.K_ESCAPE: Command.QUIT,
+    pygame.K_UP: Command.UP,
+    pygame.K_DOWN: Command.DOWN,
+    pygame.K_RETURN: Command.CONFIRM,
+    pygame.K_KP_ENTER: Command.CONFIRM,
+}
+
+
+def display_missing() -> str | None:
+    """Why no real window can open here (None when one might), checked before SDL tries."""
+    if sys.platform.startswith(("win", "darwin")):
+        return None
+    if os.environ.get("SDL_VIDEODRIVER", "") == "dummy":
+        return "SDL_VIDEODRIVER is dummy"
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return "neither DISPLAY nor WAYLAND_DISPLAY is set"
+    return None
+
+
+class Window:
+    """The program's one window (pygame has one display per process).
+
+    ``note`` says why a window asked to be shown runs headless instead (None otherwise);
+    the same note is written once to stderr.
+    """
+
+    def __init__(self, size: tuple[int, int] = (1280, 720), headless: bool = False) -> None:
+        width, height = (int(size[0]), int(size[1]))
+        if width < 160 or height < 120:
+            raise ValueError(f"window size must be at least 160x120, got {width}x{height}")
+        self.note: str | None = None
+        if not headless:
+            reason = display_missing()
+            if reason is None:
+                try:
+                    self._open((width, height), dummy=False)
+                except pygame.error as exc:
+                    reason = f"the display could not be opened ({exc})"
+            if reason is not None:
+                self.note = f"no display ({reason}); running headless"
+                print(f"dojo: note: {self.note}", file=sys.stderr)
+                headless = True
+        if headless:
+            self._open((width, height), dummy=True)
+        self._headless = headless
+        self._theme = Theme(height)
+        self._closed = False
+
+    def _open(self, size: tuple[int, int], dummy: bool) -> None:
+        if dummy:
+            # SDL reads the driver when the display starts; restore the variable after so
+            # nothing started later (a subprocess, another window) inherits it by accident.
+            if pygame.display.get_init() and pygame.display.get_driver() != "dummy":
+                pygame.display.quit()
+            previous = os.environ.get("SDL_VIDEODRIVER")
+            os.environ["SDL_VIDEODRIVER"] = "dummy"
+            try:
+                pygame.display.init()
+            finally:
+                if previous is None:
+                    del os.environ["SDL_VIDEODRIVER"]
+                else:
+                    os.environ["SDL_VIDEODRIVER"] = previous
+        else:
+            pygame.display.init()
+        if not pygame.font.get_init():
+            pygame.font.init()
+        self._surface = pygame.display.set_mode(size)
+        pygame.display.set_caption(CAPTION)
+
+    @property
+    def headless(self) -> bool:
+        return self._headless
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self._surface.get_size()
+
+    @property
+    def surface(self) -> pygame.Surface:
+        """What is on screen now (read it, do not draw on it behind ``draw``'s back)."""
+        return self._surface
+
+    def draw(self, snapshot: Snapshot) -> None:
+        """Draw the screen of ``snapshot`` and show it."""
+        screens.draw(self._surface, snapshot, self._theme)
+        if not self._headless:
+            pygame.display.flip()
+
+    def commands(self) -> list[Command]:
+        """The commands given since the last call, in order (closing the window is QUIT)."""
+        out: list[Command] = []
+        for event in pygame.event.get():
+            if event.type == pygame.QUIT:
+                out.append(Command.QUIT)
+            elif event.type == pygame.KEYDOWN:
+                command = KEY_BINDINGS.get(event.key)
+                if command is not None:
+                    out.append(command)
+        return out
+
+    def save_png(self, path: str | Path) -> Path:
+        """Write what is on screen to ``path`` (a ``.png``; folders are created)."""
+        out = Path(path)
+        if out.suffix.lower() != ".png":
+            raise ValueError(f"{out}: a frame is saved as PNG; give a path ending in .png")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        pygame.image.save(self._surface, str(out))
+        return out
+
+    def close(self) -> None:
+        """Close the window (the display stops; fonts stay for the next window)."""
+        if not self._closed:
+            pygame.display.quit()
+            self._closed = True
+
+    def __enter__(self) -> Window:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
