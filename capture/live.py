@@ -19,7 +19,7 @@ from capture.calibration_file import Calibration
 from capture.frames import SkeletonFrame
 from capture.fusion import FusedFrame, ReferenceModel, SensorView
 from capture.reconstruct import ReconstructionError, WorldSequence, make_fuser, reference_for
-from capture.sync import LiveSync
+from capture.sync import LIVE_MAX_WAIT_S, LiveSync
 
 Array = npt.NDArray[np.float64]
 
@@ -42,9 +42,16 @@ class LiveCapture:
 
     ``push(frame)`` returns the instants that became ready; ``fuse(instant)`` gives the
     fused skeleton once :meth:`set_reference` (or :meth:`reference_from`) has been called.
+    ``max_wait_s``: how long after an instant a late sensor is waited for before the
+    instant is fused without it (see :class:`capture.sync.LiveSync`).
     """
 
-    def __init__(self, calibration: Calibration, method: str = "robust") -> None:
+    def __init__(
+        self,
+        calibration: Calibration,
+        method: str = "robust",
+        max_wait_s: float = LIVE_MAX_WAIT_S,
+    ) -> None:
         ref = calibration.reference_sensor
         self.sensor_ids: tuple[str, ...] = (
             ref,
@@ -52,7 +59,7 @@ class LiveCapture:
         )
         self.method = method
         offsets = {s.sensor_id: round(s.time_offset_ms * 1e6) for s in calibration.sensors}
-        self.sync = LiveSync(self.sensor_ids, ref, offsets)
+        self.sync = LiveSync(self.sensor_ids, ref, offsets, max_wait_s)
         poses = np.array([calibration.world_from_sensor(s) for s in self.sensor_ids])
         self._rotation = poses[:, :3, :3]
         self._translation = poses[:, :3, 3]

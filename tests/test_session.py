@@ -14,14 +14,13 @@ import pytest
 from capture.calibration_file import load_calibration
 from capture.clip import clip_from_positions
 from capture.frames import SkeletonFrame
-from capture.live import LiveCapture
 from capture.poses import standing_pose, t_pose_joints
 from content.model import Routine, Segment
 from trainer.cli import main
 from trainer.commands_train import session_path, train_once
 from trainer.progress_store import ProgressStore
 from trainer.routine_timeline import TRANSITION_S, TimelineError, build_timeline
-from trainer.session_engine import SessionEngine, SessionPlan
+from trainer.session_engine import SessionEngine, SessionPlan, live_capture
 from trainer.session_file import read_session
 from trainer.session_run import RunOptions, run_session
 from trainer.session_setup import (
@@ -140,7 +139,7 @@ def test_engine_runs_every_phase_and_scores_the_other_performer(
     data_dir: Path, four_calibration: Path
 ) -> None:
     timeline, capture, cal = _session_parts(data_dir, four_calibration)
-    engine = SessionEngine(SessionPlan("Kim", timeline), LiveCapture(cal))
+    engine = SessionEngine(SessionPlan("Kim", timeline), live_capture(cal))
     screen = ScriptedScreen()
     outcome, stats = run_session(engine, capture.frames(), screen, RunOptions(fast=True))
     phases = {type(s).__name__ for s in screen.snapshots}
@@ -167,7 +166,7 @@ def test_window_closed_mid_session_is_saved_incomplete(
     from trainer.session_file import SessionWriter
 
     writer = SessionWriter(path, capture.sensors(), {"student": "Kim"}, timeline.clip, 0)
-    engine = SessionEngine(SessionPlan("Kim", timeline), LiveCapture(cal), writer)
+    engine = SessionEngine(SessionPlan("Kim", timeline), live_capture(cal), writer)
     # Each sensor frame asks for commands once; quit after about 6 s of eight... four sensors.
     screen = ScriptedScreen({4 * 30 * 6: Command.QUIT})
     outcome, _ = run_session(engine, capture.frames(), screen, RunOptions(fast=True))
@@ -195,7 +194,7 @@ def _interrupting(frames: Iterator[SkeletonFrame], after: int) -> Iterator[Skele
 
 def test_ctrl_c_keeps_what_was_captured(data_dir: Path, four_calibration: Path) -> None:
     timeline, capture, cal = _session_parts(data_dir, four_calibration)
-    engine = SessionEngine(SessionPlan("Kim", timeline), LiveCapture(cal))
+    engine = SessionEngine(SessionPlan("Kim", timeline), live_capture(cal))
     logged: list[str] = []
     outcome, stats = run_session(
         engine,
@@ -210,7 +209,7 @@ def test_ctrl_c_keeps_what_was_captured(data_dir: Path, four_calibration: Path) 
 
 def test_sensors_that_stop_end_the_session(data_dir: Path, four_calibration: Path) -> None:
     timeline, capture, cal = _session_parts(data_dir, four_calibration)
-    engine = SessionEngine(SessionPlan("Kim", timeline), LiveCapture(cal))
+    engine = SessionEngine(SessionPlan("Kim", timeline), live_capture(cal))
     frames = itertools.islice(capture.frames(), 4 * 30 * 6)
     outcome, _ = run_session(engine, frames, None, RunOptions(fast=True))
     assert outcome.reason == "sensors stopped sending" and not outcome.complete
@@ -220,7 +219,7 @@ def test_missing_sensor_is_named_while_fusing_goes_on(
     data_dir: Path, four_calibration: Path
 ) -> None:
     timeline, capture, cal = _session_parts(data_dir, four_calibration)
-    engine = SessionEngine(SessionPlan("Kim", timeline), LiveCapture(cal))
+    engine = SessionEngine(SessionPlan("Kim", timeline), live_capture(cal))
     frames = (f for f in capture.frames() if not (f.sensor_id == "back" and f.host_time_ns > 5.5e9))
     screen = ScriptedScreen()
     outcome, _ = run_session(engine, frames, screen, RunOptions(fast=True))

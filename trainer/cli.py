@@ -61,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench_sub = bench.add_subparsers(dest="bench_command", metavar="WHAT", required=True)
     commands_bench.add_bench_commands(bench_sub)
     add_bench_scoring(bench_sub)
+    from trainer.bench_live import add_bench_live
+
+    add_bench_live(bench_sub)
     add_bench_network(bench_sub)
     evaluate = sub.add_parser("eval", help="evaluations on the simulated studio, against the truth")
     eval_sub = evaluate.add_subparsers(dest="eval_command", metavar="WHAT", required=True)

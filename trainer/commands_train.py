@@ -22,7 +22,6 @@ from typing import Any
 import numpy as np
 
 from capture.calibration_file import calibration_to_toml, parse_calibration
-from capture.live import LiveCapture
 from scoring.features import FEATURE_NAMES
 from trainer.commands_content import data_dir_from
 from trainer.commands_expert import open_store
@@ -34,7 +33,7 @@ from trainer.progress_store import (
     clean_student_name,
 )
 from trainer.routine_timeline import PRACTICE_TEMPO_MAX, PRACTICE_TEMPO_MIN
-from trainer.session_engine import SessionEngine, SessionOutcome, SessionPlan
+from trainer.session_engine import SessionEngine, SessionOutcome, SessionPlan, live_capture
 from trainer.session_file import SessionFileError, SessionWriter, read_session
 from trainer.session_run import RunOptions, RunStats, run_session
 from trainer.session_setup import (
@@ -382,7 +381,7 @@ def _run_and_store(
             **extra,
         }
         writer = SessionWriter(path, capture.sensors(), info, timeline.clip, 0)
-    engine = SessionEngine(plan, LiveCapture(cal.calibration), writer)
+    engine = SessionEngine(plan, live_capture(cal.calibration), writer)
     try:
         outcome, stats = run_session(
             engine, capture.frames(), screen, RunOptions(fast=fast, frames_dir=frames_dir, log=log)
@@ -492,7 +491,7 @@ def run_replay(args: argparse.Namespace) -> int:
         float(info.get("tpose_s", 2.0)),
         float(info.get("countdown_s", 3.0)),
     )
-    engine = SessionEngine(plan, LiveCapture(calibration))
+    engine = SessionEngine(plan, live_capture(calibration))
     screen = _window(args.headless)
     try:
         outcome, stats = run_session(

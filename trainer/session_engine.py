@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from capture.calibration_file import Calibration
 from capture.clip import MotionClip, clip_from_positions
 from capture.frames import SkeletonFrame
 from capture.live import LiveCapture, WorldInstant
@@ -52,6 +53,18 @@ TAIL_S = 1.0
 # Fewer scored frames than this (a session stopped in its first second) get no score.
 MIN_SCORED_FRAMES = 15
 LIVE_WINDOW_S = 2.0
+# A session waits this long after an instant for a late sensor, then fuses without it.
+# The picture must follow the student within 50 ms, and the published Kinect latencies
+# (30-90 ms) differ by up to 60 ms: waiting for the slowest sensor every time cannot meet
+# that. A sensor later than this misses the instant and the others carry it; measured with
+# `dojo bench live` (BENCHMARKS.md) it costs about 0.4 points of session score against the
+# sync's full 200 ms wait.
+SYNC_WAIT_S = 0.03
+
+
+def live_capture(calibration: Calibration, method: str = "robust") -> LiveCapture:
+    """The capture chain as a live session runs it (with ``SYNC_WAIT_S``)."""
+    return LiveCapture(calibration, method, SYNC_WAIT_S)
 
 
 class SessionError(UserError):
