@@ -397,6 +397,11 @@ class ClipStore:
         self.data_dir = Path(data_dir)
         self.clips_dir = self.data_dir / CLIPS_FOLDER
         try:
+            # The data folder also holds the progress store (students' names and records):
+            # a folder made here is readable by its owner only; an existing one is left as
+            # the user made it.
+            if not self.data_dir.exists():
+                self.data_dir.mkdir(parents=True, mode=0o700)
             self.clips_dir.mkdir(parents=True, exist_ok=True)
             self._db = sqlite3.connect(
                 self.data_dir / INDEX_NAME, timeout=LOCK_TIMEOUT_S, isolation_level=None

@@ -283,3 +283,26 @@ def test_train_refuses_bad_input(data_dir: Path, capsys) -> None:
     not_a_session.write_bytes(b"nope")
     assert main(["replay", str(not_a_session), "--headless"]) == 2
     assert "not an MCAP file" in capsys.readouterr().err
+
+
+class MenuWindow(ScriptedScreen):
+    headless = False
+
+    def __init__(self, commands: list[Command]) -> None:
+        super().__init__(dict(enumerate(commands, start=1)))
+
+
+def test_menu_picks_a_routine_with_the_arrow_keys(data_dir: Path) -> None:
+    from content.loader import BUNDLED_CONTENT, load_folders
+    from trainer.commands_train import _choose_routine
+    from trainer.ui.snapshots import MenuSnapshot
+
+    window = MenuWindow([Command.DOWN, Command.DOWN, Command.UP, Command.CONFIRM])
+    chosen = _choose_routine(window, "Kim", data_dir)
+    menus = [s for s in window.snapshots if isinstance(s, MenuSnapshot)]
+    assert [m.selected for m in menus] == [0, 1, 2, 1]
+    routines = load_folders([BUNDLED_CONTENT, data_dir / "content"]).routines
+    assert chosen in {r.id for r in routines} and menus[-1].items[1].startswith(
+        next(r.title for r in routines if r.id == chosen)
+    )
+    assert _choose_routine(MenuWindow([Command.QUIT]), "Kim", data_dir) is None

@@ -358,3 +358,15 @@ def test_default_data_dir() -> None:
     assert default_data_dir({"XDG_DATA_HOME": "/x"}) == Path("/x/dojo")
     assert default_data_dir({"XDG_DATA_HOME": "relative"}) == home / ".local/share/dojo"
     assert default_data_dir({}) == home / ".local/share/dojo"
+
+
+def test_a_new_data_folder_is_private(tmp_path: Path) -> None:
+    import stat
+
+    from expert_db.store import ClipStore
+
+    folder = tmp_path / "new" / "data"
+    with ClipStore(folder):
+        pass
+    # It will also hold the progress store (students' names and records).
+    assert stat.S_IMODE(folder.stat().st_mode) == 0o700

@@ -17,11 +17,12 @@ import tomllib
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from capture.calibration_file import calibration_to_toml, parse_calibration
+from content.loader import BUNDLED_CONTENT, load_folders
 from scoring.features import FEATURE_NAMES
 from trainer.commands_content import data_dir_from
 from trainer.commands_expert import open_store
@@ -37,6 +38,7 @@ from trainer.session_engine import SessionEngine, SessionOutcome, SessionPlan, l
 from trainer.session_file import SessionFileError, SessionWriter, read_session
 from trainer.session_run import RunOptions, RunStats, run_session
 from trainer.session_setup import (
+    USER_CONTENT_FOLDER,
     StudioCalibration,
     file_calibration,
     load_routine,
@@ -46,11 +48,18 @@ from trainer.session_setup import (
     simulated_student,
     studio_layout,
 )
-from trainer.ui.snapshots import MomentView, ResultsSnapshot
+from trainer.ui.snapshots import (
+    Command,
+    MenuSnapshot,
+    MomentView,
+    ProgressSnapshot,
+    ResultsSnapshot,
+)
 
 SLOW_TEMPO = 0.75
 SESSIONS_FOLDER = "sessions"
 RESULTS_PNG = "results.png"
+PROGRESS_PNG = "progress.png"
 
 
 def _tempo(text: str) -> float:
@@ -86,7 +95,11 @@ def add_train_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     train.add_argument(
         "--student", required=True, help="the student's name (as in the progress store)"
     )
-    train.add_argument("--routine", required=True, help="routine id (see 'dojo content list')")
+    train.add_argument(
+        "--routine",
+        help="routine id (see 'dojo content list'); without it a menu on screen lists them "
+        "(needs a display)",
+    )
     train.add_argument(
         "--studio",
         default="sim",
@@ -290,6 +303,8 @@ class TrainResult:
     outcome: SessionOutcome
     stats: RunStats
     results_png: Path | None
+    results: ResultsSnapshot
+    progress: ProgressSnapshot
 
 
 def train_once(
@@ -394,16 +409,28 @@ def _run_and_store(
         writer.finish(outcome.result_dict())
         log(f"session recorded: {path}")
     with ProgressStore.open(data_dir) as progress:
+        for warning in progress.warnings:
+            log(f"warning: {warning}")
         earlier = progress.sessions(student=name, routine_id=timeline.routine_id)
         session_id = progress.add_session(session_entry(name, plan, outcome, engine.mirror, path))
+        days = progress.best_per_day(name, timeline.routine_id)
     snapshot = results_snapshot(plan, outcome, earlier)
     screen.draw(snapshot)
     png = None
     if frames_dir is not None:
         png = screen.save_png(frames_dir / RESULTS_PNG)
+    progress_view = ProgressSnapshot(
+        name,
+        timeline.title,
+        tuple((d.day.isoformat(), float(d.best.overall_pct or 0.0)) for d in days),
+    )
+    if frames_dir is not None:
+        screen.draw(progress_view)
+        screen.save_png(frames_dir / PROGRESS_PNG)
+        screen.draw(snapshot)
     print(outcome_text(plan, outcome, earlier))
     print(f"  session {session_id} stored in {data_dir}")
-    return TrainResult(session_id, path, outcome, stats, png)
+    return TrainResult(session_id, path, outcome, stats, png, snapshot, progress_view)
 
 
 def run_train(args: argparse.Namespace) -> int:
@@ -419,10 +446,13 @@ def run_train(args: argparse.Namespace) -> int:
     mirror = args.mirror
     window = _window(args.headless)
     try:
+        routine_id = args.routine or _choose_routine(window, args.student, data_dir)
+        if routine_id is None:
+            return 0
         while True:
             result = train_once(
                 student=args.student,
-                routine_id=args.routine,
+                routine_id=routine_id,
                 data_dir=data_dir,
                 layout_name=args.layout,
                 calibration_file=Path(args.calibration) if args.calibration else None,
@@ -435,25 +465,63 @@ def run_train(args: argparse.Namespace) -> int:
                 studio_seed=args.studio_seed,
                 window=window,
             )
-            if result.stats.restart is None:
+            again = result.stats.restart
+            if again is None and not window.headless:
+                again = _results_then_progress(window, result)
+            if again is None:
                 break
-            if result.stats.restart == "slow":
+            if again == "slow":
                 tempo = SLOW_TEMPO if tempo > SLOW_TEMPO else 1.0
-            print(f"restarting ({result.stats.restart}, tempo {tempo:g})", file=sys.stderr)
-        if not window.headless:
-            _wait_for_key(window)
+            print(f"restarting ({again}, tempo {tempo:g})", file=sys.stderr)
     finally:
         window.close()
     return 0
 
 
-def _wait_for_key(window: Any, timeout_s: float = 600.0) -> None:
-    """Keep the results on screen until a key (or the window is closed)."""
+def _choose_routine(window: Any, student: str, data_dir: Path) -> str | None:
+    """The menu screen: arrows to move, Enter to start, Q to leave (None)."""
+    if window.headless:
+        raise UserError("give --routine: the routine menu needs a display")
+    content = load_folders([BUNDLED_CONTENT, data_dir / USER_CONTENT_FOLDER])
+    routines = sorted(content.routines, key=lambda r: (r.style, r.title))
+    if not routines:
+        raise UserError("no routines to choose from (see 'dojo content list')")
+    items = tuple(f"{r.title}  ({r.style}, {r.duration_s:.0f} s)" for r in routines)
+    selected = 0
+    while True:
+        window.draw(MenuSnapshot("Choose a routine", items, selected, student))
+        command = _next_command(window)
+        if command is None or command is Command.QUIT:
+            return None
+        if command is Command.UP:
+            selected = (selected - 1) % len(items)
+        elif command is Command.DOWN:
+            selected = (selected + 1) % len(items)
+        elif command is Command.CONFIRM:
+            return routines[selected].id
+
+
+def _next_command(window: Any, timeout_s: float = 600.0) -> Command | None:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
-        if window.commands():
-            return
+        commands = window.commands()
+        if commands:
+            return cast(Command, commands[0])
         time.sleep(0.05)
+    return None
+
+
+def _results_then_progress(window: Any, result: TrainResult) -> str | None:
+    """The results stay on screen until a key: Enter shows the progress screen, R (or S)
+    practises again, Q leaves. Returns "restart"/"slow" to go again, None to stop."""
+    window.draw(result.results)
+    command = _next_command(window)
+    if command is Command.CONFIRM:
+        window.draw(result.progress)
+        command = _next_command(window)
+    if command in (Command.RESTART, Command.SLOW):
+        return str(command.value)
+    return None
 
 
 # ----------------------------------------------------------------------------- replay
