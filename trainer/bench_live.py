@@ -29,19 +29,10 @@ import numpy as np
 from capture.live import LiveCapture
 from capture.sync import LIVE_MAX_WAIT_S
 from trainer.commands_bench import write_bench_section
-from trainer.commands_expert import open_store
 from trainer.session_engine import SYNC_WAIT_S, SessionEngine, SessionPlan, live_capture
 from trainer.session_file import SessionWriter
 from trainer.session_run import RunOptions, run_session
-from trainer.session_setup import (
-    file_calibration,
-    load_routine,
-    routine_clips,
-    routine_timeline,
-    simulated_calibration,
-    simulated_student,
-    studio_layout,
-)
+from trainer.session_setup import prepare_simulated_session, studio_layout
 
 ROUTINE = "salsa-basic"
 CPU_SHARE_TARGET_PCT = 50.0
@@ -55,16 +46,15 @@ def _pct(values: list[float], q: float) -> float:
 def bench_live(
     data_dir: Path, layout_name: str = "eight", calibration: Path | None = None
 ) -> dict[str, Any]:
+    prepared = prepare_simulated_session(
+        ROUTINE,
+        data_dir,
+        layout_name=layout_name,
+        calibration_file=calibration,
+        log=lambda text: print(text, file=sys.stderr),
+    )
+    timeline, cal, capture = prepared.timeline, prepared.calibration, prepared.capture
     layout = studio_layout(layout_name)
-    routine = load_routine(ROUTINE, data_dir)
-    with open_store(argparse.Namespace(data_dir=str(data_dir))) as store:
-        get = routine_clips(store)
-        timeline = routine_timeline(routine, get, 1.0)
-        if calibration is not None:
-            cal = file_calibration(calibration, layout.sensor_ids)
-        else:
-            cal = simulated_calibration(layout, 0, data_dir, lambda t: print(t, file=sys.stderr))
-        capture = simulated_student(routine, timeline, get, layout, 0, seed=0)
     from trainer.ui.window import Window
 
     frames = list(capture.frames())  # made before the loop: a server receives them

@@ -25,7 +25,6 @@ from capture.calibration_file import calibration_to_toml, parse_calibration
 from content.loader import BUNDLED_CONTENT, load_folders
 from scoring.features import FEATURE_NAMES
 from trainer.commands_content import data_dir_from
-from trainer.commands_expert import open_store
 from trainer.errors import UserError
 from trainer.progress_store import (
     ProgressStore,
@@ -40,13 +39,7 @@ from trainer.session_run import RunOptions, RunStats, run_session
 from trainer.session_setup import (
     USER_CONTENT_FOLDER,
     StudioCalibration,
-    file_calibration,
-    load_routine,
-    routine_clips,
-    routine_timeline,
-    simulated_calibration,
-    simulated_student,
-    studio_layout,
+    prepare_simulated_session,
 )
 from trainer.ui.snapshots import (
     Command,
@@ -327,16 +320,19 @@ def train_once(
 ) -> TrainResult:
     """One whole session in the simulated studio (see :func:`run_train`)."""
     name = clean_student_name(student)
-    layout = studio_layout(layout_name)
-    routine = load_routine(routine_id, data_dir)
-    with open_store(argparse.Namespace(data_dir=str(data_dir))) as store:
-        get = routine_clips(store)
-        timeline = routine_timeline(routine, get, tempo)
-        if calibration_file is not None:
-            cal = file_calibration(calibration_file, layout.sensor_ids)
-        else:
-            cal = simulated_calibration(layout, studio_seed, data_dir, log)
-        capture = simulated_student(routine, timeline, get, layout, studio_seed, seed)
+    prepared = prepare_simulated_session(
+        routine_id,
+        data_dir,
+        layout_name=layout_name,
+        calibration_file=calibration_file,
+        tempo=tempo,
+        studio_seed=studio_seed,
+        seed=seed,
+        log=log,
+    )
+    routine, timeline = prepared.routine, prepared.timeline
+    cal, capture = prepared.calibration, prepared.capture
+    layout_label = f"sim:{layout_name}#{studio_seed}"
     own_window = window is None
     screen = _window(headless) if own_window else window
     try:
@@ -355,7 +351,7 @@ def train_once(
             record,
             fast,
             frames_dir,
-            {"studio": f"sim:{layout.name}#{studio_seed}", "student_source": capture.performer},
+            {"studio": layout_label, "student_source": capture.performer},
             log,
         )
     finally:

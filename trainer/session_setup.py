@@ -7,6 +7,7 @@ the benchmark can build a session without a window or a command line.
 
 from __future__ import annotations
 
+import argparse
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -209,3 +210,41 @@ def simulated_student(
     performers = sorted({performance.performer(name) for name in routine.clip_names})
     config = SimulationConfig(seed=seed, placement_seed=placement_seed, tpose_seconds=TPOSE_S)
     return SimulatedCapture(SimulatedStudio(motion, layout, config), ", ".join(performers))
+
+
+@dataclass(frozen=True)
+class PreparedSession:
+    """A simulated session ready to run: the routine as played, the calibration, the student."""
+
+    routine: Routine
+    timeline: Timeline
+    calibration: StudioCalibration
+    capture: SimulatedCapture
+
+
+def prepare_simulated_session(
+    routine_id: str,
+    data_dir: Path,
+    *,
+    layout_name: str = "eight",
+    calibration_file: Path | None = None,
+    tempo: float = 1.0,
+    studio_seed: int = 0,
+    seed: int = 0,
+    log: Callable[[str], None] = print,
+) -> PreparedSession:
+    """Load the routine and its clips, the studio's calibration (``calibration_file``, or
+    the simulated studio's own, made once) and the simulated student."""
+    from trainer.commands_expert import open_store
+
+    layout = studio_layout(layout_name)
+    routine = load_routine(routine_id, data_dir)
+    with open_store(argparse.Namespace(data_dir=str(data_dir))) as store:
+        get = routine_clips(store)
+        timeline = routine_timeline(routine, get, tempo)
+        if calibration_file is not None:
+            cal = file_calibration(calibration_file, layout.sensor_ids)
+        else:
+            cal = simulated_calibration(layout, studio_seed, data_dir, log)
+        capture = simulated_student(routine, timeline, get, layout, studio_seed, seed)
+    return PreparedSession(routine, timeline, cal, capture)
