@@ -7,6 +7,7 @@ import sys
 from collections.abc import Sequence
 
 from trainer import commands_bench, commands_calibrate, commands_reconstruct, commands_studio
+from trainer.commands_node import add_bench_network, add_node_command, add_studio_network_commands
 from trainer.commands_score import add_bench_scoring, add_eval_scoring, add_score_commands
 from trainer.demo import run_demo
 from trainer.errors import UserError
@@ -42,9 +43,11 @@ def build_parser() -> argparse.ArgumentParser:
     studio = sub.add_parser("studio", help="the simulated capture studio and its recordings")
     studio_sub = studio.add_subparsers(dest="studio_command", metavar="ACTION", required=True)
     commands_studio.add_studio_commands(studio_sub)
+    add_studio_network_commands(studio_sub)
 
     commands_calibrate.add_calibrate_command(sub)
     commands_reconstruct.add_reconstruct_command(sub)
+    add_node_command(sub)
     add_library_commands(sub)
     add_score_commands(sub)
     from trainer.commands_report import add_report_commands  # report, progress, dashboard
@@ -61,6 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     from trainer.bench_live import add_bench_live
 
     add_bench_live(bench_sub)
+    add_bench_network(bench_sub)
     evaluate = sub.add_parser("eval", help="evaluations on the simulated studio, against the truth")
     eval_sub = evaluate.add_subparsers(dest="eval_command", metavar="WHAT", required=True)
     add_eval_commands(eval_sub)

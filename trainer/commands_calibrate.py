@@ -41,7 +41,10 @@ def add_calibrate_command(sub: argparse._SubParsersAction[argparse.ArgumentParse
         "residual, samples and a verdict per sensor, and write the calibration as TOML. "
         + VERDICT_RULE,
     )
-    cal.add_argument("recording", help="an MCAP recording with the wand phase in depth")
+    cal.add_argument("recording", nargs="?", help="an MCAP recording with the wand phase in depth")
+    from trainer.commands_node import add_network_calibrate_arguments
+
+    add_network_calibrate_arguments(cal)  # --studio: record the wand from the nodes first
     cal.add_argument("--out", required=True, help="calibration file to write (.toml)")
     cal.add_argument("--force", action="store_true", help="replace --out if it exists")
     cal.add_argument("--reference", help="the reference sensor (default: the recording's)")
@@ -148,6 +151,12 @@ def run_calibrate(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not args.force:
         raise UserError(f"{out} exists; pass --force to replace it")
+    if args.studio:
+        from trainer.commands_node import gather_wand_recording
+
+        args.recording = str(gather_wand_recording(args))
+    elif args.recording is None:
+        raise UserError("give a wand recording, or --studio STUDIO.toml to record one live")
     print(f"calibrating from {args.recording} ...", file=sys.stderr)
     outcome, rec, total = calibrate_recording(Path(args.recording), args.reference, args.icp)
     report = outcome_report(outcome, rec, total)

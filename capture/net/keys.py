@@ -1,0 +1,190 @@
+"""CURVE keys for the studio network, and the server's gatekeeper (a ZAP handler).
+
+``dojo studio keys`` makes one key pair for the server and one per node, as ZeroMQ
+certificate files (``NAME.key`` public, ``NAME.key_secret`` secret, readable by the owner
+only). The server holds its secret file and the public key of every node it accepts (in
+the studio file); each node holds its own secret file and the server's public key. A peer
+whose public key is not in the studio file is refused during the CURVE handshake, before
+any of its messages reach the server, and the refusal is reported.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import zmq
+import zmq.auth
+from zmq.utils import z85
+
+SERVER_KEY_NAME = "server"
+PUBLIC_SUFFIX = ".key"
+SECRET_SUFFIX = ".key_secret"
+Z85_KEY_LENGTH = 40  # a 32-byte CURVE key in Z85 text
+ZAP_ENDPOINT = "inproc://zeromq.zap.01"  # fixed by the ZAP specification (RFC 27)
+ZAP_DOMAIN = b"dojo"
+_NODE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+
+class KeyFileError(ValueError):
+    """A key file or key text that cannot be used; the message names it."""
+
+
+def check_node_id(node_id: str) -> str:
+    """Node ids name files and appear in logs: letters, digits, ``_ . -``, at most 64."""
+    if not _NODE_ID.match(node_id) or node_id == SERVER_KEY_NAME:
+        raise KeyFileError(
+            f"node id {node_id!r} must be 1-64 letters, digits, '_', '.' or '-' (starting with "
+            f"a letter or digit) and not {SERVER_KEY_NAME!r}"
+        )
+    return node_id
+
+
+def curve_available() -> bool:
+    return bool(zmq.has("curve"))
+
+
+def check_z85_key(text: str, where: str) -> bytes:
+    """A Z85 key as the 40 ASCII bytes ZeroMQ takes."""
+    raw = text.strip().encode("ascii", errors="replace")
+    if len(raw) != Z85_KEY_LENGTH:
+        raise KeyFileError(
+            f"{where}: a CURVE key is {Z85_KEY_LENGTH} Z85 characters, got {len(raw)}"
+        )
+    try:
+        decoded = z85.decode(raw)
+    except (ValueError, KeyError, IndexError) as exc:
+        raise KeyFileError(f"{where}: not a Z85 key ({exc})") from exc
+    if len(decoded) != 32:
+        raise KeyFileError(f"{where}: not a 32-byte CURVE key")
+    return raw
+
+
+def load_public_key(text_or_path: str | Path) -> bytes:
+    """A public key from Z85 text or from a certificate file (public or secret)."""
+    text = str(text_or_path)
+    path = Path(text)
+    if len(text.strip()) == Z85_KEY_LENGTH and not path.exists():
+        return check_z85_key(text, "public key")
+    try:
+        public, _secret = zmq.auth.load_certificate(path)
+    except (OSError, ValueError) as exc:
+        raise KeyFileError(f"{path}: cannot read a CURVE key file ({exc})") from exc
+    if not public:
+        raise KeyFileError(f"{path}: holds no public key")
+    return check_z85_key(public.decode("ascii"), str(path))
+
+
+def load_secret_pair(path: str | Path) -> tuple[bytes, bytes]:
+    """``(public, secret)`` from a ``.key_secret`` certificate file."""
+    p = Path(path)
+    try:
+        public, secret = zmq.auth.load_certificate(p)
+    except (OSError, ValueError) as exc:
+        raise KeyFileError(f"{p}: cannot read a CURVE key file ({exc})") from exc
+    if not secret:
+        raise KeyFileError(f"{p}: holds no secret key; pass the {SECRET_SUFFIX} file")
+    return check_z85_key(public.decode("ascii"), str(p)), check_z85_key(
+        secret.decode("ascii"), str(p)
+    )
+
+
+@dataclass(frozen=True)
+class StudioKeys:
+    """What ``dojo studio keys`` wrote: the folder and each party's public key."""
+
+    folder: Path
+    server_public: str
+    node_public: Mapping[str, str]
+
+    def studio_toml(self) -> str:
+        """The ``[server]`` and ``[[node]]`` lines to put in a studio file."""
+        lines = [
+            "[server]",
+            'bind = "tcp://0.0.0.0:5555"',
+            f'secret_key_file = "{(self.folder / (SERVER_KEY_NAME + SECRET_SUFFIX)).as_posix()}"',
+        ]
+        for node_id, key in self.node_public.items():
+            lines += ["", "[[node]]", f'id = "{node_id}"', f'public_key = "{key}"']
+        return "\n".join(lines) + "\n"
+
+
+def _public_text(path: Path) -> str:
+    return load_public_key(path).decode("ascii")
+
+
+def generate_studio_keys(
+    folder: str | Path, node_ids: Iterable[str], overwrite: bool = False
+) -> StudioKeys:
+    """Key pairs for the server (kept if present) and each node, in ``folder``.
+
+    An existing node key is never replaced without ``overwrite`` (the node's PC holds a copy).
+    """
+    if not curve_available():
+        raise KeyFileError("this ZeroMQ build has no CURVE security; install pyzmq from its wheels")
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    ids = [check_node_id(n) for n in node_ids]
+    if len(set(ids)) != len(ids):
+        raise KeyFileError(f"node ids must be unique, got {ids}")
+    existing = [n for n in ids if (out / (n + SECRET_SUFFIX)).exists()]
+    if existing and not overwrite:
+        raise FileExistsError(
+            f"{out}: keys for {existing} exist; pass --force to replace them (and copy the new "
+            "secret files to those nodes)"
+        )
+    names = ([] if (out / (SERVER_KEY_NAME + SECRET_SUFFIX)).exists() else [SERVER_KEY_NAME]) + ids
+    for name in names:
+        _public, secret_file = zmq.auth.create_certificates(out, name)
+        os.chmod(secret_file, 0o600)
+    return StudioKeys(
+        out,
+        _public_text(out / (SERVER_KEY_NAME + PUBLIC_SUFFIX)),
+        {n: _public_text(out / (n + PUBLIC_SUFFIX)) for n in ids},
+    )
+
+
+class ZapHandler:
+    """Answers the CURVE handshakes of one server: known public keys in, others out.
+
+    It serves ZAP requests on ``context``'s inproc ZAP endpoint; the server polls
+    :attr:`socket` in its own loop and calls :meth:`handle` when it is readable. An accepted
+    peer's messages carry the node id as their ZAP user id, so the server can check that a
+    node speaks only under its own name.
+    """
+
+    def __init__(
+        self,
+        context: zmq.Context[zmq.Socket[bytes]],
+        accepted: Mapping[bytes, str],
+        on_refused: Callable[[str, str], None],
+    ) -> None:
+        self.accepted = {z85.decode(k): node for k, node in accepted.items()}
+        self.on_refused = on_refused
+        self.socket: zmq.Socket[bytes] = context.socket(zmq.REP)
+        self.socket.linger = 0
+        self.socket.bind(ZAP_ENDPOINT)
+
+    def handle(self) -> None:
+        request = self.socket.recv_multipart()
+        if len(request) < 6:
+            self.socket.send_multipart([b"1.0", b"", b"500", b"bad request", b"", b""])
+            return  # not a ZAP request; a REP socket must still answer it
+        version, request_id, _domain, address, _identity, mechanism = request[:6]
+        credentials = request[6:]
+        user = ""
+        if mechanism == b"CURVE" and credentials:
+            user = self.accepted.get(credentials[0], "")
+        if user:
+            reply = [version, request_id, b"200", b"OK", user.encode(), b""]
+        else:
+            key = z85.encode(credentials[0]).decode() if credentials else "(none)"
+            self.on_refused(address.decode(errors="replace"), key)
+            reply = [version, request_id, b"400", b"unknown node key", b"", b""]
+        self.socket.send_multipart(reply)
+
+    def close(self) -> None:
+        self.socket.close(linger=0)

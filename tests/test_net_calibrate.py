@@ -1,0 +1,82 @@
+"""dojo calibrate --studio: the wand recorded live from the nodes, then calibrated as ever."""
+
+from __future__ import annotations
+
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+from capture.calibration_file import load_calibration
+from capture.calibration_truth import errors_against_truth
+from capture.recording import Recording
+from trainer.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_calibrate_from_the_studios_nodes(wand_recording: Path, tmp_path: Path) -> None:
+    rec = Recording(wand_recording)
+    endpoint = f"tcp://127.0.0.1:{free_port()}"
+    studio = tmp_path / "studio.toml"
+    studio.write_text(f'layout = "four"\n[server]\nbind = "{endpoint}"\n')
+    nodes = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "trainer.commands_node",
+                "node",
+                "--driver",
+                f"replay:{wand_recording}",
+                "--id",
+                sid,
+                "--server",
+                endpoint,
+            ],
+            cwd=ROOT,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        for sid in rec.sensor_ids
+    ]
+    out = tmp_path / "calibration.toml"
+    try:
+        code = main(
+            [
+                "calibrate",
+                "--studio",
+                str(studio),
+                "--out",
+                str(out),
+                "--record-seconds",
+                "4.5",
+                "--wait-for-nodes",
+                "30",
+            ]
+        )
+    finally:
+        for p in nodes:
+            p.send_signal(signal.SIGTERM)
+        for p in nodes:
+            p.wait(10)
+    assert code == 0
+    wand = Recording(tmp_path / "calibration-wand.mcap")
+    assert set(wand.sensor_ids) == set(rec.sensor_ids)
+    assert len(wand.background_frames()) == 4  # each node sent its empty room first
+    calibration = load_calibration(out)
+    assert rec.true_sensor_poses is not None
+    errors = errors_against_truth(
+        {s.sensor_id: s.world_from_sensor for s in calibration.sensors},
+        rec.true_sensor_poses,
+        calibration.reference_sensor,
+    )
+    for sid, e in errors.items():
+        assert e.rotation_deg < 1.0 and e.translation_mm < 30, (sid, e)
