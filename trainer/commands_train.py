@@ -14,6 +14,7 @@ import re
 import sys
 import time
 import tomllib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -22,9 +23,11 @@ from typing import Any, cast
 import numpy as np
 
 from capture.calibration_file import calibration_to_toml, parse_calibration
+from capture.frames import SkeletonFrame
 from content.loader import BUNDLED_CONTENT, load_folders
 from scoring.features import FEATURE_NAMES
 from trainer.commands_content import data_dir_from
+from trainer.commands_expert import open_store
 from trainer.errors import UserError
 from trainer.progress_store import (
     ProgressStore,
@@ -35,11 +38,15 @@ from trainer.progress_store import (
 from trainer.routine_timeline import PRACTICE_TEMPO_MAX, PRACTICE_TEMPO_MIN
 from trainer.session_engine import SessionEngine, SessionOutcome, SessionPlan, live_capture
 from trainer.session_file import SessionFileError, SessionWriter, read_session
-from trainer.session_run import RunOptions, RunStats, run_session
+from trainer.session_run import SENSORS_LOST_S, RunOptions, RunStats, run_session
 from trainer.session_setup import (
     USER_CONTENT_FOLDER,
     StudioCalibration,
+    file_calibration,
+    load_routine,
     prepare_simulated_session,
+    routine_clips,
+    routine_timeline,
 )
 from trainer.ui.snapshots import (
     Command,
@@ -50,6 +57,8 @@ from trainer.ui.snapshots import (
 )
 
 SLOW_TEMPO = 0.75
+# A networked session starts once every node has said hello, or after this long.
+NODES_WAIT_S = 10.0
 SESSIONS_FOLDER = "sessions"
 RESULTS_PNG = "results.png"
 PROGRESS_PNG = "progress.png"
@@ -96,7 +105,9 @@ def add_train_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     train.add_argument(
         "--studio",
         default="sim",
-        help="'sim' for the simulated studio (default), or a networked studio's file",
+        help="'sim' for the simulated studio (default), or a networked studio's file (TOML, "
+        "docs/network.md): the server listens for its capture nodes ('dojo node') and the "
+        "session starts once they have all said hello (or after 10 s)",
     )
     train.add_argument(
         "--layout",
@@ -432,11 +443,7 @@ def _run_and_store(
 def run_train(args: argparse.Namespace) -> int:
     data_dir = data_dir_from(args)
     if args.studio != "sim":
-        raise UserError(
-            f"--studio {args.studio}: networked studios are started with their studio file "
-            "once the nodes run ('dojo node'); this build trains in the simulated studio "
-            "(--studio sim)"
-        )
+        return run_train_networked(args, data_dir)
     frames_dir = Path(args.frames_dir) if args.frames_dir else None
     tempo = args.tempo
     mirror = args.mirror
@@ -518,6 +525,122 @@ def _results_then_progress(window: Any, result: TrainResult) -> str | None:
     if command in (Command.RESTART, Command.SLOW):
         return str(command.value)
     return None
+
+
+# ----------------------------------------------------------------------------- network
+
+
+@dataclass
+class NetworkCapture:
+    """A networked studio's skeleton frames as the session loop takes them: waits up to
+    ``first_frame_s`` for the nodes to start sending, then ends once nothing has come for
+    ``idle_timeout_s`` (the sensors are gone)."""
+
+    studio: Any  # capture.net.server.NetworkStudio
+    first_frame_s: float = NODES_WAIT_S + 10.0
+    idle_timeout_s: float = SENSORS_LOST_S
+
+    def sensors(self) -> tuple[Any, ...]:
+        return tuple(self.studio.sensors())
+
+    def frames(self) -> Iterator[SkeletonFrame]:
+        limit = self.first_frame_s
+        last = time.monotonic()
+        while time.monotonic() - last < limit:
+            batch = [f for f in self.studio.poll(0.05) if isinstance(f, SkeletonFrame)]
+            if batch:
+                last = time.monotonic()
+                limit = self.idle_timeout_s
+            yield from batch
+
+
+def train_networked_once(
+    *,
+    student: str,
+    routine_id: str,
+    data_dir: Path,
+    studio_file: Any,
+    calibration_file: Path | None,
+    mirror: bool = False,
+    tempo: float = 1.0,
+    window: Any,
+    frames_dir: Path | None = None,
+    record: bool = True,
+    bind: str | None = None,
+    wait_for_nodes_s: float = NODES_WAIT_S,
+    on_listening: Any = None,
+    log: Any = _log,
+) -> TrainResult:
+    """One session with a studio of capture nodes (``dojo node``) sending over the network.
+
+    ``on_listening(endpoint)`` is called once the server listens (tests start their nodes
+    there). The session clock starts when every node has said hello, or after
+    ``wait_for_nodes_s``; a node that never comes is reported missing on screen.
+    """
+    from capture.net.server import NetworkStudio
+
+    name = clean_student_name(student)
+    cal_path = calibration_file or studio_file.calibration
+    if cal_path is None:
+        raise UserError(
+            "a networked studio needs its calibration: give --calibration, or name it in the "
+            "studio file (make one with 'dojo calibrate --studio STUDIO.toml')"
+        )
+    cal = file_calibration(Path(cal_path), studio_file.node_ids)
+    routine = load_routine(routine_id, data_dir)
+    with open_store(argparse.Namespace(data_dir=str(data_dir))) as store:
+        timeline = routine_timeline(routine, routine_clips(store), tempo)
+    window.draw(cal.snapshot())
+    with NetworkStudio(studio_file, bind=bind, wait_for_nodes_s=wait_for_nodes_s) as net:
+        log(f"listening on {net.endpoint} for nodes {', '.join(studio_file.node_ids)}")
+        if on_listening is not None:
+            on_listening(net.endpoint)
+        label = f"network:{studio_file.name}"
+        return _run_and_store(
+            name,
+            timeline,
+            cal,
+            NetworkCapture(net),
+            mirror,
+            data_dir,
+            window,
+            record,
+            True,
+            frames_dir,
+            {"studio": label, "student_source": "live"},
+            log,
+        )
+
+
+def run_train_networked(args: argparse.Namespace, data_dir: Path) -> int:
+    from capture.net.studio_file import StudioFileError, load_studio_file
+
+    try:
+        studio_file = load_studio_file(Path(args.studio))
+    except (StudioFileError, OSError) as exc:
+        raise UserError(f"--studio {args.studio}: {exc}") from exc
+    window = _window(args.headless)
+    try:
+        routine_id = args.routine or _choose_routine(window, args.student, data_dir)
+        if routine_id is None:
+            return 0
+        result = train_networked_once(
+            student=args.student,
+            routine_id=routine_id,
+            data_dir=data_dir,
+            studio_file=studio_file,
+            calibration_file=Path(args.calibration) if args.calibration else None,
+            mirror=args.mirror,
+            tempo=args.tempo,
+            window=window,
+            frames_dir=Path(args.frames_dir) if args.frames_dir else None,
+            record=args.record,
+        )
+        if not window.headless:
+            _results_then_progress(window, result)
+    finally:
+        window.close()
+    return 0
 
 
 # ----------------------------------------------------------------------------- replay
