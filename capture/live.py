@@ -1,15 +1,27 @@
-"""The live capture chain: sensor frames in, one fused world skeleton per instant out.
+"""The live capture chain: sensor frames in, synced world instants and fused skeletons out.
 
-:class:`LiveCapture` joins the pieces a live session needs, frame by frame: the bounded-delay
-sync (:class:`capture.sync.LiveSync`, with the calibration's latency offsets), the mapping of
-every sensor to the world (the calibration's poses), the reference model measured from a
-T-pose, and a fuser (:func:`capture.reconstruct.make_fuser`). It also keeps track of which
-sensors have gone quiet, so the session can say which one is missing while it keeps fusing
-the others. No I/O: frames are pushed in, results are returned.
+:class:`LiveCapture` joins the pieces live work needs, frame by frame: the bounded-delay
+sync (:class:`capture.sync.LiveSync`, with the calibration's latency offsets), the mapping
+of every sensor to the world (the calibration's poses), the reference model measured from
+a T-pose, and a fuser (:func:`capture.reconstruct.make_fuser`). Both the training session
+(an explicit T-pose phase, :mod:`trainer.session_engine`) and the studio server (the
+T-pose found by itself, :class:`capture.net.live_fusion.LiveFusion`) run on it.
+
+Sensors come and go. A sensor silent for :data:`DROP_AFTER_S` of host time leaves the set
+that sync waits for (so the instants after it are not each held back by the sync's
+``max_wait_s``), and rejoins with its next frame; if the timeline sensor goes, the next
+live sensor takes over. Each change rebuilds the sync from the frames kept, and no instant
+is emitted twice or out of order. An instant always has a row for every sensor of the
+studio (reference first), NaN for those without a value.
+
+No I/O and no wall clock: the output depends only on the frames and their order.
 """
 
 from __future__ import annotations
 
+import heapq
+from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,13 +31,15 @@ from capture.calibration_file import Calibration
 from capture.frames import SkeletonFrame
 from capture.fusion import FusedFrame, ReferenceModel, SensorView
 from capture.reconstruct import ReconstructionError, WorldSequence, make_fuser, reference_for
-from capture.sync import LIVE_MAX_WAIT_S, LiveSync
+from capture.skeleton import JOINT_COUNT
+from capture.sync import LIVE_BUFFER_FRAMES, LIVE_MAX_WAIT_S, LiveSync
 
 Array = npt.NDArray[np.float64]
 
-# A sensor with no frame for this long (host time) is reported missing: five frames at
-# 30 fps, longer than any late frame or short drop a working sensor produces.
-MISSING_AFTER_S = 0.17
+# A sensor silent this long (host time) is left out of sync until it sends again, and
+# reported missing: beyond any late frame or short drop of a working sensor (a few frame
+# periods at 30 fps).
+DROP_AFTER_S = 0.3
 
 
 @dataclass(frozen=True)
@@ -42,8 +56,9 @@ class LiveCapture:
 
     ``push(frame)`` returns the instants that became ready; ``fuse(instant)`` gives the
     fused skeleton once :meth:`set_reference` (or :meth:`reference_from`) has been called.
-    ``max_wait_s``: how long after an instant a late sensor is waited for before the
-    instant is fused without it (see :class:`capture.sync.LiveSync`).
+    ``sensor_ids``: the sensors fused (default every calibrated one); frames of others,
+    and frames older than their sensor's last, are ignored. ``max_wait_s``: how long after
+    an instant a late sensor is waited for before the instant goes out without it.
     """
 
     def __init__(
@@ -51,43 +66,115 @@ class LiveCapture:
         calibration: Calibration,
         method: str = "robust",
         max_wait_s: float = LIVE_MAX_WAIT_S,
+        sensor_ids: Sequence[str] | None = None,
+        reference: ReferenceModel | None = None,
     ) -> None:
+        ids = list(calibration.sensor_ids if sensor_ids is None else sensor_ids)
+        missing = sorted(set(ids) - set(calibration.sensor_ids))
+        if missing:
+            raise ReconstructionError(
+                f"the calibration has no pose for sensors {missing}; it calibrates "
+                f"{list(calibration.sensor_ids)}"
+            )
         ref = calibration.reference_sensor
-        self.sensor_ids: tuple[str, ...] = (
-            ref,
-            *sorted(s for s in calibration.sensor_ids if s != ref),
-        )
+        if ref not in ids:
+            raise ReconstructionError(f"the reference sensor {ref!r} is not among {ids}")
+        self.sensor_ids: tuple[str, ...] = (ref, *sorted(s for s in ids if s != ref))
         self.method = method
-        offsets = {s.sensor_id: round(s.time_offset_ms * 1e6) for s in calibration.sensors}
-        self.sync = LiveSync(self.sensor_ids, ref, offsets, max_wait_s)
+        self.max_wait_s = max_wait_s
+        self._index = {sid: i for i, sid in enumerate(self.sensor_ids)}
         poses = np.array([calibration.world_from_sensor(s) for s in self.sensor_ids])
         self._rotation = poses[:, :3, :3]
-        self._translation = poses[:, :3, 3]
-        self.sensor_positions = self._translation.copy()
-        self.sensor_forward = self._rotation[:, :, 2].copy()
+        self.sensor_positions: Array = poses[:, :3, 3].copy()
+        self.sensor_forward: Array = self._rotation[:, :, 2].copy()
+        self._offsets = {s.sensor_id: round(s.time_offset_ms * 1e6) for s in calibration.sensors}
         self.fuser = make_fuser(method)
         self.reference: ReferenceModel | None = None
-        self._last_host_ns: dict[str, int] = {}
-        self._latest_host_ns = 0
+        if reference is not None:
+            self.set_reference(reference)
+        self._kept: dict[str, deque[SkeletonFrame]] = {
+            sid: deque(maxlen=LIVE_BUFFER_FRAMES) for sid in self.sensor_ids
+        }
+        self._last_host: dict[str, int] = {}
+        self._last_device: dict[str, int] = {}
+        self._latest_host = 0
+        self._active: tuple[str, ...] = ()
+        self._sync: LiveSync | None = None
+        self._last_emitted_ns: int | None = None
+        self.dropped_out_of_order = 0
+        self.rebuilds = 0
 
-    def push(self, frame: SkeletonFrame) -> list[WorldInstant]:
-        """Feed one frame (a frame of a sensor the calibration does not know is an error)."""
-        self._last_host_ns[frame.sensor_id] = frame.host_time_ns
-        self._latest_host_ns = max(self._latest_host_ns, frame.host_time_ns)
-        self.sync.push(frame)
-        out = []
-        for t_ns, joints, states in self.sync.pop_ready():
-            world = np.einsum("sij,snj->sni", self._rotation, joints)
-            world += self._translation[:, None, :]
-            out.append(WorldInstant(t_ns, world, states))
-        return out
+    @property
+    def active_sensors(self) -> tuple[str, ...]:
+        """The sensors sync waits for now (those heard from within ``DROP_AFTER_S``)."""
+        return self._active
 
     def missing_sensors(self) -> tuple[str, ...]:
-        """Sensors that have sent nothing for ``MISSING_AFTER_S`` (or nothing yet)."""
-        limit = self._latest_host_ns - round(MISSING_AFTER_S * 1e9)
-        return tuple(s for s in self.sensor_ids if self._last_host_ns.get(s, -(2**62)) < limit)
+        """The studio's sensors not among :attr:`active_sensors` (never heard, or quiet)."""
+        return tuple(s for s in self.sensor_ids if s not in self._active)
 
-    def reference_from(self, instants: list[WorldInstant]) -> ReferenceModel:
+    # ----- frames in -----
+    def push(self, frame: SkeletonFrame) -> list[WorldInstant]:
+        sid = frame.sensor_id
+        if sid not in self._index:
+            return []  # a sensor this studio does not fuse
+        last = self._last_device.get(sid)
+        if last is not None and frame.device_time_ns <= last:
+            self.dropped_out_of_order += 1
+            return []
+        self._last_device[sid] = frame.device_time_ns
+        self._last_host[sid] = frame.host_time_ns
+        self._latest_host = max(self._latest_host, frame.host_time_ns)
+        self._kept[sid].append(frame)
+        active = self._live_set()
+        if active != self._active or self._sync is None:
+            self._active = active
+            self._rebuild()
+        else:
+            self._sync.push(frame)
+        assert self._sync is not None
+        return self._instants(self._sync.pop_ready())
+
+    def _live_set(self) -> tuple[str, ...]:
+        horizon = self._latest_host - round(DROP_AFTER_S * 1e9)
+        return tuple(
+            s for s in self.sensor_ids if s in self._last_host and self._last_host[s] >= horizon
+        )
+
+    def _rebuild(self) -> None:
+        """A new sync over the live sensors, fed the frames kept (instants already out are
+        skipped when they come again)."""
+        self.rebuilds += 1
+        timeline = self.sensor_ids[0] if self.sensor_ids[0] in self._active else self._active[0]
+        self._sync = LiveSync(
+            list(self._active),
+            timeline,
+            {s: self._offsets.get(s, 0) for s in self._active},
+            self.max_wait_s,
+        )
+        streams = [list(self._kept[s]) for s in self._active]
+        for f in heapq.merge(*streams, key=lambda f: (f.host_time_ns, f.sensor_id)):
+            self._sync.push(f)
+
+    def _instants(
+        self, ready: list[tuple[int, Array, npt.NDArray[np.uint8]]]
+    ) -> list[WorldInstant]:
+        out: list[WorldInstant] = []
+        rows = [self._index[s] for s in self._active]
+        for t_ns, joints, states in ready:
+            if self._last_emitted_ns is not None and t_ns <= self._last_emitted_ns:
+                continue
+            self._last_emitted_ns = t_ns
+            full = np.full((len(self.sensor_ids), JOINT_COUNT, 3), np.nan)
+            full_states = np.zeros((len(self.sensor_ids), JOINT_COUNT), dtype=np.uint8)
+            full[rows], full_states[rows] = joints, states
+            world = np.einsum("sij,snj->sni", self._rotation, full)
+            world += self.sensor_positions[:, None, :]
+            out.append(WorldInstant(t_ns, world, full_states))
+        return out
+
+    # ----- the reference model and fusion -----
+    def reference_from(self, instants: Sequence[WorldInstant]) -> ReferenceModel:
         """Measure the performer's reference model from T-pose instants and use it.
 
         Raises :class:`ReconstructionError` when the front sensor never saw the whole body.
@@ -110,14 +197,16 @@ class LiveCapture:
         self.reference = reference
         self.fuser.reset(reference)
 
-    def fuse(self, instant: WorldInstant) -> FusedFrame:
-        if self.reference is None:
-            raise ReconstructionError("fusing needs the reference model: measure the T-pose first")
-        view = SensorView(
+    def view(self, instant: WorldInstant) -> SensorView:
+        return SensorView(
             instant.time_ns / 1e9,
             instant.joints,
             instant.tracking,
             self.sensor_positions,
             self.sensor_forward,
         )
-        return self.fuser.step(view)
+
+    def fuse(self, instant: WorldInstant) -> FusedFrame:
+        if self.reference is None:
+            raise ReconstructionError("fusing needs the reference model: measure the T-pose first")
+        return self.fuser.step(self.view(instant))

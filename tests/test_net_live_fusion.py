@@ -9,8 +9,9 @@ from capture.calibration_file import Calibration
 from capture.clip import MotionClip
 from capture.frames import SkeletonFrame
 from capture.layout import load_layout
+from capture.live import DROP_AFTER_S
 from capture.net.bench import true_calibration
-from capture.net.live_fusion import DROP_AFTER_S, LiveFusion, LiveResult
+from capture.net.live_fusion import LiveFusion, LiveResult
 from capture.sim.studio import SimulatedStudio, SimulationConfig
 from capture.sync import LIVE_MAX_WAIT_S
 
