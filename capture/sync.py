@@ -20,6 +20,7 @@ sensors' latencies, at most ``LIVE_MAX_WAIT_S``.
 
 from __future__ import annotations
 
+import itertools
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -264,15 +265,22 @@ class LiveSync:
             joints = np.full((len(self.sensor_ids), JOINT_COUNT, 3), np.nan)
             states = np.zeros((len(self.sensor_ids), JOINT_COUNT), dtype=np.uint8)
             for i, sid in enumerate(self.sensor_ids):
-                buf = list(self._frames[sid])
+                buf = self._frames[sid]
                 if len(buf) < 2 or self._clocks[sid] is None:
                     continue
-                times = self._common_ns(sid, np.array([f.device_time_ns for f in buf]))
+                device = np.fromiter((f.device_time_ns for f in buf), np.int64, len(buf))
+                times = self._common_ns(sid, device)
                 assert times is not None
+                # Only the frames around the instant matter: the bracketing pair and one
+                # on either side for the slopes (the same result as the whole buffer,
+                # without stacking 60 frames of joints per sensor per instant).
+                k = int(np.searchsorted(times, t, side="right")) - 1
+                lo, hi = max(0, k - 2), min(len(buf), k + 4)
+                near = list(itertools.islice(buf, lo, hi))
                 j, st = hermite_resample(
-                    times,
-                    np.array([f.joints_in_sensor for f in buf], dtype=np.float64),
-                    np.array([f.tracking for f in buf], dtype=np.uint8),
+                    times[lo:hi],
+                    np.array([f.joints_in_sensor for f in near], dtype=np.float64),
+                    np.array([f.tracking for f in near], dtype=np.uint8),
                     np.array([t], dtype=np.int64),
                 )
                 joints[i], states[i] = j[0], st[0]
