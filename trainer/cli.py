@@ -56,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
     from trainer.commands_train import add_train_commands  # train, replay
 
     add_train_commands(sub)
+    from trainer.commands_imu import add_imu_commands  # imu list, monitor, simulate
+
+    add_imu_commands(sub)
 
     bench = sub.add_parser("bench", help="speed benchmarks that print figures")
     bench_sub = bench.add_subparsers(dest="bench_command", metavar="WHAT", required=True)
@@ -86,6 +89,9 @@ def add_eval_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) 
 
     add_eval_accuracy(sub)
     add_eval_scoring(sub)
+    from trainer.eval_imu import add_eval_imu
+
+    add_eval_imu(sub)
     cal = sub.add_parser(
         "calibration",
         help="calibrate simulated studios from the wand and compare with the true poses",
