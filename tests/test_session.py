@@ -382,3 +382,34 @@ def test_a_session_over_the_network_with_four_node_processes(
     session = read_session(result.recording)
     assert set(session.sensor_ids) == set(layout.sensor_ids)
     assert session.info["studio"] == "network:four"
+
+
+def test_foot_imus_in_a_session_correct_the_kick(data_dir: Path, four_calibration: Path) -> None:
+    """Simulated boards strapped to the simulated student, read over ptys by the real
+    driver at real-time pace: the kick is found and the kicking leg's ankle and foot are
+    replaced for the final score."""
+    from trainer.commands_train import foot_imu_setup
+    from trainer.session_setup import prepare_simulated_session
+
+    prep = prepare_simulated_session(
+        "test-one-kick", data_dir, layout_name="four", calibration_file=four_calibration
+    )
+    imus = foot_imu_setup("left=sim,right=sim", prep.capture, 0)
+    assert imus is not None and set(imus.live.drivers) == {"left", "right"}
+    engine = SessionEngine(
+        SessionPlan("Kim", prep.timeline),
+        live_capture(prep.calibration.calibration),
+        foot_imus=imus.live,
+    )
+    imus.start()
+    try:
+        outcome, _ = run_session(engine, prep.capture.frames(), None, RunOptions(fast=False))
+    finally:
+        imus.stop()
+    assert outcome.complete and outcome.score is not None
+    assert any(k.side == "right" for k in engine.imu_kicks)  # a front right kick
+    assert engine.imu_corrected_frames > 10
+    with pytest.raises(Exception, match="real-time pace"):
+        train_once(student="Kim", routine_id="test-one-kick", data_dir=data_dir, imu="left=sim")
+    with pytest.raises(Exception, match="not a foot"):
+        foot_imu_setup("middle=sim", prep.capture, 0)

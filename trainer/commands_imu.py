@@ -39,6 +39,7 @@ from capture.imu.driver import (
 )
 from capture.imu.fusion import (
     FusionSettings,
+    ImuCorrection,
     ImuFusionError,
     SensorSkeletons,
     StrapPrior,
@@ -132,6 +133,8 @@ class FootImus:
         self.settings = settings or FusionSettings()
         self.window_s = window_s
         self._samples: dict[str, deque[TimedSample]] = {s: deque() for s in self.drivers}
+        # Every sample of the session, for the whole-session pass at its end.
+        self._history: dict[str, list[TimedSample]] = {s: [] for s in self.drivers}
         self._frames = _Frames()
         self._lock = threading.Lock()
         self._latest: LiveCorrection | None = None
@@ -206,7 +209,9 @@ class FootImus:
     def _collect_samples(self) -> None:
         for side, d in self.drivers.items():
             buf = self._samples[side]
-            buf.extend(d.drain())
+            got = d.drain()
+            buf.extend(got)
+            self._history[side].extend(got)
             while buf and (buf[-1].host_time_ns - buf[0].host_time_ns) / 1e9 > self.window_s + 1:
                 buf.popleft()
 
@@ -271,6 +276,39 @@ class FootImus:
         if abs(live.times_s[i] - time_s) > 1e-3 or not live.active[i]:
             return joints
         return np.asarray(live.joints[i])
+
+    def correct_session(
+        self,
+        times_s: Array,
+        joints: Array,
+        sensor_joints: Array | None = None,
+        sensor_tracking: npt.NDArray[np.uint8] | None = None,
+    ) -> ImuCorrection | None:
+        """The whole session at once (``(T, 25, 3)`` frames from the T-pose on, at
+        ``times_s`` on the skeleton clock), with the forward and backward passes over all
+        of it: what the session's final score uses. None when no foot sent enough."""
+        with self._lock:
+            self._collect_samples()
+            history = {side: list(samples) for side, samples in self._history.items()}
+        series = {}
+        for side, samples in history.items():
+            if len(samples) < 100:
+                continue
+            try:
+                series[side] = ImuSeries.from_samples(side, samples)
+            except ImuSeriesError as exc:
+                self.last_error = str(exc)
+        if not series or len(times_s) < 30:
+            return None
+        sensors = None
+        if sensor_joints is not None and sensor_tracking is not None:
+            sensors = SensorSkeletons(sensor_joints, sensor_tracking)
+        reference = self.reference or ReferenceModel.from_t_pose(joints[0])
+        try:
+            return correct_feet(times_s, joints, reference, series, self.settings, sensors)
+        except ImuFusionError as exc:
+            self.last_error = str(exc)
+            return None
 
     def kicks(self) -> list[Kick]:
         """Kicks detected so far in the session (skeleton clock)."""

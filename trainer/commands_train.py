@@ -149,6 +149,13 @@ def add_train_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         "--fast", action="store_true", help="run as fast as the machine can, not at real-time pace"
     )
     train.add_argument(
+        "--imu",
+        help="foot IMUs on serial ports: left=PORT,right=PORT (either or both; docs/imu.md); "
+        "in the simulated studio a port may be 'sim' (a simulated board on a pty). Their "
+        "kick detection corrects the ankles and feet for the final score; needs real-time "
+        "pace (not --fast)",
+    )
+    train.add_argument(
         "--seed", type=int, default=0, help="the simulated student's seed (default 0)"
     )
     train.add_argument(
@@ -311,6 +318,50 @@ class TrainResult:
     progress: ProgressSnapshot
 
 
+@dataclass
+class FootImuSetup:
+    """The session's foot IMUs: the live readers, and the simulated boards feeding ptys."""
+
+    live: Any  # trainer.commands_imu.FootImus
+    simulated: Any = None  # trainer.session_setup.SimulatedFootImus
+
+    def start(self) -> None:
+        self.live.start()
+        if self.simulated is not None:
+            self.simulated.start()
+
+    def stop(self) -> None:
+        if self.simulated is not None:
+            self.simulated.stop()
+        self.live.stop()
+
+
+def foot_imu_setup(spec: str | None, capture: Any, seed: int) -> FootImuSetup | None:
+    """``--imu left=PORT,right=PORT``; in the simulated studio a port may be ``sim``: a
+    simulated board strapped to the simulated student, on a pty the real driver reads."""
+    if not spec:
+        return None
+    from trainer.commands_imu import FootImus, parse_imu_spec
+    from trainer.session_setup import SimulatedCapture, SimulatedFootImus
+
+    items = [i.strip() for i in spec.split(",") if i.strip()]
+    is_sim = [i.partition("=")[2].strip().lower() == "sim" for i in items]
+    pairs = list(zip(items, is_sim, strict=True))
+    sim_sides = [i.partition("=")[0].strip().lower() for i, s in pairs if s]
+    real = ",".join(i for i, s in pairs if not s)
+    ports = parse_imu_spec(real) if real else {}
+    for side in sim_sides:
+        if side not in ("left", "right") or side in ports or sim_sides.count(side) > 1:
+            raise UserError(f"--imu: {side!r} is not a foot given once (left or right)")
+    simulated = None
+    if sim_sides:
+        if not isinstance(capture, SimulatedCapture):
+            raise UserError("--imu SIDE=sim needs the simulated studio (--studio sim)")
+        simulated = SimulatedFootImus(capture, sim_sides, seed)
+        ports = {**ports, **simulated.ports}
+    return FootImuSetup(FootImus(ports), simulated)
+
+
 def train_once(
     *,
     student: str,
@@ -328,8 +379,11 @@ def train_once(
     studio_seed: int = 0,
     window: Any = None,
     log: Any = _log,
+    imu: str | None = None,
 ) -> TrainResult:
     """One whole session in the simulated studio (see :func:`run_train`)."""
+    if imu and fast:
+        raise UserError("--imu runs at real-time pace: the IMUs send in real time (drop --fast)")
     name = clean_student_name(student)
     prepared = prepare_simulated_session(
         routine_id,
@@ -364,6 +418,7 @@ def train_once(
             frames_dir,
             {"studio": layout_label, "student_source": capture.performer},
             log,
+            foot_imu_setup(imu, capture, seed),
         )
     finally:
         if own_window:
@@ -383,6 +438,7 @@ def _run_and_store(
     frames_dir: Path | None,
     extra: dict[str, str],
     log: Any,
+    imus: FootImuSetup | None = None,
 ) -> TrainResult:
     plan = SessionPlan(name, timeline, mirror)
     started = datetime.now(UTC)
@@ -403,8 +459,12 @@ def _run_and_store(
             **extra,
         }
         writer = SessionWriter(path, capture.sensors(), info, timeline.clip, 0)
-    engine = SessionEngine(plan, live_capture(cal.calibration), writer)
+    engine = SessionEngine(
+        plan, live_capture(cal.calibration), writer, foot_imus=None if imus is None else imus.live
+    )
     try:
+        if imus is not None:
+            imus.start()
         outcome, stats = run_session(
             engine, capture.frames(), screen, RunOptions(fast=fast, frames_dir=frames_dir, log=log)
         )
@@ -412,6 +472,15 @@ def _run_and_store(
         if writer is not None:
             writer.abort(exc)
         raise
+    finally:
+        if imus is not None:
+            imus.stop()
+    if imus is not None:
+        log(
+            f"foot IMUs: {len(engine.imu_kicks)} kicks detected, ankles and feet corrected in "
+            f"{engine.imu_corrected_frames} practice frames"
+            + (f" ({imus.live.last_error})" if imus.live.last_error else "")
+        )
     if writer is not None:
         writer.finish(outcome.result_dict())
         log(f"session recorded: {path}")
@@ -467,6 +536,7 @@ def run_train(args: argparse.Namespace) -> int:
                 seed=args.seed,
                 studio_seed=args.studio_seed,
                 window=window,
+                imu=args.imu,
             )
             again = result.stats.restart
             if again is None and not window.headless:
@@ -570,6 +640,7 @@ def train_networked_once(
     wait_for_nodes_s: float = NODES_WAIT_S,
     on_listening: Any = None,
     log: Any = _log,
+    imu: str | None = None,
 ) -> TrainResult:
     """One session with a studio of capture nodes (``dojo node``) sending over the network.
 
@@ -596,11 +667,12 @@ def train_networked_once(
         if on_listening is not None:
             on_listening(net.endpoint)
         label = f"network:{studio_file.name}"
+        capture = NetworkCapture(net)
         return _run_and_store(
             name,
             timeline,
             cal,
-            NetworkCapture(net),
+            capture,
             mirror,
             data_dir,
             window,
@@ -609,6 +681,7 @@ def train_networked_once(
             frames_dir,
             {"studio": label, "student_source": "live"},
             log,
+            foot_imu_setup(imu, capture, 0),
         )
 
 
@@ -635,6 +708,7 @@ def run_train_networked(args: argparse.Namespace, data_dir: Path) -> int:
             window=window,
             frames_dir=Path(args.frames_dir) if args.frames_dir else None,
             record=args.record,
+            imu=args.imu,
         )
         if not window.headless:
             _results_then_progress(window, result)

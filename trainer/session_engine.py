@@ -126,6 +126,7 @@ class SessionEngine:
         capture: LiveCapture,
         writer: SessionWriter | None = None,
         clock: Any = None,
+        foot_imus: Any = None,
     ) -> None:
         self.plan = plan
         self.capture = capture
@@ -146,6 +147,16 @@ class SessionEngine:
         self._kept_pct: list[tuple[float, float]] = []
         self.bone_lengths: dict[str, float] | None = None
         self.fused_count = 0
+        # Foot IMUs (``trainer.commands_imu.FootImus``), when the session has them: every
+        # instant goes to them on the host's monotonic clock (``host_offset_s`` is set by
+        # the loop from the first frame it releases), and the final score uses their
+        # whole-session correction of the ankles and feet.
+        self.foot_imus = foot_imus
+        self.host_offset_s: float | None = None
+        self._imu_frames: list[tuple[float, Array, Array, npt.NDArray[np.uint8]]] = []
+        self._imu_kept: list[int] = []  # for each kept practice frame, its _imu_frames index
+        self.imu_kicks: tuple[Any, ...] = ()
+        self.imu_corrected_frames = 0
         self.last_instant_ns: int | None = None  # the common time of the newest instant
 
     # ----- time -----
@@ -176,6 +187,7 @@ class SessionEngine:
         if self.phase == "tpose":
             if t < self.plan.tpose_s:
                 self._tpose.append(instant)
+                self._to_imus(instant, instant.joints[0])
                 return 0
             try:
                 reference = self.capture.reference_from(self._tpose)
@@ -190,6 +202,7 @@ class SessionEngine:
             return 0
         frame = self.capture.fuse(instant)
         self._last_joints = frame.joints
+        self._to_imus(instant, frame.joints)
         if self.writer is not None:
             self.writer.write_fused(instant.time_ns, frame.joints, frame.tracking)
         if self.phase == "countdown" and t >= self.practice_start_s:
@@ -208,11 +221,36 @@ class SessionEngine:
             }
             self._kept_t.append(pt)
             self._kept.append(frame.joints.astype(np.float64))
+            self._imu_kept.append(len(self._imu_frames) - 1)
             if np.isfinite(live.similarity_pct):
                 self._kept_pct.append((pt, float(live.similarity_pct)))
             if self.writer is not None:
                 self.writer.write_live(instant.time_ns, self._live)
         return 1
+
+    def _to_imus(self, instant: WorldInstant, joints: Array) -> None:
+        if self.foot_imus is None or self.host_offset_s is None:
+            return
+        host_s = instant.time_ns / 1e9 + self.host_offset_s
+        self._imu_frames.append((host_s, joints, instant.joints, instant.tracking))
+        self.foot_imus.add_frame(host_s, joints, instant.joints, instant.tracking)
+
+    def _correct_feet(self) -> None:
+        """Replace the kept frames' ankles and feet by the IMUs' whole-session correction."""
+        if self.foot_imus is None or len(self._imu_frames) < 30:
+            return
+        times = np.array([f[0] for f in self._imu_frames])
+        joints = np.stack([f[1] for f in self._imu_frames])
+        sensor_joints = np.stack([f[2] for f in self._imu_frames])
+        tracking = np.stack([f[3] for f in self._imu_frames])
+        correction = self.foot_imus.correct_session(times, joints, sensor_joints, tracking)
+        if correction is None:
+            return
+        self.imu_kicks = tuple(correction.kicks)
+        for k, i in enumerate(self._imu_kept):
+            if i >= 0 and correction.active[i]:
+                self._kept[k] = np.asarray(correction.joints[i], dtype=np.float64)
+                self.imu_corrected_frames += 1
 
     def set_mirror(self, mirror: bool) -> None:
         """Switch mirror mode; the live meter starts afresh (the comparison changed)."""
@@ -282,6 +320,7 @@ class SessionEngine:
     def finish(self, reason: str = "completed") -> SessionOutcome:
         """Score what was captured. ``reason`` other than "completed" marks it incomplete."""
         complete = reason == "completed" and self.phase == "done"
+        self._correct_feet()
         clip = self.student_clip()
         score: SessionScore | None = None
         worst: tuple[MomentView, ...] = ()

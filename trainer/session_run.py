@@ -159,6 +159,8 @@ def run_session(
                 reason = "sensors lost"
                 break
             last_arrival = now
+            if engine.host_offset_s is None:  # the frames' host clock on this monotonic one
+                engine.host_offset_s = time.monotonic() - frame.host_time_ns / 1e9
             stats.frames += 1
             if engine.feed(frame):
                 draw()

@@ -8,10 +8,14 @@ the benchmark can build a session without a window or a command line.
 from __future__ import annotations
 
 import argparse
+import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from capture.calibration import calibrate, gather_calibration_data, verdict
 from capture.calibration_file import (
@@ -248,3 +252,51 @@ def prepare_simulated_session(
             cal = simulated_calibration(layout, studio_seed, data_dir, log)
         capture = simulated_student(routine, timeline, get, layout, studio_seed, seed)
     return PreparedSession(routine, timeline, cal, capture)
+
+
+class SimulatedFootImus:
+    """Simulated foot IMUs strapped to the simulated student, each played on a pty that the
+    real serial driver reads (``capture.imu.sim``: an MPU-6050 at its datasheet errors, from
+    the student's true motion). :meth:`start` when the session's first frame goes out."""
+
+    def __init__(self, capture: SimulatedCapture, sides: list[str], seed: int) -> None:
+        from capture.imu.pty import PtyDevice
+        from capture.imu.sim import byte_stream, simulate_foot_imu
+
+        if sys.platform == "win32":
+            raise UserError("simulated foot IMUs need pseudo-terminals (Linux or macOS)")
+        motion = capture.studio.motion
+        self.devices: dict[str, PtyDevice] = {}
+        self.streams: dict[str, list[tuple[float, bytes]]] = {}
+        for k, side in enumerate(sides):
+            rng = np.random.default_rng([seed, 7700 + k])
+            rec = simulate_foot_imu(motion.positions, motion.fps, motion.start_s, side, rng)
+            self.streams[side] = byte_stream(rec, rng)
+            self.devices[side] = PtyDevice()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+
+    @property
+    def ports(self) -> dict[str, str]:
+        return {side: str(d.path) for side, d in self.devices.items()}
+
+    def start(self) -> None:
+        from capture.imu.pty import play
+
+        for side, device in self.devices.items():
+            thread = threading.Thread(
+                target=play,
+                args=(device, self.streams[side]),
+                kwargs={"stop": self._stop},
+                name=f"simulated {side} foot IMU",
+                daemon=True,
+            )
+            thread.start()
+            self._threads.append(thread)
+
+    def stop(self) -> None:
+        self._stop.set()
+        for thread in self._threads:
+            thread.join(timeout=2.0)
+        for device in self.devices.values():
+            device.close()
