@@ -27,7 +27,7 @@ import json
 import math
 import os
 import sqlite3
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
@@ -45,6 +45,7 @@ from expert_db.clip_file import (
     read_clip_file,
     write_clip_file,
 )
+from expert_db.transactions import write_transaction
 
 STYLES = ("dance", "taekwondo")
 INDEX_NAME = "library.sqlite"
@@ -440,30 +441,11 @@ class ClipStore:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    @contextlib.contextmanager
-    def _write(self) -> Iterator[None]:
+    def _write(self) -> contextlib.AbstractContextManager[None]:
         """One write transaction: commits on success, rolls back on any exception."""
-        try:
-            self._db.execute("BEGIN IMMEDIATE")
-        except sqlite3.OperationalError as exc:
-            raise StoreError(f"{self.index_path}: the library is busy or locked ({exc})") from exc
-        try:
-            yield
-        except sqlite3.Error as exc:
-            self._rollback()
-            raise StoreError(f"{self.index_path}: {exc}") from exc
-        except BaseException:
-            self._rollback()
-            raise
-        try:
-            self._db.execute("COMMIT")
-        except sqlite3.Error as exc:
-            self._rollback()
-            raise StoreError(f"{self.index_path}: cannot commit ({exc})") from exc
-
-    def _rollback(self) -> None:
-        with contextlib.suppress(sqlite3.Error):
-            self._db.execute("ROLLBACK")
+        return write_transaction(
+            self._db, str(self.index_path), "the library is busy or locked", StoreError
+        )
 
     def _clean_orphans(self) -> None:
         """Delete clip files no row names and leftover temporary files (under the lock)."""

@@ -29,7 +29,7 @@ import os
 import sqlite3
 import stat
 import unicodedata
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import UTC, date, datetime, tzinfo
 from pathlib import Path
@@ -37,6 +37,7 @@ from typing import Any, NamedTuple
 
 from capture.skeleton import JOINT_COUNT
 from expert_db.store import default_data_dir
+from expert_db.transactions import write_transaction
 from scoring.features import FEATURE_NAMES
 from trainer.errors import UserError
 
@@ -555,30 +556,11 @@ class ProgressStore:
                 self._db.execute(statement)
             self._db.execute(f"PRAGMA user_version = {STORE_VERSION}")
 
-    @contextlib.contextmanager
-    def _write(self) -> Iterator[None]:
+    def _write(self) -> contextlib.AbstractContextManager[None]:
         """One write transaction: commits on success, rolls back on any exception."""
-        try:
-            self._db.execute("BEGIN IMMEDIATE")
-        except sqlite3.OperationalError as exc:
-            raise ProgressError(f"{self.path}: the progress store is busy ({exc})") from exc
-        try:
-            yield
-        except sqlite3.Error as exc:
-            self._rollback()
-            raise ProgressError(f"{self.path}: {exc}") from exc
-        except BaseException:
-            self._rollback()
-            raise
-        try:
-            self._db.execute("COMMIT")
-        except sqlite3.Error as exc:
-            self._rollback()
-            raise ProgressError(f"{self.path}: cannot commit ({exc})") from exc
-
-    def _rollback(self) -> None:
-        with contextlib.suppress(sqlite3.Error):
-            self._db.execute("ROLLBACK")
+        return write_transaction(
+            self._db, str(self.path), "the progress store is busy", ProgressError
+        )
 
     # -- writing --
 

@@ -11,13 +11,13 @@ from __future__ import annotations
 import os
 from collections.abc import Iterator
 
-from capture.drivers.base import Capture, DriverError, Wanted
-from capture.drivers.timeline import DepthImage, TimelinePlayer
-from capture.frames import DepthFrame, SensorInfo, SkeletonFrame
+from capture.drivers.base import DriverError
+from capture.drivers.timeline import DepthImage, PlayedDriver, TimelinePlayer
+from capture.frames import DepthFrame, SkeletonFrame
 from capture.recording import Recording, RecordingError
 
 
-class ReplayDriver:
+class ReplayDriver(PlayedDriver):
     """One sensor of an MCAP recording as a node driver."""
 
     def __init__(
@@ -92,22 +92,3 @@ class ReplayDriver:
     def _background(self) -> DepthImage | None:
         frame = self.recording.background_frames().get(self.sensor_id)
         return None if frame is None else frame.depth_mm
-
-    def open(self) -> SensorInfo:
-        return self.info
-
-    def start(self, studio_zero_ns: int, now_ns: int) -> None:
-        self.player.start(studio_zero_ns, now_ns)
-
-    def next_due_ns(self) -> int | None:
-        return self.player.next_due_ns()
-
-    def read(self, now_ns: int, wanted: Wanted) -> list[Capture]:
-        return self.player.read(now_ns, wanted)
-
-    @property
-    def finished(self) -> bool:
-        return self.player.finished
-
-    def close(self) -> None:
-        pass

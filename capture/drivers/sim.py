@@ -12,9 +12,9 @@ import zlib
 
 import numpy as np
 
-from capture.drivers.base import Capture, DriverError, Wanted
-from capture.drivers.timeline import DepthImage, TimelinePlayer
-from capture.frames import SensorInfo, SkeletonFrame
+from capture.drivers.base import DriverError
+from capture.drivers.timeline import DepthImage, PlayedDriver, TimelinePlayer
+from capture.frames import SkeletonFrame
 from capture.sim.depth import background_depth
 from capture.sim.studio import SimulatedStudio
 
@@ -39,7 +39,7 @@ def sensor_by_spec(studio: SimulatedStudio, spec: str) -> str:
     return ids[k]
 
 
-class SimDriver:
+class SimDriver(PlayedDriver):
     """One sensor of a :class:`SimulatedStudio` as a node driver."""
 
     def __init__(self, studio: SimulatedStudio, sensor: str, loop: bool = False) -> None:
@@ -67,22 +67,3 @@ class SimDriver:
     def _background(self) -> DepthImage:
         pose = self.studio.true_world_from_sensor[self.sensor_id]
         return background_depth(pose, self.info.intrinsics, self.studio.room, self._rng)
-
-    def open(self) -> SensorInfo:
-        return self.info
-
-    def start(self, studio_zero_ns: int, now_ns: int) -> None:
-        self.player.start(studio_zero_ns, now_ns)
-
-    def next_due_ns(self) -> int | None:
-        return self.player.next_due_ns()
-
-    def read(self, now_ns: int, wanted: Wanted) -> list[Capture]:
-        return self.player.read(now_ns, wanted)
-
-    @property
-    def finished(self) -> bool:
-        return self.player.finished
-
-    def close(self) -> None:
-        pass

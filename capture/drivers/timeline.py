@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from capture.drivers.base import Capture, Wanted
-from capture.frames import DepthFrame, SkeletonFrame
+from capture.frames import DepthFrame, SensorInfo, SkeletonFrame
 
 DepthImage = npt.NDArray[np.uint16]
 # A frame due this long ago is skipped rather than sent late (the node was held up: a
@@ -140,3 +140,31 @@ class TimelinePlayer:
             return fps > 0
         # Half a frame of slack, so 15 fps from a 30 fps sensor is every other frame.
         return due - self._last_depth_due >= 1e9 / fps - self.period_ns / 2
+
+
+class PlayedDriver:
+    """A driver that plays a known timeline (the simulated studio, a recording): the
+    :class:`~capture.drivers.base.Driver` calls go to its :class:`TimelinePlayer`.
+    Subclasses set ``info`` and ``player``."""
+
+    info: SensorInfo
+    player: TimelinePlayer
+
+    def open(self) -> SensorInfo:
+        return self.info
+
+    def start(self, studio_zero_ns: int, now_ns: int) -> None:
+        self.player.start(studio_zero_ns, now_ns)
+
+    def next_due_ns(self) -> int | None:
+        return self.player.next_due_ns()
+
+    def read(self, now_ns: int, wanted: Wanted) -> list[Capture]:
+        return self.player.read(now_ns, wanted)
+
+    @property
+    def finished(self) -> bool:
+        return self.player.finished
+
+    def close(self) -> None:
+        pass
