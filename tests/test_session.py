@@ -413,3 +413,26 @@ def test_foot_imus_in_a_session_correct_the_kick(data_dir: Path, four_calibratio
         train_once(student="Kim", routine_id="test-one-kick", data_dir=data_dir, imu="left=sim")
     with pytest.raises(Exception, match="not a foot"):
         foot_imu_setup("middle=sim", prep.capture, 0)
+
+
+def test_report_of_a_session_by_its_recording(
+    data_dir: Path, four_calibration: Path, tmp_path: Path, capsys
+) -> None:
+    result = train_once(
+        student="Kim",
+        routine_id="test-one-kick",
+        data_dir=data_dir,
+        layout_name="four",
+        calibration_file=four_calibration,
+        log=lambda _text: None,
+    )
+    capsys.readouterr()
+    out = tmp_path / "reports"
+    argv = ["report", str(result.recording), "--data-dir", str(data_dir), "--out", str(out)]
+    assert main(argv) == 0
+    page = Path(capsys.readouterr().out.split("session report: ")[1].strip())
+    assert page.exists() and f"session-{result.session_id}" in str(page)
+    stray = tmp_path / "other.mcap"
+    argv = ["report", str(stray), "--data-dir", str(data_dir), "--out", str(out)]
+    assert main(argv) == 2
+    assert "no stored session has this recording" in capsys.readouterr().err

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from expert_db.store import DATA_DIR_ENV
+from trainer.errors import UserError
 from trainer.progress_store import ProgressStore
 from trainer.report_files import default_reports_dir
 
@@ -43,11 +44,15 @@ def _open(args: argparse.Namespace) -> tuple[ProgressStore, Path]:
     return store, out
 
 
-def _session_id(text: str) -> int:
+def _session_id(text: str) -> int | Path:
+    if text.endswith(".mcap"):
+        return Path(text)
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a session id (a whole number)") from None
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a session id (a whole number) or a session recording (.mcap)"
+        ) from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"{text!r} is not a session id (ids start at 1)")
     return value
@@ -65,9 +70,22 @@ def run_report(args: argparse.Namespace) -> int:
 
     store, out = _open(args)
     with store:
-        path = write_session_report(store, args.session, out)
+        session_id = args.session
+        if isinstance(session_id, Path):
+            session_id = _session_of_recording(store, session_id)
+        path = write_session_report(store, session_id, out)
     print(f"session report: {path}")
     return 0
+
+
+def _session_of_recording(store: ProgressStore, recording: Path) -> int:
+    """The stored session whose recording is this file."""
+    wanted = recording.expanduser().resolve()
+    for entry in store.sessions():
+        if entry.recording and Path(entry.recording).resolve() == wanted:
+            assert entry.session_id is not None
+            return entry.session_id
+    raise UserError(f"{recording}: no stored session has this recording (see 'dojo train')")
 
 
 def run_progress(args: argparse.Namespace) -> int:
@@ -108,7 +126,7 @@ def add_report_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]
         "session",
         metavar="SESSION",
         type=_session_id,
-        help="the session id (`dojo train` prints it at the end)",
+        help="the session id (`dojo train` prints it at the end), or its recording (.mcap)",
     )
     _common(report)
     report.set_defaults(func=run_report)
