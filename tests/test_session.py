@@ -436,3 +436,15 @@ def test_report_of_a_session_by_its_recording(
     argv = ["report", str(stray), "--data-dir", str(data_dir), "--out", str(out)]
     assert main(argv) == 2
     assert "no stored session has this recording" in capsys.readouterr().err
+
+
+def test_a_fast_session_lasts_as_long_as_the_sensors_saw(
+    data_dir: Path, four_calibration: Path
+) -> None:
+    timeline, capture, cal = _session_parts(data_dir, four_calibration)
+    engine = SessionEngine(SessionPlan("Kim", timeline), live_capture(cal))
+    outcome, _ = run_session(engine, capture.frames(), None, RunOptions(fast=True))
+    length = (outcome.ended_at - outcome.started_at).total_seconds()
+    plan = engine.plan
+    # T-pose, countdown, routine and tail, however fast the machine ran them.
+    assert length == pytest.approx(plan.total_s, abs=0.2)

@@ -18,7 +18,7 @@ snapshots for the screen are pulled out (:meth:`SessionEngine.snapshot`), and a
 from __future__ import annotations
 
 from dataclasses import dataclass
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from typing import Any
 
 import numpy as np
@@ -337,12 +337,20 @@ class SessionEngine:
             complete,
             reason,
             self.started_at,
-            self._now(),
+            self.ended_at(),
             score,
             clip,
             worst,
             _coarse(self._kept_pct),
         )
+
+    def ended_at(self) -> datetime:
+        """The start plus the session's own clock (what the sensors saw): the same as the
+        wall clock at real-time pace, and still the session's length when it ran faster
+        (``--fast``, a replay)."""
+        if self._t0_ns is None:
+            return self._now()
+        return self.started_at + timedelta(seconds=self._last_time_s)
 
     def _moment(self, moment: Any, clip: MotionClip, lag_ms: float) -> MomentView:
         mid = 0.5 * (moment.start_s + moment.end_s)
