@@ -253,6 +253,13 @@ class LiveSync:
         last = self._common_ns(sid, np.array([buf[-1].device_time_ns]))
         return last is not None and int(last[0]) > t_ns
 
+    def _frames_used(self, times: IntArray, t_ns: int) -> tuple[int, int]:
+        """The buffer slice interpolated for instant ``t_ns``: the bracketing pair and one
+        frame on either side for the slopes. The same result as the whole buffer, without
+        stacking 60 frames of joints per sensor per instant."""
+        k = int(np.searchsorted(times, t_ns, side="right")) - 1
+        return max(0, k - 2), min(times.size, k + 4)
+
     def pop_ready(self) -> list[tuple[int, Array, npt.NDArray[np.uint8]]]:
         """``(instant_ns, joints (S, 25, 3), states (S, 25))`` for every instant now ready."""
         ready = []
@@ -271,11 +278,7 @@ class LiveSync:
                 device = np.fromiter((f.device_time_ns for f in buf), np.int64, len(buf))
                 times = self._common_ns(sid, device)
                 assert times is not None
-                # Only the frames around the instant matter: the bracketing pair and one
-                # on either side for the slopes (the same result as the whole buffer,
-                # without stacking 60 frames of joints per sensor per instant).
-                k = int(np.searchsorted(times, t, side="right")) - 1
-                lo, hi = max(0, k - 2), min(len(buf), k + 4)
+                lo, hi = self._frames_used(times, t)
                 near = list(itertools.islice(buf, lo, hi))
                 j, st = hermite_resample(
                     times[lo:hi],

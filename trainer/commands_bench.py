@@ -265,10 +265,18 @@ def reconstruct_text(r: dict[str, float]) -> str:
 
 def run_bench_reconstruct(args: argparse.Namespace) -> int:
     from capture.bench_fusion import bench_fusion
+    from capture.bench_sync import bench_sync
 
     print("benchmarking reconstruction ...", file=sys.stderr)
-    result = bench_fusion(load_motion(DEMO_CLIP, DEMO_CLIP_FPS), repeats=args.repeats)
+    clip = load_motion(DEMO_CLIP, DEMO_CLIP_FPS)
+    result = bench_fusion(clip, repeats=args.repeats)
+    sync = bench_sync(clip, repeats=args.repeats)
     text = reconstruct_text(result)
+    text += (
+        f"\nlive sync, 8 sensors, per instant: {sync['sync_near_8_us']:.0f} us interpolating "
+        f"from the frames around it, {sync['sync_whole_8_us']:.0f} us from each sensor's whole "
+        f"buffer (the earlier way): {sync['sync_whole_8_us'] / sync['sync_near_8_us']:.2f}x"
+    )
     text += (
         f"\nrobust live, 95th percentile of single steps: {result['robust_live_p95_4_us']:.0f} us "
         f"(4 sensors), {result['robust_live_p95_8_us']:.0f} us (8 sensors)"
