@@ -27,7 +27,6 @@ from capture.frames import SkeletonFrame
 from content.loader import BUNDLED_CONTENT, load_folders
 from scoring.features import FEATURE_NAMES
 from trainer.commands_content import data_dir_from
-from trainer.commands_expert import open_store
 from trainer.errors import UserError
 from trainer.progress_store import (
     ProgressStore,
@@ -43,10 +42,8 @@ from trainer.session_setup import (
     USER_CONTENT_FOLDER,
     StudioCalibration,
     file_calibration,
-    load_routine,
+    load_timeline,
     prepare_simulated_session,
-    routine_clips,
-    routine_timeline,
 )
 from trainer.ui.snapshots import (
     Command,
@@ -60,6 +57,7 @@ SLOW_TEMPO = 0.75
 # A networked session starts once every node has said hello, or after this long.
 NODES_WAIT_S = 10.0
 SESSIONS_FOLDER = "sessions"
+CALIBRATION_PNG = "000-calibration.png"
 RESULTS_PNG = "results.png"
 PROGRESS_PNG = "progress.png"
 
@@ -401,24 +399,21 @@ def train_once(
     own_window = window is None
     screen = _window(headless) if own_window else window
     try:
-        screen.draw(cal.snapshot())
-        if frames_dir is not None:
-            screen.save_png(frames_dir / "000-calibration.png")
         log(f"{name}: {routine.title}; the simulated student is {capture.performer}")
         return _run_and_store(
             name,
             timeline,
             cal,
             capture,
-            mirror,
-            data_dir,
-            screen,
-            record,
-            fast,
-            frames_dir,
-            {"studio": layout_label, "student_source": capture.performer},
-            log,
-            foot_imu_setup(imu, capture, seed),
+            mirror=mirror,
+            data_dir=data_dir,
+            screen=screen,
+            record=record,
+            fast=fast,
+            frames_dir=frames_dir,
+            extra={"studio": layout_label, "student_source": capture.performer},
+            log=log,
+            imus=foot_imu_setup(imu, capture, seed),
         )
     finally:
         if own_window:
@@ -430,6 +425,7 @@ def _run_and_store(
     timeline: Any,
     cal: StudioCalibration,
     capture: Any,
+    *,
     mirror: bool,
     data_dir: Path,
     screen: Any,
@@ -440,6 +436,9 @@ def _run_and_store(
     log: Any,
     imus: FootImuSetup | None = None,
 ) -> TrainResult:
+    screen.draw(cal.snapshot())
+    if frames_dir is not None:
+        screen.save_png(frames_dir / CALIBRATION_PNG)
     plan = SessionPlan(name, timeline, mirror)
     started = datetime.now(UTC)
     path = session_path(data_dir, name, timeline.routine_id, started) if record else None
@@ -658,30 +657,27 @@ def train_networked_once(
             "studio file (make one with 'dojo calibrate --studio STUDIO.toml')"
         )
     cal = file_calibration(Path(cal_path), studio_file.node_ids)
-    routine = load_routine(routine_id, data_dir)
-    with open_store(argparse.Namespace(data_dir=str(data_dir))) as store:
-        timeline = routine_timeline(routine, routine_clips(store), tempo)
-    window.draw(cal.snapshot())
+    _, timeline, _ = load_timeline(routine_id, data_dir, tempo)
     with NetworkStudio(studio_file, bind=bind, wait_for_nodes_s=wait_for_nodes_s) as net:
         log(f"listening on {net.endpoint} for nodes {', '.join(studio_file.node_ids)}")
         if on_listening is not None:
             on_listening(net.endpoint)
-        label = f"network:{studio_file.name}"
         capture = NetworkCapture(net)
+        # Frames arrive at the sensors' own pace: nothing to pace (fast=True).
         return _run_and_store(
             name,
             timeline,
             cal,
             capture,
-            mirror,
-            data_dir,
-            window,
-            record,
-            True,
-            frames_dir,
-            {"studio": label, "student_source": "live"},
-            log,
-            foot_imu_setup(imu, capture, 0),
+            mirror=mirror,
+            data_dir=data_dir,
+            screen=window,
+            record=record,
+            fast=True,
+            frames_dir=frames_dir,
+            extra={"studio": f"network:{studio_file.name}", "student_source": "live"},
+            log=log,
+            imus=foot_imu_setup(imu, capture, 0),
         )
 
 

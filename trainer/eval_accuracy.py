@@ -12,6 +12,7 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -89,6 +90,15 @@ def calibrated_studio(layout_name: str, placement_seed: int) -> Studio:
     )
     outcome = calibrate(data, layout.reference_sensor)
     return Studio(layout, placement_seed, outcome.to_calibration("simulated wand phase"))
+
+
+def calibrated_studios(choice: str, placement_seed: int) -> Iterator[tuple[str, Studio]]:
+    """``four``, ``eight`` or ``both``: each layout's name and studio, calibrated as it comes."""
+    for layout in ("four", "eight") if choice == "both" else (choice,):
+        print(
+            f"calibrating the simulated '{layout}' studio from its wand phase ...", file=sys.stderr
+        )
+        yield layout, calibrated_studio(layout, placement_seed)
 
 
 def wrong_side_share(truth: np.ndarray, fused: np.ndarray) -> float:
@@ -193,13 +203,8 @@ def run_eval_accuracy(args: argparse.Namespace) -> int:
             raise UserError("give --motion PATH or --suite")
         clips = [(Path(args.motion).name, load_motion(args.motion, args.fps))]
         seconds = args.seconds
-    layouts = [args.layout] if args.layout != "both" else ["four", "eight"]
     report: dict[str, Any] = {}
-    for layout in layouts:
-        print(
-            f"calibrating the simulated '{layout}' studio from its wand phase ...", file=sys.stderr
-        )
-        studio = calibrated_studio(layout, args.seed)
+    for layout, studio in calibrated_studios(args.layout, args.seed):
         rows = []
         for name, clip in clips:
             print(f"  {layout}: {name} ...", file=sys.stderr)

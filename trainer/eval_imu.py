@@ -40,7 +40,7 @@ from expert_db.errors import ClipReadError
 from expert_db.importer import clean_labels
 from expert_db.readers import read_clip
 from trainer.errors import UserError
-from trainer.eval_accuracy import DATA, TPOSE_SECONDS, Studio, calibrated_studio
+from trainer.eval_accuracy import DATA, TPOSE_SECONDS, Studio, calibrated_studios
 
 PRECOG = DATA / "precog_fight"
 # PRECOG action ids of kicks and the foot that kicks (the performer's own side).
@@ -302,13 +302,8 @@ def run_eval_imu(args: argparse.Namespace) -> int:
         raise UserError("no PRECOG takes to evaluate")
     variants = ["smoothed", "live"] if args.live else ["smoothed"]
     settings = {"smoothed": FusionSettings(), "live": FusionSettings(smooth=False)}
-    layouts = ["four", "eight"] if args.layout == "both" else [args.layout]
     report: dict[str, Any] = {}
-    for layout in layouts:
-        print(
-            f"calibrating the simulated '{layout}' studio from its wand phase ...", file=sys.stderr
-        )
-        studio = calibrated_studio(layout, args.seed)
+    for layout, studio in calibrated_studios(args.layout, args.seed):
         rows: list[tuple[str, dict[str, Any]]] = []
         start = time.perf_counter()
         for name, clip in takes:

@@ -44,7 +44,6 @@ class Screen(Protocol):
 class RunOptions:
     fast: bool = False
     frames_dir: Path | None = None
-    draw: bool = True
     log: Callable[[str], None] = field(default=lambda text: print(text, file=sys.stderr))
 
 
@@ -105,7 +104,7 @@ def run_session(
     last_phase = [""]
 
     def draw(force: bool = False) -> None:
-        if screen is None or not options.draw:
+        if screen is None:
             return
         t = engine._last_time_s
         phase = engine.phase

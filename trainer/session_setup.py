@@ -239,19 +239,27 @@ def prepare_simulated_session(
 ) -> PreparedSession:
     """Load the routine and its clips, the studio's calibration (``calibration_file``, or
     the simulated studio's own, made once) and the simulated student."""
+    layout = studio_layout(layout_name)
+    routine, timeline, clips = load_timeline(routine_id, data_dir, tempo)
+    if calibration_file is not None:
+        cal = file_calibration(calibration_file, layout.sensor_ids)
+    else:
+        cal = simulated_calibration(layout, studio_seed, data_dir, log)
+    capture = simulated_student(routine, timeline, clips.__getitem__, layout, studio_seed, seed)
+    return PreparedSession(routine, timeline, cal, capture)
+
+
+def load_timeline(
+    routine_id: str, data_dir: Path, tempo: float
+) -> tuple[Routine, Timeline, dict[str, MotionClip]]:
+    """The routine, played out at ``tempo``, and the library clips it names."""
     from trainer.commands_expert import open_store
 
-    layout = studio_layout(layout_name)
     routine = load_routine(routine_id, data_dir)
     with open_store(argparse.Namespace(data_dir=str(data_dir))) as store:
         get = routine_clips(store)
-        timeline = routine_timeline(routine, get, tempo)
-        if calibration_file is not None:
-            cal = file_calibration(calibration_file, layout.sensor_ids)
-        else:
-            cal = simulated_calibration(layout, studio_seed, data_dir, log)
-        capture = simulated_student(routine, timeline, get, layout, studio_seed, seed)
-    return PreparedSession(routine, timeline, cal, capture)
+        clips = {name: get(name) for name in routine.clip_names}
+    return routine, routine_timeline(routine, clips.__getitem__, tempo), clips
 
 
 class SimulatedFootImus:
