@@ -17,6 +17,7 @@ snapshots for the screen are pulled out (:meth:`SessionEngine.snapshot`), and a
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any
@@ -125,7 +126,7 @@ class SessionEngine:
         plan: SessionPlan,
         capture: LiveCapture,
         writer: SessionWriter | None = None,
-        clock: Any = None,
+        clock: Callable[[], datetime] | None = None,
         foot_imus: Any = None,
     ) -> None:
         self.plan = plan
@@ -164,8 +165,10 @@ class SessionEngine:
     def practice_start_s(self) -> float:
         return self.plan.tpose_s + self.plan.countdown_s
 
-    def practice_time_s(self) -> float:
-        return self._last_time_s - self.practice_start_s
+    @property
+    def time_s(self) -> float:
+        """The session clock: seconds since the first synced instant."""
+        return self._last_time_s
 
     # ----- input -----
     def feed(self, frame: SkeletonFrame) -> int:

@@ -106,7 +106,7 @@ def run_session(
     def draw(force: bool = False) -> None:
         if screen is None:
             return
-        t = engine._last_time_s
+        t = engine.time_s
         phase = engine.phase
         if not force and t < next_draw[0] and phase == last_phase[0]:
             return
