@@ -221,6 +221,12 @@ def test_quick_precog_ranks_same_strike_above_different(quick_report: dict[str, 
     assert p["comparisons"] == 3 * 2 * 8 * 7  # ordered performer pairs x strikes x others
     assert p["mean_same_pct"] > p["mean_different_pct"]
     assert p["share"] >= PRECOG_QUICK_FLOOR, f"ranked right {p['share']:.1%}"
+    # One performer's strike in another of their sequences is told from their other
+    # strikes more surely than another performer's: the features separate strikes, and
+    # what the cross-performer figure loses is how differently two people strike.
+    w = p["within_performer"]
+    assert w["comparisons"] > 0 and w["mean_same_pct"] > w["mean_different_pct"]
+    assert w["share"] > p["share"], w
 
 
 def test_quick_salsa_same_dancer_above_walk(quick_report: dict[str, Any]) -> None:

@@ -21,7 +21,7 @@ import sys
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -219,9 +219,10 @@ def strike_segments(clip: MotionClip) -> dict[int, MotionClip]:
     return out
 
 
-def performer_strikes(performer: int) -> dict[int, MotionClip]:
-    """A performer's first occurrence of each strike over Seq1..Seq6 (untracked files skipped)."""
-    out: dict[int, MotionClip] = {}
+def performer_sequences(performer: int) -> dict[int, dict[int, MotionClip]]:
+    """A performer's strikes per sequence: ``{sequence: {strike: first occurrence}}``
+    over Seq1..Seq6 (the untracked files skipped)."""
+    out: dict[int, dict[int, MotionClip]] = {}
     for seq in PRECOG_SEQUENCES:
         path = PRECOG / f"Seq{seq}_{performer}.csv"
         if not path.exists():
@@ -232,56 +233,109 @@ def performer_strikes(performer: int) -> dict[int, MotionClip]:
                 clip = load_motion(path)
         except UserError:  # Seq2_10 and Seq4_10: zeros only, the body was never tracked
             continue
-        for label, segment in strike_segments(clip).items():
+        out[seq] = strike_segments(clip)
+    return out
+
+
+def performer_strikes(performer: int) -> dict[int, MotionClip]:
+    """A performer's first occurrence of each strike over Seq1..Seq6 (untracked files skipped)."""
+    out: dict[int, MotionClip] = {}
+    for segments in performer_sequences(performer).values():
+        for label, segment in segments.items():
             out.setdefault(label, segment)
     return out
 
 
+@dataclass
+class _Tally:
+    """Comparisons ranked right, overall and by the expert's strike, and the scores seen."""
+
+    right: int = 0
+    total: int = 0
+    by_strike: dict[int, list[int]] = field(default_factory=dict)
+    same_scores: list[float] = field(default_factory=list)
+    other_scores: list[float] = field(default_factory=list)
+
+    def rank(
+        self, experts: dict[int, MotionClip], students: dict[int, MotionClip], score: ScoreFn
+    ) -> None:
+        """Each expert strike s the student also did: is score(s, s) above score(s, t)
+        for each other strike t of the student? (Ties count as wrong.)"""
+        for s, expert in experts.items():
+            if s not in students:
+                continue
+            row = {t: score(expert, seg) for t, seg in students.items()}
+            self.same_scores.append(row[s])
+            for t, pct in row.items():
+                if t == s:
+                    continue
+                self.other_scores.append(pct)
+                ok = int(row[s] > pct)
+                self.right += ok
+                self.total += 1
+                tally = self.by_strike.setdefault(s, [0, 0])
+                tally[0] += ok
+                tally[1] += 1
+
+    @property
+    def share(self) -> float:
+        return self.right / self.total if self.total else 0.0
+
+
+def _mean_or_none(values: list[float]) -> float | None:
+    return round(float(np.mean(values)), 2) if values else None
+
+
 def precog_ranking(performers: Sequence[int], score: ScoreFn = overall) -> dict[str, Any]:
     """For each performer A's strike s and another performer B: is score(A_s, B_s) above
-    score(A_s, B_t) for every other strike t? The share of comparisons ranked right."""
-    strikes = {p: performer_strikes(p) for p in performers}
+    score(A_s, B_t) for every other strike t? The share of comparisons ranked right.
+
+    Beside it, for reference (no threshold): the same question within each performer,
+    between two of their sequences (A's strikes in one sequence as the expert, A's
+    strikes in another as the student), which tells the features' power to separate
+    strikes apart from how differently two people do one strike.
+    """
+    sequences = {p: performer_sequences(p) for p in performers}
+    strikes: dict[int, dict[int, MotionClip]] = {}
+    for p in performers:
+        strikes[p] = {}
+        for segments in sequences[p].values():
+            for label, segment in segments.items():
+                strikes[p].setdefault(label, segment)
     names: dict[int, str] = {}
     for p in performers:
         for label, seg in strikes[p].items():
             names.setdefault(label, seg.metadata.label_names.get(label, str(label)))
-    right = total = 0
-    by_strike: dict[int, list[int]] = {}
-    same_scores: list[float] = []
-    other_scores: list[float] = []
-    for a in performers:
-        for b in performers:
-            if a == b:
-                continue
-            for s, expert in strikes[a].items():
-                if s not in strikes[b]:
-                    continue
-                row = {t: score(expert, seg) for t, seg in strikes[b].items()}
-                same_scores.append(row[s])
-                for t, pct in row.items():
-                    if t == s:
-                        continue
-                    other_scores.append(pct)
-                    ok = int(row[s] > pct)
-                    right += ok
-                    total += 1
-                    tally = by_strike.setdefault(s, [0, 0])
-                    tally[0] += ok
-                    tally[1] += 1
-    share = right / total if total else 0.0
+    across = _Tally()
+    for a, b in itertools.permutations(performers, 2):
+        across.rank(strikes[a], strikes[b], score)
+    within = _Tally()
+    for p in performers:
+        for q, r in itertools.permutations(sorted(sequences[p]), 2):
+            within.rank(sequences[p][q], sequences[p][r], score)
+    share = across.share
     return {
         "performers": list(performers),
         "strikes_per_performer": {str(p): sorted(strikes[p]) for p in performers},
         "segment_frames_median": float(
             np.median([seg.frame_count for p in performers for seg in strikes[p].values()])
         ),
-        "comparisons": total,
-        "ranked_right": right,
+        "comparisons": across.total,
+        "ranked_right": across.right,
         "share": round(share, 4),
-        "mean_same_pct": round(float(np.mean(same_scores)), 2) if same_scores else None,
-        "mean_different_pct": round(float(np.mean(other_scores)), 2) if other_scores else None,
-        "by_strike": {names[s]: round(ok / n, 4) for s, (ok, n) in sorted(by_strike.items()) if n},
-        "pass": bool(total and share >= PRECOG_MIN_SHARE),
+        "mean_same_pct": _mean_or_none(across.same_scores),
+        "mean_different_pct": _mean_or_none(across.other_scores),
+        "by_strike": {
+            names[s]: round(ok / n, 4) for s, (ok, n) in sorted(across.by_strike.items()) if n
+        },
+        "within_performer": {
+            "comparisons": within.total,
+            "ranked_right": within.right,
+            "share": round(within.share, 4),
+            "mean_same_pct": _mean_or_none(within.same_scores),
+            "mean_different_pct": _mean_or_none(within.other_scores),
+        },
+        "pass": bool(across.total and share >= PRECOG_MIN_SHARE),
     }
 
 
@@ -517,6 +571,13 @@ def report_text(report: dict[str, Any]) -> str:
         "  ranked right by strike: "
         + ", ".join(f"{name} {share:.0%}" for name, share in p["by_strike"].items()),
     ]
+    w = p["within_performer"]
+    if w["comparisons"]:
+        lines.append(
+            f"  for reference, within each performer (one sequence against another): "
+            f"{w['ranked_right']} of {w['comparisons']} = {w['share']:.1%}; mean same "
+            f"{w['mean_same_pct']:.1f} %, different {w['mean_different_pct']:.1f} %"
+        )
     s = report["salsa"]
     span = min(s["seconds"], s["walk_seconds"])
     lines += [
