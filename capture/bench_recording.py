@@ -41,7 +41,7 @@ def synthetic_depth(
     across = (u - intrinsics.cx) / 60.0
     body = across**2 + ((v - intrinsics.cy) / 150.0) ** 2 < 1.0
     z = np.where(body, BODY_DISTANCE_M - 0.1 * np.sqrt(np.clip(1 - across**2, 0, 1)), z)
-    sigma_m = (1.5 - 0.5 * z + 0.3 * z**2) / 1000.0  # axial noise, DESIGN.md section 4
+    sigma_m = (1.5 - 0.5 * z + 0.3 * z**2) / 1000.0  # axial noise (docs/simulator.md)
     depth_mm = np.round((z + rng.normal(0.0, 1.0, z.shape) * sigma_m) * 1000.0)
     depth_mm[(z > intrinsics.max_range_m) | (rng.random(z.shape) < DROPOUT_SHARE)] = 0
     return depth_mm.astype(np.uint16)
@@ -115,9 +115,30 @@ def measure_write_throughput(
     }
 
 
-if __name__ == "__main__":
+def main(argv: list[str] | None = None) -> int:
+    """``python -m capture.bench_recording [--seconds S]``: print the throughput figures."""
+    import argparse
     import tempfile
 
+    parser = argparse.ArgumentParser(
+        prog="python -m capture.bench_recording",
+        description="Write synthetic room depth, then skeleton frames, to recordings in a "
+        "temporary folder (removed afterwards) and print write and read throughput.",
+    )
+    parser.add_argument(
+        "--seconds",
+        type=float,
+        default=4.0,
+        help="seconds of writing in all, half depth and half skeletons (default 4)",
+    )
+    args = parser.parse_args(argv)
+    if not args.seconds > 0:
+        parser.error(f"--seconds must be above 0, got {args.seconds}")
     with tempfile.TemporaryDirectory() as tmp:
-        for name, value in measure_write_throughput(tmp, seconds=4.0).items():
+        for name, value in measure_write_throughput(tmp, seconds=args.seconds).items():
             print(f"{name:38s}{value:12.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

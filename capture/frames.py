@@ -27,7 +27,7 @@ class Intrinsics:
     max_range_m: float = 4.5
 
 
-# One Kinect v2 unit's depth intrinsics (DESIGN.md section 4).
+# One Kinect v2 unit's depth intrinsics (docs/simulator.md, Depth images).
 KINECT_V2_DEPTH = Intrinsics(fx=365.456, fy=365.456, cx=254.878, cy=205.395)
 
 

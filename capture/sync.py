@@ -254,9 +254,9 @@ class LiveSync:
         return last is not None and int(last[0]) > t_ns
 
     def _frames_used(self, times: IntArray, t_ns: int) -> tuple[int, int]:
-        """The buffer slice interpolated for instant ``t_ns``: the bracketing pair and one
-        frame on either side for the slopes. The same result as the whole buffer, without
-        stacking 60 frames of joints per sensor per instant."""
+        """The buffer slice interpolated for instant ``t_ns``: the bracketing pair and two
+        frames on either side, enough for the slopes at the pair. The same result as the
+        whole buffer, without stacking 60 frames of joints per sensor per instant."""
         k = int(np.searchsorted(times, t_ns, side="right")) - 1
         return max(0, k - 2), min(times.size, k + 4)
 

@@ -46,7 +46,7 @@ FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
 # --- the wand (the physical tool this detector is built for) ------------------------------
-# "A small cube at the tip" of a wand of about 50 cm (the paper, DESIGN.md section 1): a 5 cm
+# The paper's wand, a small cube at the tip of a stick of about 50 cm (docs/simulator.md): a 5 cm
 # cube on a 1 cm dowel.
 WAND_CUBE_EDGE_M = 0.05
 WAND_STICK_DIAMETER_M = 0.01

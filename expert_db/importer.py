@@ -28,7 +28,7 @@ from capture.skeleton import JOINT_NAMES
 from expert_db.bvh import known_true_fps, load_bvh, snap_fps
 from expert_db.c3d import load_c3d
 from expert_db.clip_file import is_clip_file, read_clip_file
-from expert_db.errors import ClipReadError
+from expert_db.errors import ClipReadError, UnknownFormatError
 from expert_db.kinect_csv import load_kinect_v2_csv
 from expert_db.precog_csv import V1_TO_V2, load_precog_csv
 from expert_db.readers import sniff_format
@@ -46,6 +46,8 @@ from expert_db.store import (
 )
 
 SUPPORTED_SUFFIXES = (".bvh", ".csv", ".c3d", ".mcap")
+# Formats told by their suffix rather than their first line.
+SUFFIX_FORMATS = ("C3D (.c3d)", "dojo clip files and fused recordings (.mcap)")
 # The fused skeleton of a studio recording is one sensor with this id whose camera space is
 # the world frame (written by `dojo reconstruct`, trainer/commands_reconstruct.py).
 FUSED_SENSOR_ID = "fused"
@@ -155,7 +157,12 @@ def load_source(
                 {str(k): str(v) for k, v in sources.items()},
             )
         return _fused_recording(p, fps)
-    kind = sniff_format(p)
+    try:
+        kind = sniff_format(p)
+    except UnknownFormatError as exc:  # the readers name the text formats; add the others
+        raise UnknownFormatError(
+            p, f"{exc.detail}; and by their suffix: {'; '.join(SUFFIX_FORMATS)}", line=exc.line
+        ) from None
     if kind == "bvh":
         bvh = load_bvh(p, fps=fps if fps is not None else known_true_fps(p), joint_map=joint_map)
         return LoadedFile(bvh.clip, "bvh", bvh.naming, bvh.units, dict(bvh.joint_sources))

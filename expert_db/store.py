@@ -45,6 +45,7 @@ from expert_db.clip_file import (
     read_clip_file,
     write_clip_file,
 )
+from expert_db.private_paths import create_private_file, make_private_folder
 from expert_db.transactions import write_transaction
 
 STYLES = ("dance", "taekwondo")
@@ -401,9 +402,9 @@ class ClipStore:
             # The data folder also holds the progress store (students' names and records):
             # a folder made here is readable by its owner only; an existing one is left as
             # the user made it.
-            if not self.data_dir.exists():
-                self.data_dir.mkdir(parents=True, mode=0o700)
+            make_private_folder(self.data_dir)
             self.clips_dir.mkdir(parents=True, exist_ok=True)
+            create_private_file(self.data_dir / INDEX_NAME)
             self._db = sqlite3.connect(
                 self.data_dir / INDEX_NAME, timeout=LOCK_TIMEOUT_S, isolation_level=None
             )

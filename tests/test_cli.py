@@ -115,3 +115,22 @@ def test_fresh_library_lists_the_bundled_clips_and_content(
     routine_ids = {r["id"] for r in listing["routines"]}
     assert {"salsa-basic", "styled-walk", "tkd-front-kick", "tkd-side-kick"} <= routine_ids
     assert "tkd-punch-combination" in routine_ids
+
+
+def test_a_reader_that_goes_away_is_no_traceback() -> None:
+    """``dojo score A B | head -0``: the pipe closes before the report is written."""
+    import subprocess
+    import sys
+
+    clip = str(ASSETS / "clips" / "Seq1_1.csv")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "trainer.cli", "score", clip, clip],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        cwd=Path(__file__).resolve().parents[1],
+    )
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # the reader is gone before the report is printed
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141
+    assert "Traceback" not in err and "BrokenPipe" not in err, err

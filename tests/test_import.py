@@ -578,6 +578,7 @@ def test_expert_cli(
     with pytest.raises(UserError, match=r"bad\.csv, line 1: unknown clip format") as err:
         _cli(["expert", "import", str(bad), "--title", "x", "--style", "dance", *lib])
     assert "\n" not in str(err.value)
+    assert "C3D (.c3d)" in str(err.value) and "(.mcap)" in str(err.value)  # every format
     with pytest.raises(UserError, match="--title is required"):
         _cli(["expert", "import", kicks, "--style", "dance", *lib])
     assert not (tmp_path / "not_this_one").exists()

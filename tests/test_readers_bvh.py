@@ -31,7 +31,7 @@ DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 BVH_FILES = sorted(DATA.glob("cmu_*/*.bvh"))
 pytestmark = pytest.mark.skipif(not BVH_FILES, reason="real data not found")
 
-# The brief's plausible adult thigh (0.3-0.6 m) less a margin: the salsa skeleton is small
+# A plausible adult thigh (0.3-0.6 m) less a margin: the salsa skeleton is small
 # (0.288 m thighs, see SPINE_BASE_HEIGHT_M), and a unit error is a factor of 2.5 or more.
 THIGH_RANGE_M = (0.28, 0.60)
 SIDE_TOLERANCE = 0.10

@@ -24,7 +24,7 @@ PRECOG_FILES = sorted((DATA / "precog_fight").glob("*.csv"))
 EMPTY_PRECOG = {"Seq2_10.csv", "Seq4_10.csv"}
 pytestmark = pytest.mark.skipif(not (KINECT_FILES and PRECOG_FILES), reason="data not found")
 
-# The brief's adult thigh range less a margin: Kinect v2 places its hip joints high, so
+# A plausible adult thigh (0.3-0.6 m) less a margin: Kinect v2 places its hip joints high, so
 # its thighs come out short (0.297 m median in Ges02).
 THIGH_RANGE_M = (0.28, 0.60)
 SIDE_TOLERANCE = 0.10

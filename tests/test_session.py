@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from capture.calibration_file import load_calibration
+from capture.calibration_file import SensorCalibration, load_calibration
 from capture.clip import clip_from_positions
 from capture.frames import SkeletonFrame
 from capture.poses import standing_pose, t_pose_joints
@@ -448,3 +448,25 @@ def test_a_fast_session_lasts_as_long_as_the_sensors_saw(
     plan = engine.plan
     # T-pose, countdown, routine and tail, however fast the machine ran them.
     assert length == pytest.approx(plan.total_s, abs=0.2)
+
+
+def test_calibration_screen_headline_follows_the_sensor_verdicts(four_calibration: Path) -> None:
+    from dataclasses import replace
+
+    from trainer.session_setup import StudioCalibration
+
+    cal = load_calibration(four_calibration)
+    good = [replace(s, residual_rms_mm=3.0, samples=300) for s in cal.sensors]
+
+    def headline(sensors: list[SensorCalibration]) -> tuple[str, bool, list[str]]:
+        snap = StudioCalibration(replace(cal, sensors=tuple(sensors)), four_calibration, False)
+        shot = snap.snapshot()
+        return shot.verdict, shot.ok, [s.detail.split(":")[0] for s in shot.sensors]
+
+    assert headline(good) == ("calibration good", True, ["good"] * len(good))
+    few = [replace(good[0], samples=150), *good[1:]]  # 100-199 samples: "check"
+    text, ok, verdicts = headline(few)
+    assert ok and text == f"calibration usable: check 1 of {len(good)} sensors"
+    assert verdicts[0] == "check"
+    far = [*good[:-1], replace(good[-1], residual_rms_mm=12.0)]  # over 10 mm: "redo"
+    assert headline(far)[:2] == ("calibrate again", False)

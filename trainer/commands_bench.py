@@ -32,7 +32,7 @@ from trainer.errors import UserError
 from trainer.motion_input import load_motion
 
 REAL_TIME_SKELETON_FPS = 8 * 30.0  # eight sensors at 30 fps
-DEPTH_TARGET_FPS = 5.0  # per sensor, enough for calibration (issue figure)
+DEPTH_TARGET_FPS = 5.0  # per sensor, enough for calibration (the required figure)
 
 
 def add_bench_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

@@ -73,8 +73,9 @@ def add_content_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser
         "([[day]] tables) or a clip catalog ([[clip]] tables). A routine's clip names and "
         "segment ends are also checked against the clip library when it is available (the "
         "output says whether it was); a program's routine ids against the bundled and your "
-        "own routines; a catalog's files against the assets folder. Exit status 1 when "
-        "something is wrong.",
+        "own routines; a catalog's files against the assets folder. Exit status 1 when a "
+        "check finds a problem, 2 when the file cannot be read as one of the three (the "
+        "error names the line or field).",
     )
     check.add_argument("file", metavar="FILE", help="the TOML file to check")
     _data_dir_option(check)

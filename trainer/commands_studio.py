@@ -42,7 +42,11 @@ def add_studio_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]
     sim.add_argument(
         "--seconds", type=float, help="seconds of motion to play (default: the whole clip)"
     )
-    sim.add_argument("--out", required=True, help="recording to write (.mcap); never overwritten")
+    sim.add_argument(
+        "--out",
+        required=True,
+        help="recording to write (.mcap); an existing file is refused unless --overwrite",
+    )
     sim.add_argument(
         "--depth",
         choices=("none", "calibration", "all"),

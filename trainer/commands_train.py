@@ -25,6 +25,7 @@ import numpy as np
 from capture.calibration_file import calibration_to_toml, parse_calibration
 from capture.frames import SkeletonFrame
 from content.loader import BUNDLED_CONTENT, load_folders
+from expert_db.private_paths import make_private_folder
 from scoring.features import FEATURE_NAMES
 from trainer.commands_content import data_dir_from
 from trainer.errors import UserError
@@ -193,8 +194,15 @@ def _slug(text: str) -> str:
 
 def session_path(data_dir: Path, student: str, routine_id: str, when: datetime) -> Path:
     """A new, unused file name for a session recording."""
+    # Recordings hold a student's motion: the data and sessions folders the program makes
+    # are owner-only, like the progress store.
     folder = data_dir / SESSIONS_FOLDER / _slug(student)
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        make_private_folder(data_dir)
+        make_private_folder(data_dir / SESSIONS_FOLDER)
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"{folder}: cannot create the sessions folder ({exc})") from exc
     base = f"{when.strftime('%Y%m%d-%H%M%S')}-{_slug(routine_id)}"
     path = folder / f"{base}.mcap"
     n = 2
@@ -485,7 +493,7 @@ def _run_and_store(
         log(f"session recorded: {path}")
     with ProgressStore.open(data_dir) as progress:
         for warning in progress.warnings:
-            log(f"warning: {warning}")
+            log(f"dojo: warning: {warning}")
         earlier = progress.sessions(student=name, routine_id=timeline.routine_id)
         session_id = progress.add_session(session_entry(name, plan, outcome, engine.mirror, path))
         days = progress.best_per_day(name, timeline.routine_id)

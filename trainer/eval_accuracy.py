@@ -42,8 +42,8 @@ from trainer.motion_input import load_motion
 
 DATA = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
 CALIBRATION_CLIP = ASSETS / "clips" / "Seq1_1.csv"
-# The suite: both salsa dancers, PRECOG kicks and punches of several performers, a CMU
-# 131 walk; each clip capped at SUITE_SECONDS.
+# The suite: both salsa dancers, PRECOG kicks and punches of several performers, the CMU
+# 131_03 hop; each clip capped at SUITE_SECONDS.
 SUITE: tuple[tuple[str, str], ...] = (
     ("salsa lead 60_01", "cmu_salsa/60_01_scaled.bvh"),
     ("salsa follow 61_01", "cmu_salsa/61_01_scaled.bvh"),

@@ -28,7 +28,7 @@ from trainer.commands_studio import ASSETS
 from trainer.motion_input import load_motion
 
 EVAL_CLIP = ASSETS / "clips" / "Seq1_1.csv"
-# Figures the issue asks for, printed beside the measurements.
+# The calibration targets, printed beside the measurements.
 TARGET_ROTATION_DEG = 0.3
 TARGET_TRANSLATION_MM = 5.0
 TARGET_SOLVE_S = 3.0

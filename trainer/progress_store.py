@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from capture.skeleton import JOINT_COUNT
+from expert_db.private_paths import FILE_MODE, create_private_file, make_private_folder
 from expert_db.store import default_data_dir
 from expert_db.transactions import write_transaction
 from scoring.features import FEATURE_NAMES
@@ -48,8 +49,6 @@ STORE_VERSION = 1
 LOCK_TIMEOUT_S = 30.0
 MAX_NAME_CHARS = 80
 LIMBS: tuple[str, ...] = FEATURE_NAMES
-FOLDER_MODE = 0o700
-FILE_MODE = 0o600
 # Characters a name may not hold: bidirectional embeddings, overrides and isolates can make
 # one name look like another on screen.
 _BIDI_CONTROLS = frozenset("\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069")
@@ -443,40 +442,33 @@ def best_by_day(entries: Sequence[SessionEntry], tz: tzinfo = UTC) -> list[DayBe
 def _prepare_folder(folder: Path) -> list[str]:
     """Create the folder 0700 if missing; a warning for an existing one others can read."""
     try:
-        folder.mkdir(parents=True, mode=FOLDER_MODE)
-    except FileExistsError:
-        if not folder.is_dir():
-            raise ProgressError(f"{folder}: exists and is not a folder") from None
+        if make_private_folder(folder):
+            return []
         mode = stat.S_IMODE(folder.stat().st_mode)
-        if mode & 0o077:
-            return [
-                f"{folder} can be read by other users (mode {mode:04o}); it holds students' "
-                f"names and records: consider `chmod 700 {folder}`"
-            ]
-        return []
+    except NotADirectoryError as exc:
+        raise ProgressError(str(exc)) from None
     except OSError as exc:
         raise ProgressError(f"{folder}: cannot create the data folder ({exc})") from exc
-    try:
-        os.chmod(folder, FOLDER_MODE)  # ours: exactly 0700, whatever the umask
-    except OSError as exc:
-        raise ProgressError(f"{folder}: cannot make the data folder private ({exc})") from exc
+    if mode & 0o077:
+        return [
+            f"{folder} can be read by other users (mode {mode:04o}); it holds students' "
+            f"names and records: consider `chmod 700 {folder}`"
+        ]
     return []
 
 
 def _private_file(path: Path) -> None:
-    """Create the database file 0600 before SQLite opens it (SQLite would use the umask)."""
+    """Create the database file 0600 before SQLite opens it (SQLite would use the umask);
+    one of ours found looser is set back to 0600."""
     try:
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, FILE_MODE)
-    except FileExistsError:
-        try:
-            if stat.S_IMODE(path.stat().st_mode) & 0o077:
-                os.chmod(path, FILE_MODE)  # our own file: kept owner-only
-        except OSError as exc:
-            raise ProgressError(f"{path}: cannot make the progress store private ({exc})") from exc
-        return
+        created = create_private_file(path)
     except OSError as exc:
         raise ProgressError(f"{path}: cannot create the progress store ({exc})") from exc
-    os.close(fd)
+    try:
+        if not created and stat.S_IMODE(path.stat().st_mode) & 0o077:
+            os.chmod(path, FILE_MODE)  # our own file: kept owner-only
+    except OSError as exc:
+        raise ProgressError(f"{path}: cannot make the progress store private ({exc})") from exc
 
 
 # ----------------------------------------------------------------------------- the store

@@ -31,6 +31,7 @@ from capture.layout import LayoutError, StudioLayout, load_layout
 from capture.sim.studio import TPOSE_BLEND_S, SimulatedStudio, SimulationConfig
 from content.loader import BUNDLED_CONTENT, load_folders
 from content.model import Routine
+from expert_db.private_paths import make_private_folder
 from expert_db.store import ClipStore
 from trainer.errors import UserError
 from trainer.motion_input import load_motion
@@ -41,9 +42,10 @@ from trainer.ui.snapshots import CalibrationSnapshot, SensorStatus
 
 ASSETS = Path(__file__).resolve().parent.parent / "assets"
 WAND_CLIP = ASSETS / "clips" / "Seq1_1.csv"
-# The simulated studio's wand phase: 8 s gives about 160 samples a sensor, enough for
-# sub-degree poses (docs/calibration.md); a real calibration records 16 s.
-SIM_WAND_SECONDS = 8.0
+# The simulated studio's wand phase: 13 s gives 200-260 samples a sensor (20 a second,
+# fewer where the wand leaves a sensor's view), so every sensor meets the "good" verdict's
+# 200 samples (docs/calibration.md); a real calibration records 16 s.
+SIM_WAND_SECONDS = 13.0
 USER_CONTENT_FOLDER = "content"
 
 
@@ -54,18 +56,25 @@ class StudioCalibration:
     made_now: bool
 
     def snapshot(self, message: str = "") -> CalibrationSnapshot:
+        verdicts = [verdict(s.residual_rms_mm, s.samples) for s in self.calibration.sensors]
         sensors = tuple(
             SensorStatus(
                 s.sensor_id,
-                verdict(s.residual_rms_mm, s.samples) != "redo",
-                f"{verdict(s.residual_rms_mm, s.samples)}: {s.residual_rms_mm:.1f} mm, "
-                f"{s.samples} samples",
+                v != "redo",
+                f"{v}: {s.residual_rms_mm:.1f} mm, {s.samples} samples",
             )
-            for s in self.calibration.sensors
+            for s, v in zip(self.calibration.sensors, verdicts, strict=True)
         )
         ok = all(s.ok for s in sensors)
+        to_check = verdicts.count("check")
+        if not ok:
+            headline = "calibrate again"
+        elif to_check:
+            headline = f"calibration usable: check {to_check} of {len(verdicts)} sensors"
+        else:
+            headline = "calibration good"
         return CalibrationSnapshot(
-            verdict="calibration good" if ok else "calibrate again",
+            verdict=headline,
             ok=ok,
             sensors=sensors,
             message=message or f"{self.path.name}, made {self.calibration.made_at}",
@@ -158,7 +167,11 @@ def simulated_calibration(
     )
     start = time.perf_counter()
     calibration = calibrate_simulated(layout, placement_seed)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        make_private_folder(data_dir)  # owner-only when this is its first use
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"{path.parent}: cannot create the calibrations folder ({exc})") from exc
     write_calibration(calibration, path)
     log(f"calibrated in {time.perf_counter() - start:.1f} s; kept in {path}")
     return StudioCalibration(calibration, path, True)

@@ -43,7 +43,7 @@ SUSTAINED_FUSED_SHARE = 0.95
 SUSTAINED_RECEIVED_SHARE = 0.97
 SUSTAINED_P99_MS = 3 * 1000.0 / FRAME_RATE_HZ
 BACKLOG_SLACK_MS = 5.0
-DELAY_TARGET_P99_MS = 15.0  # the figure for eight nodes
+DELAY_TARGET_P99_MS = 15.0  # the target for eight nodes
 CONNECT_TIMEOUT_S = 90.0  # many node processes starting on two cores take a while
 
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-NOMINAL_FPS = 30.0  # Kinect v2 depth and body frames (DESIGN.md section 4)
+NOMINAL_FPS = 30.0  # Kinect v2 depth and body frames (docs/simulator.md, Clocks)
 # Drift of a sensor's crystal against the host: common quartz tolerance is +-20..50 ppm.
 DRIFT_PPM_MAX = 40.0
 # Device clocks count from the sensor's power-up, minutes to hours before the session.
@@ -24,7 +24,7 @@ CAPTURE_JITTER_S = 0.0005
 # Delivery latency from exposure to the server: body tracking plus the network. The paper
 # reports its sensors 30-90 ms apart; we draw each sensor's mean latency in that range.
 LATENCY_S_RANGE = (0.030, 0.090)
-# Receive jitter "of a few ms" (DESIGN.md section 4): OS scheduling and network queuing.
+# Receive jitter of a few ms (docs/simulator.md, Clocks): OS scheduling and network queuing.
 RECEIVE_JITTER_S = 0.003
 # Late frames: now and then a frame is held up (a GC pause, a busy switch) by 20-60 ms.
 LATE_FRAME_PROB = 0.01

@@ -15,8 +15,8 @@ import numpy.typing as npt
 FloatArray = npt.NDArray[np.float64]
 
 # --- the wand -------------------------------------------------------------------------------
-WAND_CUBE_EDGE_M = 0.05  # "a small cube at the tip" (DESIGN.md section 1): 5 cm
-WAND_STICK_LENGTH_M = 0.5  # "about 50 cm" (DESIGN.md section 1)
+WAND_CUBE_EDGE_M = 0.05  # the paper's wand has a small cube at the tip: 5 cm
+WAND_STICK_LENGTH_M = 0.5  # the paper's wand is about 50 cm long
 WAND_STICK_RADIUS_M = 0.005  # a 1 cm dowel: under one depth pixel (~7 mm) at 2.5 m
 
 # --- the volume it sweeps -------------------------------------------------------------------
