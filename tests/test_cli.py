@@ -134,3 +134,26 @@ def test_a_reader_that_goes_away_is_no_traceback() -> None:
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=60) == 141
     assert "Traceback" not in err and "BrokenPipe" not in err, err
+
+
+def test_the_command_shows_warnings_as_one_line(tmp_path: Path) -> None:
+    """A cut-off recording warns as ``dojo: warning: ...``, not with Python's source line."""
+    import subprocess
+    import sys
+
+    full = tmp_path / "full.mcap"
+    argv = ["studio", "simulate", "--motion", CLIP, "--layout", "four", "--seconds", "1"]
+    assert main([*argv, "--out", str(full)]) == 0
+    data = full.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    proc = subprocess.run(
+        [sys.executable, "-m", "trainer.cli", "studio", "inspect", str(cut)],
+        capture_output=True,
+        text=True,
+        cwd=Path(__file__).resolve().parents[1],
+        timeout=60,
+    )
+    warned = [line for line in proc.stderr.splitlines() if "warning" in line.lower()]
+    assert warned and all(line.startswith("dojo: warning: ") for line in warned), proc.stderr
+    assert "Warning:" not in proc.stderr and "Recording(" not in proc.stderr

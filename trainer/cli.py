@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import warnings
 from collections.abc import Sequence
+from typing import TextIO
 
 from trainer import commands_bench, commands_calibrate, commands_reconstruct, commands_studio
 from trainer.commands_node import add_bench_network, add_node_command, add_studio_network_commands
@@ -132,5 +134,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     return code
 
 
+def _show_warning(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: TextIO | None = None,
+    line: str | None = None,
+) -> None:
+    """A warning as one line for the user (Python's default shows our source line)."""
+    print(f"dojo: warning: {message}", file=sys.stderr if file is None else file)
+
+
+def run() -> int:
+    """The ``dojo`` command: :func:`main` with warnings shown as ``dojo: warning: ...``."""
+    warnings.showwarning = _show_warning
+    return main()
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run())
