@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import tomllib
@@ -83,12 +84,24 @@ def calibration_to_toml(cal: Calibration) -> str:
 
 
 def write_calibration(cal: Calibration, path: Path, force: bool = False) -> None:
-    """Write atomically; an existing file is replaced only with ``force``."""
+    """Write atomically; an existing file is replaced only with ``force``.
+
+    Missing folders above ``path`` are created; a folder at ``path`` or a place that cannot
+    be written raises :class:`CalibrationFileError` and leaves no temporary file behind.
+    """
+    if path.is_dir():
+        raise CalibrationFileError(f"{path}: is a folder; give a file name")
     if path.exists() and not force:
         raise FileExistsError(f"{path} exists; pass --force to replace it")
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(calibration_to_toml(cal), encoding="utf-8")
-    os.replace(tmp, path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(calibration_to_toml(cal), encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):  # nothing to remove where it could not be made
+            tmp.unlink()
+        raise CalibrationFileError(f"{path}: cannot write ({exc.strerror or exc})") from exc
 
 
 def _check_pose(value: object, where: str) -> npt.NDArray[np.float64]:
@@ -122,7 +135,10 @@ def parse_calibration(
 ) -> Calibration:
     """Validate parsed TOML; ``known_sensors`` (a studio's ids) must all be calibrated."""
     if data.get("format") != FORMAT_NAME:
-        raise CalibrationFileError(f"{source}: not a calibration file (format = {FORMAT_NAME!r})")
+        found = f"format = {data['format']!r}" if "format" in data else "no 'format' key"
+        raise CalibrationFileError(
+            f"{source}: not a calibration file: expected format = {FORMAT_NAME!r}, found {found}"
+        )
     if data.get("version") != FORMAT_VERSION:
         raise CalibrationFileError(
             f"{source}: calibration version {data.get('version')!r}; this program reads "
@@ -189,6 +205,14 @@ def load_calibration(path: str | Path, known_sensors: Iterable[str] | None = Non
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError as exc:
         raise CalibrationFileError(f"{p}: no such calibration file") from exc
+    except IsADirectoryError as exc:
+        raise CalibrationFileError(f"{p}: is a folder, not a calibration file") from exc
+    except UnicodeDecodeError as exc:
+        raise CalibrationFileError(
+            f"{p}: not UTF-8 text (byte {exc.start}); expected a calibration file (TOML)"
+        ) from exc
+    except OSError as exc:
+        raise CalibrationFileError(f"{p}: cannot read ({exc.strerror or exc})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise CalibrationFileError(f"{p}: not valid TOML ({exc})") from exc
     return parse_calibration(data, str(p), known_sensors)

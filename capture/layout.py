@@ -79,6 +79,12 @@ def _vec3(value: object, where: str) -> tuple[float, float, float]:
     return out  # type: ignore[return-value]
 
 
+def _finite(value: object, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value):
+        raise LayoutError(f"{where}: expected a finite number, got {value!r}")
+    return float(value)
+
+
 def parse_layout(data: dict[str, object], source: str) -> StudioLayout:
     """Build a layout from parsed TOML; errors name ``source`` and the field."""
     try:
@@ -101,7 +107,7 @@ def parse_layout(data: dict[str, object], source: str) -> StudioLayout:
                 sensor_id=str(raw["id"]),
                 position_m=_vec3(raw["position_m"], f"{where}.position_m"),
                 target_m=_vec3(raw["target_m"], f"{where}.target_m"),
-                roll_deg=float(raw.get("roll_deg", 0.0)),
+                roll_deg=_finite(raw.get("roll_deg", 0.0), f"{where}.roll_deg"),
             )
         )
     ids = [s.sensor_id for s in sensors]
@@ -111,13 +117,21 @@ def parse_layout(data: dict[str, object], source: str) -> StudioLayout:
     if reference not in ids:
         raise LayoutError(f"{source}: reference_sensor {reference!r} is not one of {ids}")
     for s in sensors:
-        s.world_from_sensor()  # validates the geometry now, not deep inside the simulator
+        if np.allclose(s.position_m, s.target_m):
+            raise LayoutError(f"{source}: sensor {s.sensor_id!r}: target_m is its position_m")
+        try:
+            s.world_from_sensor()  # validates the geometry now, not deep inside the simulator
+        except LayoutError as exc:
+            raise LayoutError(f"{source}: sensor {s.sensor_id!r}: {exc}") from exc
+    nominal_fps = _finite(data.get("nominal_fps", 30.0), f"{source}: nominal_fps")
+    if nominal_fps <= 0:
+        raise LayoutError(f"{source}: nominal_fps must be above 0, got {nominal_fps!r}")
     return StudioLayout(
         name=name,
         description=str(data.get("description", "")),
         reference_sensor=reference,
         sensors=tuple(sensors),
-        nominal_fps=float(data.get("nominal_fps", 30.0)),  # type: ignore[arg-type]
+        nominal_fps=nominal_fps,
     )
 
 
@@ -153,6 +167,14 @@ def load_layout(name_or_path: str | Path) -> StudioLayout:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError as exc:
         raise LayoutError(f"{path}: no such layout file") from exc
+    except IsADirectoryError as exc:
+        raise LayoutError(f"{path}: is a folder, not a layout file") from exc
+    except UnicodeDecodeError as exc:
+        raise LayoutError(
+            f"{path}: not UTF-8 text (byte {exc.start}); expected a studio layout (TOML)"
+        ) from exc
+    except OSError as exc:
+        raise LayoutError(f"{path}: cannot read ({exc.strerror or exc})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise LayoutError(f"{path}: not valid TOML ({exc})") from exc
     return parse_layout(data, str(path))

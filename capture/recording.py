@@ -18,8 +18,9 @@ import io
 import json
 import os
 import struct
+import tempfile
 import warnings
-from collections.abc import Collection, Iterator, Mapping, Sequence
+from collections.abc import Collection, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
@@ -128,6 +129,61 @@ class RecordingWarning(UserWarning):
 
 class _DecodeError(ValueError):
     """A message does not match its layout (wrapped into RecordingError with file and channel)."""
+
+
+class OutputPathError(RecordingError):
+    """An output path that cannot be used: a folder, an input of the same run, unwritable."""
+
+
+def _nearest_existing(path: Path) -> Path:
+    for candidate in (path, *path.parents):
+        if candidate.exists():
+            return candidate
+    return Path(".")
+
+
+def check_output_path(
+    path: str | os.PathLike[str],
+    *,
+    suffix: str | None = None,
+    inputs: Iterable[str | os.PathLike[str]] = (),
+) -> Path:
+    """Refuse an output that cannot be written, before any long work; returns it as a Path.
+
+    Refused: a name without ``suffix`` (``".mcap"``), an existing folder, the same file as
+    one of ``inputs`` (even when replacing is allowed: the input would be lost), and a place
+    where no file can be created (checked by creating and removing a probe file in the
+    nearest existing folder). Whether an existing file may be replaced is the caller's rule.
+    """
+    out = Path(path)
+    if out.is_dir():
+        raise OutputPathError(f"{out}: is a folder; give a file name")
+    if suffix is not None and out.suffix.lower() != suffix:
+        raise OutputPathError(f"{out}: expected a {suffix} file name, got {out.name!r}")
+    for source in inputs:
+        src = Path(source)
+        if src.exists() and out.exists() and os.path.samefile(src, out):
+            raise OutputPathError(f"{out}: is the input {src}; write the output to another file")
+        if out.resolve() == src.resolve():
+            raise OutputPathError(f"{out}: is the input {src}; write the output to another file")
+    folder = _nearest_existing(out.parent)
+    if not folder.is_dir():
+        raise OutputPathError(f"{out}: cannot write ({folder} is a file, not a folder)")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".probe", dir=folder)
+    except OSError as exc:
+        raise OutputPathError(f"{out}: cannot write ({exc.strerror or exc})") from exc
+    os.close(fd)
+    os.unlink(probe)
+    return out
+
+
+def make_parent_folders(path: Path) -> None:
+    """Create the missing folders above an output (an error names the output)."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputPathError(f"{path}: cannot write ({exc.strerror or exc})") from exc
 
 
 def skeleton_topic(sensor_id: str) -> str:
@@ -460,6 +516,8 @@ class RecordingWriter:
             if true_sensor_poses is None
             else {k: np.array(v, dtype=np.float64) for k, v in true_sensor_poses.items()}
         )
+        if self.path.is_dir():
+            raise OutputPathError(f"{self.path}: is a folder; give a file name")
         if not overwrite:
             for existing in (self.path, self.partial_path):
                 if existing.exists():
@@ -467,10 +525,13 @@ class RecordingWriter:
                         f"{existing} already exists; choose another name, or pass "
                         "overwrite=True to replace it once the new recording is complete"
                     )
+        make_parent_folders(self.path)
         try:
             self._file: IO[bytes] = open(self.partial_path, "wb" if overwrite else "xb")  # noqa: SIM115
         except OSError as exc:
-            raise RecordingError(f"cannot create {self.partial_path}: {exc}") from exc
+            raise OutputPathError(
+                f"{self.path}: cannot write ({exc.strerror or exc}: {self.partial_path})"
+            ) from exc
         self._closed = False
         self._preamble_done = False
         self._chunk_first_log_ns: int | None = None
@@ -656,6 +717,15 @@ class RecordingWriter:
         self._publish()
 
     def _publish(self) -> None:
+        try:
+            self._claim_final_name()
+        except OSError as exc:  # the name became a folder, or the place unwritable, meanwhile
+            raise RecordingError(
+                f"{self.path}: cannot write ({exc.strerror or exc}); the new recording is "
+                f"kept in {self.partial_path}"
+            ) from exc
+
+    def _claim_final_name(self) -> None:
         if self._overwrite:
             os.replace(self.partial_path, self.path)
             return

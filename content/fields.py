@@ -33,10 +33,14 @@ def shown(value: object) -> str:
 
 
 def read_toml(path: str | Path, source: str | None = None) -> tuple[dict[str, Any], str]:
-    """Parse a TOML file; returns the data and the name errors will use."""
+    """Parse a TOML file; returns the data and the name errors will use.
+
+    A UTF-8 byte order mark at the start (some Windows editors write one) is skipped: TOML
+    has no place for it, and it would fail the first line.
+    """
     name = str(path) if source is None else source
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        text = Path(path).read_text(encoding="utf-8-sig")
     except FileNotFoundError as exc:
         raise ContentError(name, "", "no such file") from exc
     except IsADirectoryError as exc:

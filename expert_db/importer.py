@@ -416,12 +416,23 @@ class ImportSummary:
     duplicates: list[ImportResult] = field(default_factory=list)
     failed: list[tuple[Path, str]] = field(default_factory=list)
     skipped: list[tuple[Path, str]] = field(default_factory=list)  # e.g. seeded before
+    # A folder import that found no file to import: the folder, so the summary says so.
+    empty_folder: Path | None = None
+
+    @property
+    def no_files(self) -> bool:
+        return self.empty_folder is not None
 
     def add(self, results: Iterable[ImportResult]) -> None:
         for r in results:
             (self.imported if r.status == "imported" else self.duplicates).append(r)
 
     def to_text(self) -> str:
+        if self.empty_folder is not None:
+            return (
+                f"{self.empty_folder}: holds no supported motion files "
+                f"({', '.join(SUPPORTED_SUFFIXES)}); nothing imported"
+            )
         lines = [
             f"{len(self.imported)} imported, {len(self.duplicates)} already in the library, "
             f"{len(self.failed)} failed"
@@ -469,7 +480,7 @@ def import_folder(
         raise ClipImportError(root, "is not a folder")
     _check_options(root, style, fps)
     files = supported_files(root)
-    summary = ImportSummary()
+    summary = ImportSummary(empty_folder=None if files else root)
     for done, p in enumerate(files, 1):
         clip_title = p.stem if not title else f"{title}{SEGMENT_TITLE_SEPARATOR}{p.stem}"
         try:
@@ -501,8 +512,12 @@ def import_folder(
 
 
 def _reason(path: Path, exc: Exception) -> str:
+    """The message without the file's name (the summary line names it), however often a
+    wrapped reader's message repeats it."""
     text = str(exc)
-    return text.removeprefix(f"{path}: ").removeprefix(f"{path}, ")
+    while text.startswith((f"{path}: ", f"{path}, ")):
+        text = text[len(str(path)) + 2 :]
+    return text
 
 
 # ----------------------------------------------------------------------------- seeding

@@ -392,42 +392,80 @@ def _extra_for(info: ClipInfo) -> dict[str, str]:
 # ----------------------------------------------------------------------------- the store
 
 
+def _connect(path: Path, *, read_only: bool) -> sqlite3.Connection:
+    """The index; ``read_only`` opens it so that SQLite never writes (nor creates) a file."""
+    if read_only:
+        uri = f"{path.resolve().as_uri()}?mode=ro"
+        return sqlite3.connect(uri, uri=True, timeout=LOCK_TIMEOUT_S, isolation_level=None)
+    return sqlite3.connect(path, timeout=LOCK_TIMEOUT_S, isolation_level=None)
+
+
+def _is_read_only(exc: BaseException, folder: Path) -> bool:
+    """Whether a failed write failed because the index or its folder cannot be written."""
+    code = getattr(exc.__cause__, "sqlite_errorcode", None)
+    if not isinstance(code, int):
+        return False
+    # Extended codes (SQLITE_READONLY_DIRECTORY, ...) keep the primary code in the low byte.
+    primary = code & 0xFF
+    # A writable index in a folder that is not: SQLite cannot create its journal there.
+    no_journal = primary == sqlite3.SQLITE_CANTOPEN and not os.access(folder, os.W_OK)
+    return primary == sqlite3.SQLITE_READONLY or no_journal
+
+
 class ClipStore:
     """The clip library in ``data_dir`` (created if missing)."""
 
     def __init__(self, data_dir: str | os.PathLike[str]) -> None:
         self.data_dir = Path(data_dir)
         self.clips_dir = self.data_dir / CLIPS_FOLDER
+        # True when the index cannot be written (a read-only folder or file): reading
+        # works, every change is refused naming the folder.
+        self.read_only = False
         try:
             # The data folder also holds the progress store (students' names and records):
             # a folder made here is readable by its owner only; an existing one is left as
             # the user made it.
             make_private_folder(self.data_dir)
             self.clips_dir.mkdir(parents=True, exist_ok=True)
-            create_private_file(self.data_dir / INDEX_NAME)
-            self._db = sqlite3.connect(
-                self.data_dir / INDEX_NAME, timeout=LOCK_TIMEOUT_S, isolation_level=None
-            )
+            if not self.index_path.exists():
+                create_private_file(self.index_path)
+            self._db = _connect(self.index_path, read_only=False)
         except (OSError, sqlite3.Error) as exc:
             raise StoreError(f"{self.data_dir}: cannot open the clip library ({exc})") from exc
         try:
-            version = int(self._db.execute("PRAGMA user_version").fetchone()[0])
-            if version > INDEX_VERSION:
-                raise StoreError(
-                    f"{self.index_path}: index version {version}; this program reads "
-                    f"version {INDEX_VERSION} (a newer program wrote it)"
-                )
-            with self._write():
-                for statement in _SCHEMA:
-                    self._db.execute(statement)
-                self._db.execute(f"PRAGMA user_version = {INDEX_VERSION}")
-                self._clean_orphans()
+            self._check_version()
+            try:
+                self._prepare_index()
+            except StoreError as exc:
+                if not _is_read_only(exc, self.data_dir):
+                    raise
+                self._db.close()
+                self._db = _connect(self.index_path, read_only=True)
+                self.read_only = True
+                self._check_version()
+                self._db.execute("SELECT count(*) FROM clips").fetchone()
         except sqlite3.DatabaseError as exc:
             self._db.close()
             raise StoreError(f"{self.index_path}: is not a usable clip index ({exc})") from exc
         except BaseException:
             self._db.close()
             raise
+
+    def _check_version(self) -> None:
+        version = int(self._db.execute("PRAGMA user_version").fetchone()[0])
+        if version > INDEX_VERSION:
+            raise StoreError(
+                f"{self.index_path}: index version {version}; this program reads "
+                f"version {INDEX_VERSION} (a newer program wrote it)"
+            )
+
+    def _prepare_index(self) -> None:
+        """The tables, the version mark, and no orphan files (needs write access)."""
+        with self._write():
+            for statement in _SCHEMA:
+                self._db.execute(statement)
+            self._db.execute(f"PRAGMA user_version = {INDEX_VERSION}")
+            self._clean_orphans()
 
     @property
     def index_path(self) -> Path:
@@ -444,6 +482,11 @@ class ClipStore:
 
     def _write(self) -> contextlib.AbstractContextManager[None]:
         """One write transaction: commits on success, rolls back on any exception."""
+        if self.read_only:
+            raise StoreError(
+                f"{self.data_dir}: the clip library is read-only here (its folder or "
+                f"{INDEX_NAME} cannot be written); nothing was changed"
+            )
         return write_transaction(
             self._db, str(self.index_path), "the library is busy or locked", StoreError
         )

@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from typing import TextIO
 
 from trainer import commands_bench, commands_calibrate, commands_reconstruct, commands_studio
+from trainer.arg_types import seed_list
 from trainer.commands_node import add_bench_network, add_node_command, add_studio_network_commands
 from trainer.commands_score import add_bench_scoring, add_eval_scoring, add_score_commands
 from trainer.demo import run_demo
@@ -35,8 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.add_argument(
         "--out-dir",
-        help="the folder for everything the demo writes (default: a new folder in the "
-        "system's temp folder, kept and printed)",
+        help="the folder for everything the demo writes: a new or empty folder (one holding "
+        "anything is refused) (default: a new folder in the system's temp folder, kept and "
+        "printed)",
     )
     demo.add_argument(
         "--headless", action="store_true", help="no window even where a display exists"
@@ -108,7 +110,12 @@ def add_eval_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) 
         choices=("four", "eight", "both"),
         help="studio layout(s) to evaluate (default both)",
     )
-    cal.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default 0,1,2)")
+    cal.add_argument(
+        "--seeds",
+        type=seed_list,
+        default=[0, 1, 2],
+        help="comma-separated seeds, each 0 or more (default 0,1,2)",
+    )
     cal.add_argument("--icp", action="store_true", help="also refine with ICP on the T-pose")
     cal.add_argument("--json", action="store_true", help="print JSON instead of text")
     cal.set_defaults(func=run_eval_calibration)

@@ -18,11 +18,11 @@ from capture.calibration import (
     calibrate,
     gather_calibration_data,
 )
-from capture.calibration_file import write_calibration
+from capture.calibration_file import CalibrationFileError, write_calibration
 from capture.calibration_truth import errors_against_truth
 from capture.extrinsics import CalibrationError
 from capture.frames import DepthFrame, SkeletonFrame
-from capture.recording import Recording, RecordingError
+from capture.recording import Recording, RecordingError, check_output_path
 from trainer.errors import UserError
 
 VERDICT_RULE = (
@@ -148,7 +148,12 @@ def report_text(report: dict[str, Any]) -> str:
 
 
 def run_calibrate(args: argparse.Namespace) -> int:
-    out = Path(args.out)
+    inputs = [] if args.recording is None else [Path(args.recording)]
+    try:
+        # Before the recording is read and calibrated: that takes a while.
+        out = check_output_path(args.out, suffix=".toml", inputs=inputs)
+    except RecordingError as exc:
+        raise UserError(str(exc)) from exc
     if out.exists() and not args.force:
         raise UserError(f"{out} exists; pass --force to replace it")
     if args.studio:
@@ -160,7 +165,10 @@ def run_calibrate(args: argparse.Namespace) -> int:
     print(f"calibrating from {args.recording} ...", file=sys.stderr)
     outcome, rec, total = calibrate_recording(Path(args.recording), args.reference, args.icp)
     report = outcome_report(outcome, rec, total)
-    write_calibration(outcome.to_calibration(Path(args.recording).name), out, force=args.force)
+    try:
+        write_calibration(outcome.to_calibration(Path(args.recording).name), out, args.force)
+    except (CalibrationFileError, FileExistsError) as exc:
+        raise UserError(str(exc)) from exc
     report["written"] = str(out)
     print(json.dumps(report, indent=2) if args.json else report_text(report) + f"\nwrote {out}")
     return 0

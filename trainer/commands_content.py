@@ -30,6 +30,7 @@ USER_CONTENT_FOLDER = "content"
 # The clip library's resolver: ``clip_resolver(data_dir) -> (name -> duration_s | None)``.
 LIBRARY_MODULE = "expert_db.store"
 LIBRARY_RESOLVER = "clip_resolver"
+STRUCTURE_ONLY = "; checked the structure only, not the clip names"
 
 
 def add_content_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -230,12 +231,22 @@ def _table_lines(rows: list[list[str]], header: list[str]) -> list[str]:
 
 
 def run_show(args: argparse.Namespace) -> int:
-    content, _ = _content(data_dir_from(args))
+    data_dir = data_dir_from(args)
+    content, _ = _content(data_dir)
     wanted: str = args.routine
     routine = content.routine(wanted)
     if routine is not None:
         report = routine_report(routine, _bundled_catalog())
+        missing = _mark_library_clips(report, data_dir)
         print(json.dumps(report, indent=2) if args.json else routine_text(report))
+        if missing:
+            print(
+                f"routine {routine.id!r} names clips that are neither bundled nor "
+                f"in the library: {', '.join(missing)} ('dojo train' refuses it until they "
+                "are imported)",
+                file=sys.stderr,
+            )
+            return 1
         return 0
     program = content.program(wanted)
     if program is not None:
@@ -283,6 +294,22 @@ def routine_report(routine: Routine, catalog: Catalog | None) -> dict[str, Any]:
     return row
 
 
+def _mark_library_clips(report: dict[str, Any], data_dir: Path) -> list[str]:
+    """Say for each clip that is not bundled whether the library has it ("in_library": true,
+    false, or None when the library could not be read); returns the clips missing."""
+    unbundled = [c for c in report["clips"] if not c["bundled"]]
+    if not unbundled:
+        return []
+    resolver, note = library_resolver(data_dir)
+    for c in unbundled:
+        duration = resolver(c["name"]) if resolver is not None else None
+        c["in_library"] = None if resolver is None else duration is not None
+        c["library_note"] = "" if resolver is not None else note.removesuffix(STRUCTURE_ONLY)
+        if duration is not None:
+            c["duration_s"] = round(duration, 3)
+    return [c["name"] for c in unbundled if c["in_library"] is False]
+
+
 def routine_text(report: dict[str, Any]) -> str:
     lines = [
         f"{report['id']}: {report['title']}",
@@ -310,6 +337,10 @@ def routine_text(report: dict[str, Any]) -> str:
     for c in report["clips"]:
         if c["bundled"]:
             lines.append(f"  {c['name']}: {c['title']} ({c['performer']}, {c['duration_s']:.3f} s)")
+        elif c.get("in_library") is False:
+            lines.append(f"  {c['name']}: MISSING: not a bundled clip, and not in the library")
+        elif c.get("in_library") is None and c.get("library_note"):
+            lines.append(f"  {c['name']}: not a bundled clip ({c['library_note']})")
         else:
             lines.append(f"  {c['name']}: not a bundled clip (from your library)")
     lines.append(f"\ntotal practice time: {report['duration_s']:.1f} s")
@@ -362,7 +393,7 @@ def program_text(report: dict[str, Any]) -> str:
 
 def library_resolver(data_dir: Path) -> tuple[ClipResolver | None, str]:
     """The clip library's resolver, or None and the reason; imported only when asked for."""
-    structure_only = "checked the structure only, not the clip names"
+    structure_only = STRUCTURE_ONLY.removeprefix("; ")
     try:
         module = importlib.import_module(LIBRARY_MODULE)
     except ImportError as exc:

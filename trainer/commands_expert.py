@@ -16,7 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from capture.recording import RecordingError
-from expert_db.errors import ClipReadError
+from expert_db.errors import ClipReadError, UnknownSkeletonError
 from expert_db.importer import (
     SEED_FINGERPRINT_KEY,
     ImportSummary,
@@ -102,7 +102,8 @@ def open_store(args: argparse.Namespace) -> ClipStore:
         store = ClipStore(data_dir)
     except StoreError as exc:
         raise UserError(str(exc)) from exc
-    if not getattr(args, "no_builtin", False):
+    # A read-only library is read as it is: seeding would be a change.
+    if not getattr(args, "no_builtin", False) and not store.read_only:
         try:
             summary = ensure_builtin(store)
         except (ClipReadError, StoreError, UserError) as exc:
@@ -239,8 +240,23 @@ def load_joint_map(path: str | Path) -> dict[str, str]:
     return {str(k): str(v) for k, v in table.items()}
 
 
+def without_repeated_path(text: str) -> str:
+    """``'a.mcap: a.mcap: is not ...'`` -> ``'a.mcap: is not ...'`` (a reader's message
+    wrapped once more by a caller that also named the file)."""
+    head, sep, rest = text.partition(": ")
+    while sep and rest.startswith(head + ": "):
+        rest = rest[len(head) + 2 :]
+    return f"{head}{sep}{rest}"
+
+
 def _fail(exc: Exception) -> UserError:
-    return UserError(str(exc))
+    return UserError(without_repeated_path(str(exc)))
+
+
+JOINT_MAP_HINT = (
+    "give --joint-map MAP.toml ('FileJoint = \"KinectJoint\"' lines, optionally under "
+    "[joints]; docs/library.md)"
+)
 
 
 def _progress(done: int, total: int, path: Path, outcome: str) -> None:
@@ -272,7 +288,7 @@ def run_import(args: argparse.Namespace) -> int:
                 progress=None if args.json else _progress,
             )
             _print_summary(summary, args.json)
-            return 1 if summary.failed else 0
+            return 1 if summary.failed or summary.no_files else 0
         results = import_file(
             store,
             path,
@@ -286,6 +302,11 @@ def run_import(args: argparse.Namespace) -> int:
             args.segment_by_label,
             joint_map,
         )
+    except UnknownSkeletonError as exc:
+        if joint_map:
+            raise _fail(exc) from exc
+        message = without_repeated_path(str(exc))
+        raise UserError(f"{message} On the command line: {JOINT_MAP_HINT}.") from exc
     except (ClipReadError, StoreError, RecordingError) as exc:
         raise _fail(exc) from exc
     finally:
@@ -311,6 +332,8 @@ def _print_summary(summary: ImportSummary, as_json: bool) -> None:
             "duplicates": [_result_dict(r) for r in summary.duplicates],
             "failed": [{"path": str(p), "reason": why} for p, why in summary.failed],
         }
+        if summary.no_files:
+            doc["message"] = summary.to_text()
         print(json.dumps(doc, indent=2))
     else:
         print(summary.to_text())

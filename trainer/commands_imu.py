@@ -18,11 +18,13 @@ the corrected feet in replays, scores and recordings.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -47,6 +49,7 @@ from capture.imu.fusion import (
 )
 from capture.imu.kicks import Kick
 from capture.imu.series import SIDES, ImuSeries, ImuSeriesError
+from trainer.arg_types import non_negative_float, non_negative_int, positive_float, positive_int
 from trainer.errors import UserError
 
 Array = npt.NDArray[np.float64]
@@ -65,6 +68,16 @@ LIVE_WINDOW_S = 10.0
 LIVE_UPDATE_S = 1.0
 # A correction needs this much of a session (the T-pose hold and some motion).
 LIVE_MIN_S = 4.0
+# The info frame carries the rate as 16 bits.
+MAX_RATE_HZ = 65535
+
+
+def rate_hz(text: str) -> int:
+    """A sample rate for ``--rate``: an integer of 1 to :data:`MAX_RATE_HZ`."""
+    value = positive_int(text)
+    if value > MAX_RATE_HZ:
+        raise argparse.ArgumentTypeError(f"expected at most {MAX_RATE_HZ} Hz, got {text!r}")
+    return value
 
 
 def parse_imu_spec(text: str) -> dict[str, str]:
@@ -395,9 +408,26 @@ def run_imu_monitor(args: argparse.Namespace) -> int:
     return 0
 
 
+@contextlib.contextmanager
+def _interrupt_on_sigterm() -> Iterator[None]:
+    """A terminate signal stops the command as Ctrl-C does, so its link is removed."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def run_imu_simulate(args: argparse.Namespace) -> int:
     """Play a simulated foot IMU on a pty, for ``dojo imu monitor`` or a session to read."""
-    from capture.imu.pty import PtyDevice, play
+    from capture.imu.pty import PtyDevice, PtyLinkError, check_link_path, play
     from capture.imu.sim import byte_stream, simulate_foot_imu
     from capture.placement import standardize
     from capture.sim.studio import TrueMotion, centre_path
@@ -405,12 +435,26 @@ def run_imu_simulate(args: argparse.Namespace) -> int:
 
     if sys.platform == "win32":
         raise UserError("dojo imu simulate needs pseudo-terminals (Linux or macOS)")
+    if args.link is not None:
+        try:
+            check_link_path(args.link)  # before the simulation's seconds of work
+        except PtyLinkError as exc:
+            raise UserError(f"--link: {exc}") from exc
     clip = centre_path(standardize(load_motion(args.motion, args.fps)))
     motion = TrueMotion(clip, 0.0, tpose_s=args.tpose)
     rng = np.random.default_rng(args.seed)
-    rec = simulate_foot_imu(motion.positions, motion.fps, motion.start_s, args.side, rng, args.rate)
+    try:
+        rec = simulate_foot_imu(
+            motion.positions, motion.fps, motion.start_s, args.side, rng, args.rate
+        )
+    except ValueError as exc:
+        raise UserError(f"{args.motion}: {exc}") from exc
     frames = byte_stream(rec, rng)
-    with PtyDevice(args.link) as device:
+    try:
+        device = PtyDevice(args.link)
+    except PtyLinkError as exc:
+        raise UserError(f"--link: {exc}") from exc
+    with device, _interrupt_on_sigterm():
         print(
             f"simulated {args.side} foot IMU on {device.path} ({rec.seq.size} samples, "
             f"{motion.end_s:.1f} s at {args.speed:g}x)",
@@ -438,13 +482,29 @@ def add_imu_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -
     )
     mon.add_argument("port", help="serial port or pyserial URL")
     mon.add_argument(
-        "--baud", type=int, default=DEFAULT_BAUD, help=f"baud rate (default {DEFAULT_BAUD})"
+        "--baud",
+        type=positive_int,
+        default=DEFAULT_BAUD,
+        help=f"baud rate (default {DEFAULT_BAUD})",
     )
-    mon.add_argument("--rate", type=int, help="ask the device for this sample rate (Hz)")
+    mon.add_argument(
+        "--rate",
+        type=rate_hz,
+        help=f"ask the device for this sample rate, 1-{MAX_RATE_HZ} Hz (default: its own)",
+    )
     mon.add_argument("--text", action="store_true", help="ask for the text variant")
     mon.add_argument("--no-config", action="store_true", help="send no commands; just listen")
-    mon.add_argument("--interval", type=float, default=1.0, help="seconds between readouts")
-    mon.add_argument("--seconds", type=float, help="stop after this long (default: Ctrl-C)")
+    mon.add_argument(
+        "--interval",
+        type=positive_float,
+        default=1.0,
+        metavar="SECONDS",
+        help="print a readout (rate, frame counts, last sample) every this many seconds "
+        "(default 1)",
+    )
+    mon.add_argument(
+        "--seconds", type=positive_float, help="stop after this long (default: Ctrl-C)"
+    )
     mon.set_defaults(func=run_imu_monitor)
     sim = isub.add_parser(
         "simulate",
@@ -456,11 +516,31 @@ def add_imu_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -
         "--motion", required=True, help="motion file: BVH, Kinect v2 CSV or PRECOG CSV"
     )
     sim.add_argument("--side", choices=SIDES, default="left", help="which foot (default left)")
-    sim.add_argument("--rate", type=int, default=200, help="sample rate in Hz (default 200)")
-    sim.add_argument("--speed", type=float, default=1.0, help="times real time (default 1)")
-    sim.add_argument("--repeat", type=int, default=1, help="play the take this many times")
-    sim.add_argument("--tpose", type=float, default=2.0, help="seconds of T-pose first (default 2)")
-    sim.add_argument("--link", help="path of the port's link (default: a temp folder)")
-    sim.add_argument("--fps", type=float, help="override the motion file's frame rate")
-    sim.add_argument("--seed", type=int, default=0, help="random seed")
+    sim.add_argument(
+        "--rate", type=rate_hz, default=200, help=f"sample rate, 1-{MAX_RATE_HZ} Hz (default 200)"
+    )
+    sim.add_argument(
+        "--speed", type=positive_float, default=1.0, help="times real time (default 1)"
+    )
+    sim.add_argument(
+        "--repeat",
+        type=positive_int,
+        default=1,
+        metavar="N",
+        help="play the take N times in a row, each from its T-pose, then stop (default 1)",
+    )
+    sim.add_argument(
+        "--tpose",
+        type=non_negative_float,
+        default=2.0,
+        help="seconds of T-pose first (default 2)",
+    )
+    sim.add_argument(
+        "--link",
+        help="path of the port's link, a symbolic link to the pty, made for the run and "
+        "removed at its end (default: in a temp folder); it must not exist, except as a "
+        "dangling link to a pty left by an earlier run that was killed, which is replaced",
+    )
+    sim.add_argument("--fps", type=positive_float, help="override the motion file's frame rate")
+    sim.add_argument("--seed", type=non_negative_int, default=0, help="random seed (default 0)")
     sim.set_defaults(func=run_imu_simulate)

@@ -20,9 +20,27 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from trainer.arg_types import non_negative_float, non_negative_int, positive_float, positive_int
 from trainer.errors import UserError
 
 DRIVER_HELP = "sim:K (sensor K of the simulated studio), replay:FILE, kinect2 or orbbec"
+
+
+def server_endpoint(text: str) -> str:
+    """``--server``: ``tcp://HOST:PORT`` with a port of 1 to 65535."""
+    from urllib.parse import urlsplit
+
+    expected = f"expected tcp://HOST:PORT with PORT 1-65535, got {text!r}"
+    try:
+        parts = urlsplit(text)
+        port = parts.port
+    except ValueError:
+        raise argparse.ArgumentTypeError(expected) from None
+    if parts.scheme != "tcp" or not parts.hostname or port is None or not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(expected)
+    if parts.path or parts.query or parts.fragment:
+        raise argparse.ArgumentTypeError(expected)
+    return text
 
 
 # --- dojo node -------------------------------------------------------------------------------
@@ -38,24 +56,39 @@ def add_node_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -
         "the simulated studio, so a whole studio of separate processes can run on one machine.",
     )
     node.add_argument("--driver", required=True, help=DRIVER_HELP)
-    node.add_argument("--server", required=True, help="the server's endpoint, tcp://HOST:PORT")
+    node.add_argument(
+        "--server",
+        required=True,
+        type=server_endpoint,
+        help="the server's endpoint, tcp://HOST:PORT (PORT 1-65535)",
+    )
     node.add_argument("--id", help="this node's id (default: the sensor's id from the driver)")
     node.add_argument("--keys", help="this node's secret key file (NAME.key_secret) for CURVE")
     node.add_argument("--server-key", help="the server's public key: server.key or its Z85 text")
-    node.add_argument("--duration", type=float, help="stop after this many seconds")
+    node.add_argument(
+        "--duration", type=positive_float, help="stop after this many seconds (default: never)"
+    )
     node.add_argument("--loop", action="store_true", help="sim/replay: start over at the end")
     sim = node.add_argument_group("sim driver")
     sim.add_argument("--motion", help="motion file (default: the bundled salsa clip)")
     sim.add_argument("--layout", default="eight", help="bundled layout or a TOML file")
-    sim.add_argument("--seconds", type=float, help="seconds of motion (default: the clip)")
-    sim.add_argument("--seed", type=int, default=0, help="the simulation's seed (default 0)")
-    sim.add_argument("--studio-seed", type=int, default=0, help="the installation (default 0)")
-    sim.add_argument("--tpose", type=float, default=2.0, help="T-pose hold first (default 2 s)")
+    sim.add_argument("--seconds", type=positive_float, help="seconds of motion (default: the clip)")
+    sim.add_argument(
+        "--seed", type=non_negative_int, default=0, help="the simulation's seed (default 0)"
+    )
+    sim.add_argument(
+        "--studio-seed", type=non_negative_int, default=0, help="the installation (default 0)"
+    )
+    sim.add_argument(
+        "--tpose", type=non_negative_float, default=2.0, help="T-pose hold first (default 2 s)"
+    )
     sim.add_argument("--wand", action="store_true", help="wave the calibration wand first")
-    sim.add_argument("--wand-seconds", type=float, help="length of the wand phase")
-    sim.add_argument("--fps", type=float, help="override the motion file's frame rate")
+    sim.add_argument("--wand-seconds", type=positive_float, help="length of the wand phase")
+    sim.add_argument("--fps", type=positive_float, help="override the motion file's frame rate")
     dev = node.add_argument_group("kinect2 / orbbec drivers")
-    dev.add_argument("--device", type=int, default=0, help="which attached device (default 0)")
+    dev.add_argument(
+        "--device", type=non_negative_int, default=0, help="which attached device (default 0)"
+    )
     node.add_argument("--verbose", action="store_true", help="log every event")
     node.set_defaults(func=run_node)
 
@@ -74,6 +107,8 @@ def open_driver(args: argparse.Namespace) -> Any:
                 raise UserError("--driver replay:FILE needs the recording's path")
             from capture.drivers.replay import ReplayDriver
 
+            if args.id is None:
+                _one_sensor_of(rest)
             return ReplayDriver(rest, args.id, loop=args.loop)
         if kind == "kinect2":
             from capture.drivers.kinect2 import Kinect2Driver
@@ -86,6 +121,22 @@ def open_driver(args: argparse.Namespace) -> Any:
     except DriverError as exc:
         raise UserError(str(exc)) from exc
     raise UserError(f"unknown driver {spec!r}; use {DRIVER_HELP}")
+
+
+def _one_sensor_of(path: str) -> None:
+    """A recording replayed without ``--id`` must hold one sensor only."""
+    import warnings
+
+    from capture.recording import Recording, RecordingError
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the driver's own reading warns once
+            ids = Recording(path).sensor_ids
+    except RecordingError as exc:
+        raise UserError(str(exc)) from exc
+    if len(ids) != 1:
+        raise UserError(f"{path} holds sensors {list(ids)}; pick one with --id")
 
 
 def _sim_driver(args: argparse.Namespace, sensor: str) -> Any:
@@ -156,8 +207,6 @@ def run_node(args: argparse.Namespace) -> int:
         server_key = None if args.server_key is None else load_public_key(args.server_key)
     except KeyFileError as exc:
         raise UserError(str(exc)) from exc
-    if not args.server.startswith("tcp://"):
-        raise UserError(f"--server must be tcp://HOST:PORT, got {args.server!r}")
     stop = threading.Event()
     _stop_on_signals(stop)
     link = NodeLink(args.server, node_id, keys=keys, server_key=server_key)
@@ -179,6 +228,8 @@ def run_node(args: argparse.Namespace) -> int:
 
 
 def add_studio_network_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    from capture.reconstruct import METHODS
+
     keys = sub.add_parser(
         "keys",
         help="make CURVE key pairs for the studio server and its nodes",
@@ -186,9 +237,9 @@ def add_studio_network_commands(sub: argparse._SubParsersAction[argparse.Argumen
         "(NAME.key public, NAME.key_secret secret) and print the [server] and [[node]] lines "
         "for the studio file. Copy each node's secret file to its PC, with server.key.",
     )
-    keys.add_argument("--out", required=True, help="folder for the key files")
+    keys.add_argument("--out", required=True, help="folder for the key files (made if missing)")
     who = keys.add_mutually_exclusive_group(required=True)
-    who.add_argument("--nodes", help="comma-separated node ids")
+    who.add_argument("--nodes", help="comma-separated node ids, e.g. front,back")
     who.add_argument("--layout", help="one node per sensor of this layout (four, eight, a TOML)")
     keys.add_argument("--force", action="store_true", help="replace existing node keys")
     keys.set_defaults(func=run_keys)
@@ -203,22 +254,36 @@ def add_studio_network_commands(sub: argparse._SubParsersAction[argparse.Argumen
     serve.add_argument("studio", help="the studio file (TOML; see docs/network.md)")
     serve.add_argument("--bind", help="listen here instead (tcp://127.0.0.1:0: a free port)")
     serve.add_argument("--calibration", help="calibration file (default: the studio file's)")
-    serve.add_argument("--method", default="robust", help="fusion method (default robust)")
-    serve.add_argument("--seconds", type=float, help="stop after this many seconds")
+    serve.add_argument(
+        "--method",
+        default="robust",
+        choices=METHODS,
+        help=f"fusion method: {', '.join(METHODS)} (default robust)",
+    )
+    serve.add_argument(
+        "--seconds",
+        type=non_negative_float,
+        help="stop after this many seconds (default: Ctrl-C)",
+    )
     serve.add_argument(
         "--wait-for-nodes",
-        type=float,
+        type=non_negative_float,
         default=0.0,
         metavar="SECONDS",
-        help="start the session once every node is connected, or after this long",
+        help="start the session once every node is connected, or after this long "
+        "(default 0: at once)",
     )
     serve.add_argument(
         "--exit-when-done",
         action="store_true",
         help="stop once every node has said goodbye (replays and simulations that end)",
     )
-    serve.add_argument("--record", help="write every frame received to this recording (.mcap)")
-    serve.add_argument("--fused", help="write the fused skeleton to this recording (.mcap)")
+    serve.add_argument(
+        "--record", help="write every frame received to this recording (.mcap; folders made)"
+    )
+    serve.add_argument(
+        "--fused", help="write the fused skeleton to this recording (.mcap; folders made)"
+    )
     serve.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     serve.add_argument("--points", action="store_true", help="ask the nodes for point clouds")
     add_view_arguments(serve)
@@ -246,11 +311,17 @@ def run_keys(args: argparse.Namespace) -> int:
         except LayoutError as exc:
             raise UserError(str(exc)) from exc
     else:
-        ids = [n.strip() for n in args.nodes.split(",") if n.strip()]
+        ids = [n.strip() for n in args.nodes.split(",")]
+        if not args.nodes.strip() or not all(ids):
+            raise UserError(
+                f"--nodes: expected comma-separated node ids like front,back, got {args.nodes!r}"
+            )
     try:
         made = generate_studio_keys(args.out, ids, overwrite=args.force)
     except (KeyFileError, FileExistsError) as exc:
         raise UserError(str(exc)) from exc
+    except OSError as exc:
+        raise UserError(f"{args.out}: cannot write the key files ({exc})") from exc
     print(f"wrote keys for the server and {len(ids)} nodes to {made.folder}")
     print("each node needs its NAME.key_secret and server.key; the server needs server.key_secret")
     print("\n# for the studio file:\n" + made.studio_toml())
@@ -297,6 +368,37 @@ def fused_skeleton_frame(sensor_id: str, index: int, t_ns: int, fused: Any) -> A
     return SkeletonFrame(sensor_id, index, t_ns, t_ns, bool((tracking > 0).any()), joints, tracking)
 
 
+def same_path(a: Path, b: Path) -> bool:
+    """Whether two paths name one file (also through links, or when neither exists yet)."""
+    try:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+    except OSError:
+        pass
+    return a.resolve() == b.resolve()
+
+
+def claim_output(path: Path, flag: str, replace_flag: str, replace: bool) -> None:
+    """Check that an output file may be written: nothing of the user's is lost."""
+    if path.is_dir():
+        raise UserError(f"{path}: is a folder; give a file name")
+    if path.exists() and not replace:
+        raise UserError(f"{path} exists; choose another {flag} or pass {replace_flag}")
+    for place in path.parents:
+        if place.is_dir():
+            break
+        if place.exists():
+            raise UserError(f"{flag} {path}: {place} is not a folder")
+
+
+def make_folder_for(path: Path, flag: str) -> None:
+    """The missing folders above an output file, made once the command is about to write."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"{flag} {path}: cannot make its folder ({exc.strerror or exc})") from exc
+
+
 class _Outputs:
     """The serve command's optional recordings, opened when the session starts."""
 
@@ -305,11 +407,24 @@ class _Outputs:
         self.record: Any = None
         self.fused: Any = None
         self.fused_count = 0
-        for p in (args.record, args.fused):
-            if p and Path(p).exists() and not args.overwrite:
-                raise UserError(f"{p} exists; choose another name or pass --overwrite")
+        paths = {"--record": args.record, "--fused": args.fused}
+        for flag, p in paths.items():
+            if p:
+                claim_output(Path(p), flag, "--overwrite", args.overwrite)
+        if args.record and args.fused and same_path(Path(args.record), Path(args.fused)):
+            raise UserError(
+                f"--record and --fused are the same file ({args.record}); give two file names"
+            )
 
     def open(self, studio: Any) -> None:
+        from capture.recording import RecordingError
+
+        try:
+            self._open(studio)
+        except RecordingError as exc:
+            raise UserError(str(exc)) from exc
+
+    def _open(self, studio: Any) -> None:
         from capture.frames import KINECT_V2_DEPTH, SensorInfo
         from capture.recording import RecordingWriter
         from trainer.commands_reconstruct import FUSED_SENSOR_ID
@@ -317,10 +432,12 @@ class _Outputs:
         meta = {"kind": "network", "studio": str(self.args.studio), "command": shlex.join(sys.argv)}
         meta["reference_sensor"] = studio.studio.layout.reference_sensor
         if self.args.record and self.record is None:
+            make_folder_for(Path(self.args.record), "--record")
             self.record = RecordingWriter(
                 self.args.record, studio.sensors(), metadata=meta, overwrite=self.args.overwrite
             )
         if self.args.fused and self.fused is None:
+            make_folder_for(Path(self.args.fused), "--fused")
             self.fused = RecordingWriter(
                 self.args.fused,
                 [SensorInfo(FUSED_SENSOR_ID, KINECT_V2_DEPTH)],
@@ -415,9 +532,17 @@ def run_serve(args: argparse.Namespace) -> int:
         studio.close()
         if view is not None:
             view.close()
-    print(studio.status().to_text())
+    status = studio.status()
+    print(status.to_text())
     received = sum(serving.counts.values())
     print(f"received {received} skeleton frames; fused {outputs.fused_count} instants")
+    if all(n.state == "waiting" for n in status.nodes):
+        print(
+            f"no node ever connected to {studio.endpoint}; start the nodes with "
+            f"'dojo node --driver ... --server tcp://HOST:PORT'",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
@@ -474,13 +599,26 @@ def add_bench_network(sub: argparse._SubParsersAction[argparse.ArgumentParser]) 
         run_bench_network,
     )
     bench.set_defaults(repeats=3)
-    bench.add_argument("--seconds", type=float, default=10.0, help="measured seconds per run")
-    bench.add_argument("--warmup", type=float, default=3.0, help="seconds before measuring")
+    bench.add_argument(
+        "--seconds", type=positive_float, default=10.0, help="measured seconds per run"
+    )
+    bench.add_argument(
+        "--warmup", type=non_negative_float, default=3.0, help="seconds before measuring"
+    )
     bench.add_argument(
         "--steps",
+        type=node_counts,
         default=BENCH_STEPS,
         help=f"node counts to try for the most sustained ({BENCH_STEPS})",
     )
+
+
+def node_counts(text: str) -> list[int]:
+    """``--steps``: comma-separated node counts, each 1 or more: ``8,16,24``."""
+    parts = [p.strip() for p in text.split(",")]
+    if not all(parts):
+        raise argparse.ArgumentTypeError(f"expected node counts like 8,16,24, got {text!r}")
+    return [positive_int(p) for p in parts]
 
 
 def _node_argv(*args: str) -> list[str]:
@@ -577,7 +715,7 @@ def run_bench_network(args: argparse.Namespace) -> int:
 
     from trainer.commands_bench import write_bench_section
 
-    steps = [int(s) for s in args.steps.split(",") if s.strip()]
+    steps: list[int] = args.steps
     print(
         f"benchmarking the studio network: 8 simulated nodes for {args.seconds:g} s ...",
         file=sys.stderr,
@@ -613,7 +751,7 @@ def add_network_calibrate_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--record-seconds",
-        type=float,
+        type=positive_float,
         default=18.0,
         help="with --studio: seconds to record (default 18: the 16 s wand phase and a margin)",
     )
@@ -623,10 +761,11 @@ def add_network_calibrate_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--wait-for-nodes",
-        type=float,
+        type=positive_float,
         default=30.0,
         metavar="SECONDS",
-        help="with --studio: wait this long for every node to connect (default 30)",
+        help="with --studio: wait this long for every node to connect (default 30); with "
+        "none connected by then it stops",
     )
 
 
@@ -639,8 +778,7 @@ def gather_wand_recording(args: argparse.Namespace) -> Path:
     path = (
         Path(args.save_recording) if args.save_recording else out.with_name(out.stem + "-wand.mcap")
     )
-    if path.exists() and not args.force:
-        raise UserError(f"{path} exists; choose --save-recording or pass --force")
+    claim_output(path, "--save-recording", "--force", args.force)
     studio = _open_studio(args.studio, None, args.wait_for_nodes)
     try:
         # Asked before the session starts, so every node's welcome already asks for depth.
@@ -649,8 +787,12 @@ def gather_wand_recording(args: argparse.Namespace) -> Path:
         deadline = time.monotonic() + args.wait_for_nodes + 5
         while not studio.started and time.monotonic() < deadline:
             studio.poll(0.1)
-        if not studio.started:
-            raise UserError("the session did not start: no node connected")
+        if not studio.started or all(n.state == "waiting" for n in studio.status().nodes):
+            raise UserError(
+                f"no node connected within {args.wait_for_nodes:g} s; start the nodes with "
+                f"'dojo node --driver ... --server {studio.endpoint}' (one per sensor PC), "
+                "then run this again"
+            )
         missing = studio.missing()
         if missing:
             print(f"  not connected: {', '.join(missing)}", file=sys.stderr)
@@ -663,6 +805,7 @@ def gather_wand_recording(args: argparse.Namespace) -> Path:
         depth: dict[str, int] = {}
         start = time.monotonic()
         report = start
+        make_folder_for(path, "--save-recording")
         with RecordingWriter(path, studio.sensors(), metadata=meta, overwrite=args.force) as writer:
             while time.monotonic() - start < args.record_seconds:
                 for frame in studio.poll(0.05):

@@ -10,18 +10,20 @@ from pathlib import Path
 
 import numpy as np
 
-from capture.calibration_file import CalibrationFileError, load_calibration
+from capture.calibration_file import Calibration, CalibrationFileError, load_calibration
+from capture.extrinsics import CalibrationError
 from capture.frames import KINECT_V2_DEPTH, SensorInfo, SkeletonFrame
 from capture.reconstruct import (
     METHODS,
     ReconstructionError,
+    WorldSequence,
     fuse_recording,
     reference_for,
     streams_from_frames,
     to_world,
 )
-from capture.recording import Recording, RecordingError, RecordingWriter
-from capture.sync import SyncError
+from capture.recording import Recording, RecordingError, RecordingWriter, check_output_path
+from capture.sync import SensorStream, SyncError
 from trainer.errors import UserError
 
 # The fused skeleton is stored as one "sensor" whose camera space is the world frame.
@@ -46,8 +48,34 @@ def add_reconstruct_command(sub: argparse._SubParsersAction[argparse.ArgumentPar
     rec.set_defaults(func=run_reconstruct)
 
 
+def _world(
+    rec: Recording, streams: dict[str, SensorStream], calibration: Calibration, cal_path: str
+) -> WorldSequence:
+    """The recording in the world frame; errors name the file that is at fault."""
+    cut = (
+        f"{rec.path}: the recording is cut off (its writer did not finish; what was "
+        "recorded after the last complete chunk is lost)"
+    )
+    if rec.truncated and calibration.reference_sensor not in streams:
+        raise UserError(
+            f"{cut}: the reference sensor {calibration.reference_sensor!r} has no frames in "
+            f"what is left (sensors: {sorted(streams)})"
+        )
+    try:
+        return to_world(streams, calibration)
+    except ReconstructionError as exc:  # the calibration does not fit the recording
+        raise UserError(f"{cal_path}: {exc}") from exc
+    except (SyncError, CalibrationError) as exc:
+        raise UserError(f"{cut}: {exc}" if rec.truncated else f"{rec.path}: {exc}") from exc
+
+
 def run_reconstruct(args: argparse.Namespace) -> int:
-    out = Path(args.out)
+    try:
+        out = check_output_path(
+            args.out, suffix=".mcap", inputs=[Path(args.recording), Path(args.calibration)]
+        )
+    except RecordingError as exc:
+        raise UserError(str(exc)) from exc
     if out.exists() and not args.overwrite:
         raise UserError(f"{out} exists; choose another --out or pass --overwrite")
     start = time.perf_counter()
@@ -56,12 +84,15 @@ def run_reconstruct(args: argparse.Namespace) -> int:
         calibration = load_calibration(args.calibration)
         frames = [f for f in rec.frames(kinds={"skeleton"}) if isinstance(f, SkeletonFrame)]
         if not frames:
-            raise UserError(f"{args.recording}: no skeleton frames to reconstruct")
-        sequence = to_world(streams_from_frames(frames), calibration)
+            cut = " (the recording is cut off: its writer did not finish)" if rec.truncated else ""
+            raise UserError(f"{args.recording}: no skeleton frames to reconstruct{cut}")
+        sequence = _world(rec, streams_from_frames(frames), calibration, args.calibration)
         reference = reference_for(args.method, sequence)
         fused, states = fuse_recording(sequence, args.method, reference)
-    except (RecordingError, CalibrationFileError, ReconstructionError, SyncError) as exc:
+    except (RecordingError, CalibrationFileError, SyncError) as exc:
         raise UserError(str(exc)) from exc
+    except ReconstructionError as exc:
+        raise UserError(f"{args.recording}: {exc}") from exc
     metadata = {
         "kind": "fused",
         "method": args.method,

@@ -162,12 +162,34 @@ def clip_from_fused_recording(path: Path) -> MotionClip:
         raise UserError(f"{path}: {exc}") from exc
 
 
-def _is_mcap(path: Path) -> bool:
+def _head(path: Path) -> bytes:
     try:
         with open(path, "rb") as f:
-            return f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
+            return f.read(len(MCAP_MAGIC))
     except OSError as exc:
         raise UserError(f"{path}: cannot read ({exc.strerror or exc})") from exc
+
+
+def _is_mcap(path: Path) -> bool:
+    return _head(path) == MCAP_MAGIC
+
+
+def _not_mcap_error(path: Path) -> UserError | None:
+    """For a file named .mcap (or starting like one) that is not MCAP: what it is not,
+    rather than the list of text formats it is not either."""
+    head = _head(path)
+    truncated = len(head) < len(MCAP_MAGIC) and head and MCAP_MAGIC.startswith(head)
+    if path.suffix.lower() != ".mcap" and not truncated:
+        return None
+    if not head:
+        why = "it is empty"
+    elif truncated:
+        why = "it ends inside the MCAP magic bytes"
+    else:
+        why = "it lacks the MCAP magic bytes"
+    return UserError(
+        f"{path}: is not an MCAP file ({why}), so neither a dojo clip file nor a fused recording"
+    )
 
 
 def load_score_input(
@@ -190,6 +212,9 @@ def load_score_input(
                 except ClipFileError as exc:
                     raise UserError(str(exc)) from exc
             return ScoreInput(clip_from_fused_recording(path), "fused recording", str(path))
+        not_mcap = _not_mcap_error(path)
+        if not_mcap is not None:
+            raise not_mcap
         return ScoreInput(load_motion(path, fps), "motion file", str(path))
     if path.exists():
         raise UserError(f"{path}: is not a file")

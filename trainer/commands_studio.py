@@ -12,10 +12,17 @@ from typing import Any
 
 from capture.frames import DepthFrame
 from capture.layout import LayoutError, load_layout
-from capture.recording import RecordingError, RecordingWriter
+from capture.recording import RecordingError, RecordingWriter, check_output_path
 from capture.recording_summary import inspect_recording
 from capture.sim.error_model import GroupError, pooled_errors, studio_errors
-from capture.sim.studio import TPOSE_SECONDS, WAND_SECONDS, SimulatedStudio, SimulationConfig
+from capture.sim.studio import (
+    TPOSE_SECONDS,
+    WAND_SECONDS,
+    SimulatedStudio,
+    SimulationConfig,
+    SimulationError,
+)
+from trainer.arg_types import non_negative_float, non_negative_int, positive_float
 from trainer.errors import UserError
 from trainer.motion_input import load_motion
 
@@ -24,6 +31,24 @@ DEMO_CLIP = ASSETS / "clips" / "61_01_scaled.bvh"
 DEMO_CLIP_FPS = 60.0  # CMU salsa: the file says 120 fps, the capture ran at 60
 # Progress lines at most this often while depth images are rendered (slow work).
 PROGRESS_INTERVAL_S = 2.0
+# --fps overrides a motion file's frame rate: mocap systems record at up to a few hundred
+# frames per second; beyond this range the value is a typo, not a capture rate.
+MIN_MOTION_FPS = 1.0
+MAX_MOTION_FPS = 1000.0
+FPS_HELP = (
+    f"override the motion file's frame rate ({MIN_MOTION_FPS:g} to {MAX_MOTION_FPS:g} "
+    "frames per second)"
+)
+
+
+def motion_fps(text: str) -> float:
+    """An argparse type: a motion frame rate within MIN_MOTION_FPS..MAX_MOTION_FPS."""
+    value = positive_float(text)
+    if not MIN_MOTION_FPS <= value <= MAX_MOTION_FPS:
+        raise argparse.ArgumentTypeError(
+            f"expected a frame rate from {MIN_MOTION_FPS:g} to {MAX_MOTION_FPS:g}, got {text!r}"
+        )
+    return value
 
 
 def add_studio_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -40,7 +65,9 @@ def add_studio_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]
         "--layout", default="eight", help="bundled layout (four, eight) or a TOML file"
     )
     sim.add_argument(
-        "--seconds", type=float, help="seconds of motion to play (default: the whole clip)"
+        "--seconds",
+        type=positive_float,
+        help="seconds of motion to play, above 0 (default: the whole clip)",
     )
     sim.add_argument(
         "--out",
@@ -61,26 +88,31 @@ def add_studio_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]
     )
     sim.add_argument(
         "--wand-seconds",
-        type=float,
-        default=WAND_SECONDS,
-        help=f"length of the wand phase (default {WAND_SECONDS:g} s: 300 samples at 50 ms)",
+        type=positive_float,
+        help=f"length of the wand phase, with --wand (default {WAND_SECONDS:g} s: 300 samples "
+        "at 50 ms)",
     )
     sim.add_argument(
         "--tpose",
-        type=float,
+        type=non_negative_float,
         metavar="SECONDS",
         help="hold the calibration T-pose this long before the motion "
         f"(default: {TPOSE_SECONDS:g} s with --wand, else none)",
     )
     sim.add_argument(
         "--studio-seed",
-        type=int,
+        type=non_negative_int,
         default=0,
         help="the studio's installation (each sensor's true pose); recordings with the same "
         "value share one studio, so one wand recording calibrates them all (default 0)",
     )
-    sim.add_argument("--seed", type=int, default=0, help="random seed (same seed, same recording)")
-    sim.add_argument("--fps", type=float, help="override the motion file's frame rate")
+    sim.add_argument(
+        "--seed",
+        type=non_negative_int,
+        default=0,
+        help="random seed, 0 or more (same seed, same recording; default 0)",
+    )
+    sim.add_argument("--fps", type=motion_fps, help=FPS_HELP)
     sim.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
     sim.set_defaults(func=run_simulate)
 
@@ -104,9 +136,15 @@ def add_studio_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]
     err.add_argument(
         "--layout", default="eight", help="bundled layout (four, eight) or a TOML file"
     )
-    err.add_argument("--seconds", type=float, help="seconds of motion (default: the whole clip)")
-    err.add_argument("--seed", type=int, default=0, help="random seed")
-    err.add_argument("--fps", type=float, help="override the motion file's frame rate")
+    err.add_argument(
+        "--seconds",
+        type=positive_float,
+        help="seconds of motion, above 0 (default: the whole clip)",
+    )
+    err.add_argument(
+        "--seed", type=non_negative_int, default=0, help="random seed, 0 or more (default 0)"
+    )
+    err.add_argument("--fps", type=motion_fps, help=FPS_HELP)
     err.add_argument("--json", action="store_true", help="print JSON instead of text")
     err.set_defaults(func=run_error_model)
 
@@ -116,6 +154,13 @@ def _layout(name: str) -> Any:
         return load_layout(name)
     except LayoutError as exc:
         raise UserError(str(exc)) from exc
+
+
+def _studio(clip: Any, layout: Any, config: dict[str, Any], motion: str) -> SimulatedStudio:
+    try:
+        return SimulatedStudio(clip, layout, SimulationConfig(**config))
+    except SimulationError as exc:
+        raise UserError(f"{motion}: cannot simulate it: {exc}") from exc
 
 
 def simulate_to_file(
@@ -152,24 +197,35 @@ def simulate_to_file(
     return written
 
 
+def _layout_inputs(layout: str) -> list[Path]:
+    return [Path(layout)] if Path(layout).suffix else []
+
+
 def run_simulate(args: argparse.Namespace) -> int:
+    if args.wand_seconds is not None and not args.wand:
+        raise UserError("--wand-seconds needs --wand")
+    try:
+        out = check_output_path(
+            args.out, suffix=".mcap", inputs=[Path(args.motion), *_layout_inputs(args.layout)]
+        )
+    except RecordingError as exc:
+        raise UserError(str(exc)) from exc
+    if out.exists() and not args.overwrite:
+        raise UserError(f"{out} exists; choose another --out or pass --overwrite")
     clip = load_motion(args.motion, args.fps)
     layout = _layout(args.layout)
     tpose = args.tpose if args.tpose is not None else (TPOSE_SECONDS if args.wand else 0.0)
-    config = SimulationConfig(
+    config = dict(
         seconds=args.seconds,
         seed=args.seed,
         depth=args.depth,
         wand=args.wand,
-        wand_seconds=args.wand_seconds,
+        wand_seconds=WAND_SECONDS if args.wand_seconds is None else args.wand_seconds,
         tpose_seconds=tpose,
         placement_seed=args.studio_seed,
     )
-    out = Path(args.out)
-    if out.exists() and not args.overwrite:
-        raise UserError(f"{out} exists; choose another --out or pass --overwrite")
     start = time.perf_counter()
-    studio = SimulatedStudio(clip, layout, config)
+    studio = _studio(clip, layout, config, args.motion)
     metadata = {
         "motion": str(args.motion),
         "layout": layout.name,
@@ -284,9 +340,8 @@ def _cm(g: dict[str, Any]) -> str:
 
 def run_error_model(args: argparse.Namespace) -> int:
     clip = load_motion(args.motion, args.fps)
-    studio = SimulatedStudio(
-        clip, _layout(args.layout), SimulationConfig(seconds=args.seconds, seed=args.seed)
-    )
+    config = {"seconds": args.seconds, "seed": args.seed}
+    studio = _studio(clip, _layout(args.layout), config, args.motion)
     report = error_model_report(studio)
     report["motion"] = str(args.motion)
     print(json.dumps(report, indent=2) if args.json else error_model_text(report))

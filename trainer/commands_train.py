@@ -27,6 +27,7 @@ from capture.frames import SkeletonFrame
 from content.loader import BUNDLED_CONTENT, load_folders
 from expert_db.private_paths import make_private_folder
 from scoring.features import FEATURE_NAMES
+from trainer.arg_types import non_negative_int
 from trainer.commands_content import data_dir_from
 from trainer.errors import UserError
 from trainer.progress_store import (
@@ -42,6 +43,7 @@ from trainer.session_run import SENSORS_LOST_S, RunOptions, RunStats, run_sessio
 from trainer.session_setup import (
     USER_CONTENT_FOLDER,
     StudioCalibration,
+    check_output_folder,
     file_calibration,
     load_timeline,
     prepare_simulated_session,
@@ -155,13 +157,16 @@ def add_train_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         "pace (not --fast)",
     )
     train.add_argument(
-        "--seed", type=int, default=0, help="the simulated student's seed (default 0)"
+        "--seed",
+        type=non_negative_int,
+        default=0,
+        help="the simulated student's seed, 0 or more (default 0)",
     )
     train.add_argument(
         "--studio-seed",
-        type=int,
+        type=non_negative_int,
         default=0,
-        help="which simulated installation (sensor placement) to use (default 0)",
+        help="which simulated installation (sensor placement) to use, 0 or more (default 0)",
     )
     _data_dir_arg(train)
     train.set_defaults(func=run_train)
@@ -342,6 +347,43 @@ class FootImuSetup:
         self.live.stop()
 
 
+def is_port_path(port: str) -> bool:
+    """A port given as a filesystem path (``/dev/ttyACM0``, ``COM3`` is not): URLs such as
+    ``loop://`` or ``socket://host:port`` are left to the serial driver."""
+    return "://" not in port and ("/" in port or "\\" in port)
+
+
+def check_imu_ports(spec: str | None) -> None:
+    """Refuse, before the session starts, ``--imu`` ports that are paths to nothing."""
+    if not spec:
+        return
+    from trainer.commands_imu import parse_imu_spec
+
+    items = [i.strip() for i in spec.split(",") if i.strip()]
+    real = ",".join(i for i in items if i.partition("=")[2].strip().lower() != "sim")
+    for side, port in (parse_imu_spec(real) if real else {}).items():
+        if is_port_path(port) and not Path(port).exists():
+            raise UserError(
+                f"--imu {side}={port}: no such port (nothing at that path; is the board "
+                "plugged in? 'dojo imu list' shows the serial ports)"
+            )
+
+
+def imu_end_line(kicks: int, corrected_frames: int, live: Any) -> str:
+    """The session's last word on its foot IMUs, naming every port that sent no frame."""
+    line = (
+        f"foot IMUs: {kicks} kicks detected, ankles and feet corrected in "
+        f"{corrected_frames} practice frames"
+    )
+    silent = [
+        f"the {side} foot's port {stats.url} sent no data"
+        for side, stats in live.status().items()
+        if stats.frames == 0
+    ]
+    notes = silent + ([live.last_error] if live.last_error else [])
+    return line + (f" ({'; '.join(notes)})" if notes else "")
+
+
 def foot_imu_setup(spec: str | None, capture: Any, seed: int) -> FootImuSetup | None:
     """``--imu left=PORT,right=PORT``; in the simulated studio a port may be ``sim``: a
     simulated board strapped to the simulated student, on a pty the real driver reads."""
@@ -390,6 +432,8 @@ def train_once(
     """One whole session in the simulated studio (see :func:`run_train`)."""
     if imu and fast:
         raise UserError("--imu runs at real-time pace: the IMUs send in real time (drop --fast)")
+    check_output_folder(frames_dir, "--frames-dir")
+    check_imu_ports(imu)
     name = clean_student_name(student)
     prepared = prepare_simulated_session(
         routine_id,
@@ -483,11 +527,7 @@ def _run_and_store(
         if imus is not None:
             imus.stop()
     if imus is not None:
-        log(
-            f"foot IMUs: {len(engine.imu_kicks)} kicks detected, ankles and feet corrected in "
-            f"{engine.imu_corrected_frames} practice frames"
-            + (f" ({imus.live.last_error})" if imus.live.last_error else "")
-        )
+        log(imu_end_line(len(engine.imu_kicks), engine.imu_corrected_frames, imus.live))
     if writer is not None:
         writer.finish(outcome.result_dict())
         log(f"session recorded: {path}")
@@ -518,9 +558,11 @@ def _run_and_store(
 
 def run_train(args: argparse.Namespace) -> int:
     data_dir = data_dir_from(args)
+    frames_dir = Path(args.frames_dir) if args.frames_dir else None
+    check_output_folder(frames_dir, "--frames-dir")
+    check_imu_ports(args.imu)
     if args.studio != "sim":
         return run_train_networked(args, data_dir)
-    frames_dir = Path(args.frames_dir) if args.frames_dir else None
     tempo = args.tempo
     mirror = args.mirror
     window = _window(args.headless)
@@ -657,6 +699,8 @@ def train_networked_once(
     """
     from capture.net.server import NetworkStudio
 
+    check_output_folder(frames_dir, "--frames-dir")
+    check_imu_ports(imu)
     name = clean_student_name(student)
     cal_path = calibration_file or studio_file.calibration
     if cal_path is None:
@@ -695,7 +739,8 @@ def run_train_networked(args: argparse.Namespace, data_dir: Path) -> int:
     try:
         studio_file = load_studio_file(Path(args.studio))
     except (StudioFileError, OSError) as exc:
-        raise UserError(f"--studio {args.studio}: {exc}") from exc
+        text = str(exc).removeprefix(f"{args.studio}: ").removeprefix(f"{Path(args.studio)}: ")
+        raise UserError(f"--studio {args.studio}: {text}") from exc
     window = _window(args.headless)
     try:
         routine_id = args.routine or _choose_routine(window, args.student, data_dir)
@@ -727,6 +772,8 @@ def run_train_networked(args: argparse.Namespace, data_dir: Path) -> int:
 def run_replay(args: argparse.Namespace) -> int:
     import json
 
+    frames_dir = Path(args.frames_dir) if args.frames_dir else None
+    check_output_folder(frames_dir, "--frames-dir")
     try:
         session = read_session(args.session)
     except SessionFileError as exc:
@@ -763,9 +810,7 @@ def run_replay(args: argparse.Namespace) -> int:
             engine,
             session.sensor_frames(),
             screen,
-            RunOptions(
-                fast=args.fast, frames_dir=Path(args.frames_dir) if args.frames_dir else None
-            ),
+            RunOptions(fast=args.fast, frames_dir=frames_dir),
         )
         screen.draw(results_snapshot(plan, outcome, []))
     finally:

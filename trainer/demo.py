@@ -9,7 +9,9 @@
 
 Everything goes to a new folder (``--out-dir``, else one in the system's temp folder),
 which is kept and printed: its ``data`` folder is the demo's own library, progress store
-and sessions, so the demo never touches a real studio's records.
+and sessions, so the demo never touches a real studio's records. An ``--out-dir`` that
+exists must be empty: one holding anything (an earlier demo, a real data folder) is
+refused, so the demo's students never mix with anyone's records.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import time
 from pathlib import Path
 
 from trainer.commands_train import train_once
+from trainer.errors import UserError
 from trainer.progress_store import ProgressStore
 from trainer.report_dashboard import write_dashboard
 from trainer.report_progress import write_progress_report
@@ -37,10 +40,29 @@ def _say(text: str) -> None:
     print(text, flush=True)
 
 
+def demo_folder(out_dir: str | None) -> Path:
+    """The demo's own folder: ``out_dir`` when it is new or empty (created), else a new one
+    in the system's temp folder."""
+    if not out_dir:
+        return Path(tempfile.mkdtemp(prefix="dojo-demo-"))
+    folder = Path(out_dir)
+    if folder.exists() and not folder.is_dir():
+        raise UserError(f"--out-dir {folder}: exists and is not a folder")
+    if folder.is_dir() and any(folder.iterdir()):
+        raise UserError(
+            f"--out-dir {folder}: the folder is not empty; the demo writes its own library, "
+            "students and sessions, so give a new or empty folder"
+        )
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"--out-dir {folder}: cannot create the folder ({exc})") from exc
+    return folder
+
+
 def run_demo(args: argparse.Namespace) -> int:
     start = time.perf_counter()
-    folder = Path(args.out_dir) if args.out_dir else Path(tempfile.mkdtemp(prefix="dojo-demo-"))
-    folder.mkdir(parents=True, exist_ok=True)
+    folder = demo_folder(args.out_dir)
     data_dir = folder / "data"
     frames_dir = folder / "screens"
     from trainer.ui.window import Window, display_missing

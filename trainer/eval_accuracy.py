@@ -36,7 +36,8 @@ from capture.reconstruct import (
 from capture.sim.studio import SimulatedStudio, SimulationConfig
 from capture.skeleton import Joint as J
 from scoring.accuracy import joint_errors_mm, limb_accuracies
-from trainer.commands_studio import ASSETS
+from trainer.arg_types import non_negative_int, positive_float
+from trainer.commands_studio import ASSETS, FPS_HELP, motion_fps
 from trainer.errors import UserError
 from trainer.motion_input import load_motion
 
@@ -225,8 +226,9 @@ def add_eval_accuracy(sub: argparse._SubParsersAction[argparse.ArgumentParser]) 
         "motion, sync, reconstruct with each method and compare with the true joints: the "
         "paper's eq. 10 accuracy per limb, joint errors, wrong-side frames.",
     )
-    acc.add_argument("--motion", help="motion file (BVH, Kinect v2 CSV, PRECOG CSV)")
-    acc.add_argument(
+    clips = acc.add_mutually_exclusive_group()
+    clips.add_argument("--motion", help="motion file (BVH, Kinect v2 CSV, PRECOG CSV)")
+    clips.add_argument(
         "--suite",
         action="store_true",
         help="run the fixed suite of real clips (salsa, PRECOG, CMU 131)",
@@ -242,8 +244,18 @@ def add_eval_accuracy(sub: argparse._SubParsersAction[argparse.ArgumentParser]) 
         default=",".join(METHODS),
         help=f"comma-separated methods (default {','.join(METHODS)})",
     )
-    acc.add_argument("--seconds", type=float, help="seconds of motion (default: whole clip)")
-    acc.add_argument("--fps", type=float, help="override the motion file's frame rate")
-    acc.add_argument("--seed", type=int, default=0, help="studio and simulation seed")
+    acc.add_argument(
+        "--seconds",
+        type=positive_float,
+        help="seconds of motion, above 0 (default: whole clip)",
+    )
+    acc.add_argument("--fps", type=motion_fps, help=FPS_HELP)
+    acc.add_argument(
+        "--seed",
+        type=non_negative_int,
+        default=0,
+        help="seed of the studio's installation (the sensors' true poses) and of the "
+        "simulated trackers and clocks; the same seed gives the same figures (default 0)",
+    )
     acc.add_argument("--json", action="store_true", help="print JSON instead of text")
     acc.set_defaults(func=run_eval_accuracy)

@@ -23,8 +23,10 @@ from capture.icp import time_icp
 from capture.layout import load_layout
 from capture.sim.studio import SimulatedStudio, SimulationConfig
 from capture.wand_detect import detect_wand_tip
+from trainer.arg_types import seed_list
 from trainer.commands_bench import write_bench_section
 from trainer.commands_studio import ASSETS
+from trainer.errors import UserError
 from trainer.motion_input import load_motion
 
 EVAL_CLIP = ASSETS / "clips" / "Seq1_1.csv"
@@ -126,8 +128,18 @@ def evaluation_text(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _seeds(value: str | list[int]) -> list[int]:
+    """``--seeds``: already a list where the parser used seed_list, else its text."""
+    if isinstance(value, list):
+        return value
+    try:
+        return seed_list(value)
+    except argparse.ArgumentTypeError as exc:
+        raise UserError(f"argument --seeds: {exc}") from exc
+
+
 def run_eval_calibration(args: argparse.Namespace) -> int:
-    seeds = [int(s) for s in args.seeds.split(",")]
+    seeds = _seeds(args.seeds)
     layouts = ["four", "eight"] if args.layout == "both" else [args.layout]
     results = [evaluate(name, seeds, args.icp) for name in layouts]
     if args.json:

@@ -39,6 +39,7 @@ from capture.skeleton import Joint as J
 from expert_db.errors import ClipReadError
 from expert_db.importer import clean_labels
 from expert_db.readers import read_clip
+from trainer.arg_types import non_negative_int, positive_int
 from trainer.errors import UserError
 from trainer.eval_accuracy import DATA, TPOSE_SECONDS, Studio, calibrated_studios
 
@@ -296,7 +297,7 @@ def summary_text(layout: str, s: dict[str, Any], variants: list[str]) -> str:
 def run_eval_imu(args: argparse.Namespace) -> int:
     names = [n.strip() for n in args.takes.split(",") if n.strip()] if args.takes else None
     takes = precog_takes(names)
-    if args.limit:
+    if args.limit is not None:
         takes = takes[: args.limit]
     if not takes:
         raise UserError("no PRECOG takes to evaluate")
@@ -343,8 +344,12 @@ def add_eval_imu(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         help="studio layout(s) (default both)",
     )
     p.add_argument("--takes", help="comma-separated PRECOG takes, e.g. Seq1_1,Seq3_2 (default all)")
-    p.add_argument("--limit", type=int, help="only the first N takes")
+    p.add_argument(
+        "--limit", type=positive_int, metavar="N", help="only the first N takes (default all)"
+    )
     p.add_argument("--live", action="store_true", help="also the forward-pass-only figures")
-    p.add_argument("--seed", type=int, default=0, help="studio and simulation seed")
+    p.add_argument(
+        "--seed", type=non_negative_int, default=0, help="studio and simulation seed (default 0)"
+    )
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.set_defaults(func=run_eval_imu)

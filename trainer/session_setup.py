@@ -8,6 +8,7 @@ the benchmark can build a session without a window or a command line.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import threading
 import time
@@ -32,7 +33,7 @@ from capture.sim.studio import TPOSE_BLEND_S, SimulatedStudio, SimulationConfig
 from content.loader import BUNDLED_CONTENT, load_folders
 from content.model import Routine
 from expert_db.private_paths import make_private_folder
-from expert_db.store import ClipStore
+from expert_db.store import ClipStore, StoreError
 from trainer.errors import UserError
 from trainer.motion_input import load_motion
 from trainer.routine_timeline import Timeline, TimelineError, build_timeline
@@ -47,6 +48,9 @@ WAND_CLIP = ASSETS / "clips" / "Seq1_1.csv"
 # 200 samples (docs/calibration.md); a real calibration records 16 s.
 SIM_WAND_SECONDS = 13.0
 USER_CONTENT_FOLDER = "content"
+# The ``recording`` of a calibration made by :func:`calibrate_simulated`.
+SIM_RECORDING_FORMAT = "simulated wand phase, studio '{layout}' #{seed}"
+_SIM_RECORDING = re.compile(r"simulated wand phase, studio '(?P<layout>[^']+)' #(?P<seed>\d+)")
 
 
 @dataclass(frozen=True)
@@ -146,7 +150,9 @@ def calibrate_simulated(
         outcome = calibrate(data, layout.reference_sensor)
     except CalibrationError as exc:
         raise UserError(f"the simulated studio's wand calibration failed: {exc}") from exc
-    return outcome.to_calibration(f"simulated wand phase, studio '{layout.name}' #{placement_seed}")
+    return outcome.to_calibration(
+        SIM_RECORDING_FORMAT.format(layout=layout.name, seed=placement_seed)
+    )
 
 
 def simulated_calibration(
@@ -181,7 +187,46 @@ def file_calibration(path: Path, sensor_ids: tuple[str, ...] | None) -> StudioCa
     try:
         return StudioCalibration(load_calibration(path, sensor_ids), path, False)
     except (CalibrationFileError, OSError) as exc:
-        raise UserError(f"{path}: {exc}") from exc
+        raise UserError(named(path, exc)) from exc
+
+
+def named(path: Path | str, exc: BaseException) -> str:
+    """``path: message``, unless the message already starts with the path."""
+    text = str(exc)
+    return text if text.startswith(f"{path}") else f"{path}: {text}"
+
+
+def simulated_origin(calibration: Calibration) -> tuple[str, int] | None:
+    """The simulated studio layout and placement seed a calibration was made for, when its
+    ``recording`` says so (calibrations of the simulated wand phase); None otherwise."""
+    match = _SIM_RECORDING.fullmatch(calibration.recording.strip())
+    return None if match is None else (match["layout"], int(match["seed"]))
+
+
+def calibration_mismatch(calibration: Calibration, layout_name: str, studio_seed: int) -> str:
+    """A warning when a calibration was made for another simulated installation ("" when it
+    fits, or when the file does not say what it was made for)."""
+    origin = simulated_origin(calibration)
+    if origin is None or origin == (layout_name, studio_seed):
+        return ""
+    return (
+        f"the calibration was made for the simulated studio '{origin[0]}' #{origin[1]}, but "
+        f"this session is the '{layout_name}' studio #{studio_seed} (--layout, --studio-seed): "
+        "the sensor poses it holds are that installation's, not this one's"
+    )
+
+
+def check_output_folder(path: Path | None, flag: str) -> None:
+    """Refuse, before anything runs, a folder to write into that cannot be one: an existing
+    file, or a path through a file."""
+    if path is None:
+        return
+    for p in (path, *path.parents):
+        if p.exists():
+            if not p.is_dir():
+                what = "" if p == path else f" ({p} is a file)"
+                raise UserError(f"{flag} {path}: exists and is not a folder{what}")
+            return
 
 
 @dataclass
@@ -256,6 +301,9 @@ def prepare_simulated_session(
     routine, timeline, clips = load_timeline(routine_id, data_dir, tempo)
     if calibration_file is not None:
         cal = file_calibration(calibration_file, layout.sensor_ids)
+        mismatch = calibration_mismatch(cal.calibration, layout.name, studio_seed)
+        if mismatch:
+            log(f"dojo: warning: {calibration_file}: {mismatch}")
     else:
         cal = simulated_calibration(layout, studio_seed, data_dir, log)
     capture = simulated_student(routine, timeline, clips.__getitem__, layout, studio_seed, seed)
@@ -271,7 +319,15 @@ def load_timeline(
     routine = load_routine(routine_id, data_dir)
     with open_store(argparse.Namespace(data_dir=str(data_dir))) as store:
         get = routine_clips(store)
-        clips = {name: get(name) for name in routine.clip_names}
+        clips = {}
+        for name in routine.clip_names:
+            try:
+                clips[name] = get(name)
+            except StoreError as exc:  # the clip's row is there, its file is not readable
+                raise UserError(
+                    f"routine {routine.id!r}: its clip {name!r} cannot be read from the "
+                    f"library: {exc}"
+                ) from exc
     return routine, routine_timeline(routine, clips.__getitem__, tempo), clips
 
 

@@ -31,7 +31,7 @@ class ReplayDriver(PlayedDriver):
         if sensor_id is None:
             if len(ids) != 1:
                 raise DriverError(
-                    f"{path} holds sensors {list(ids)}; pick one with --id (or --sensor)"
+                    f"{path} holds sensors {list(ids)}; pick one with --id"
                 )
             sensor_id = ids[0]
         if sensor_id not in ids:

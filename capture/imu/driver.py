@@ -106,6 +106,10 @@ class ImuDriver:
         reconnect_s: float = RECONNECT_S,
         configure: bool = True,
     ) -> None:
+        if rate_hz is not None and (isinstance(rate_hz, bool) or not rate_hz >= 1):
+            raise ImuDriverError(f"{url}: the sample rate must be 1 Hz or more, got {rate_hz!r}")
+        if not baudrate >= 1:
+            raise ImuDriverError(f"{url}: the baud rate must be 1 or more, got {baudrate!r}")
         self.url = url
         self.baudrate = baudrate
         self.rate_hz = rate_hz

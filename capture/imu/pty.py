@@ -4,10 +4,14 @@ The device's port is a stable path (a symbolic link to the current pty), like th
 ``/dev/serial/by-id/...`` link of a real board: :meth:`PtyDevice.unplug` closes the pty (the
 reader gets an I/O error, as when a cable is pulled) and :meth:`PtyDevice.replug` makes a
 new one behind the same path. POSIX only.
+
+The link never replaces anything of the user's: a path that exists is refused unless it
+is a dangling symbolic link to a pty (what a killed earlier run leaves behind).
 """
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 import threading
@@ -16,9 +20,59 @@ import tty
 from collections.abc import Iterable
 from pathlib import Path
 
+# Where pseudo-terminals live: Linux /dev/pts/N, macOS /dev/ttysNNN.
+PTY_PREFIXES = ("/dev/pts/", "/dev/ttys")
+
+
+class PtyLinkError(ValueError):
+    """A link path that cannot be the device's port; the message names it."""
+
+
+def _link_target(path: Path) -> str | None:
+    """Where a symbolic link points (``None``: not a link)."""
+    try:
+        return os.readlink(path)
+    except OSError:
+        return None
+
+
+def is_stale_link(path: str | Path) -> bool:
+    """A symbolic link to a pty that no longer exists: left by an earlier run that was killed."""
+    target = _link_target(Path(path))
+    return target is not None and target.startswith(PTY_PREFIXES) and not os.path.exists(target)
+
+
+def check_link_path(path: str | Path) -> Path:
+    """``path`` if the port's link may be made there: nothing is there, or a stale pty link."""
+    p = Path(path)
+    target = _link_target(p)
+    if target is None and p.is_dir():
+        raise PtyLinkError(f"{p}: is a folder; give a file name")
+    if target is not None and is_stale_link(p):
+        return p
+    if target is not None and target.startswith(PTY_PREFIXES):
+        raise PtyLinkError(
+            f"{p}: links to {target}, a pty still open (another simulated IMU?); give another path"
+        )
+    if target is not None or p.exists():
+        raise PtyLinkError(
+            f"{p} exists; give a new path for the port's link (only a dangling link to a pty, "
+            "left by an earlier run, is replaced)"
+        )
+    for parent in p.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise PtyLinkError(f"{p}: {parent} is not a folder")
+            break
+    return p
+
 
 class PtyDevice:
-    """A fake serial device: bytes written here come out of :attr:`path` for a reader."""
+    """A fake serial device: bytes written here come out of :attr:`path` for a reader.
+
+    ``link_path`` must be free (see :func:`check_link_path`, :class:`PtyLinkError`); missing
+    folders above it are made.
+    """
 
     def __init__(self, link_path: str | Path | None = None) -> None:
         if link_path is None:
@@ -28,7 +82,15 @@ class PtyDevice:
             link_path = Path(self._tmp.name) / "imu"
         else:
             self._tmp = None
+            link_path = check_link_path(link_path)
+            try:
+                link_path.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise PtyLinkError(
+                    f"{link_path}: cannot make its folder ({exc.strerror or exc})"
+                ) from exc
         self.path = Path(link_path)
+        self._target: str | None = None  # the pty our link points to
         self._master: int | None = None
         self._slave: int | None = None
         self._lock = threading.Lock()
@@ -43,17 +105,39 @@ class PtyDevice:
         with self._lock:
             if self._master is not None:
                 return
+            if self._target is not None and _link_target(self.path) != self._target:
+                # Not our link any more (the user put something there): leave it be.
+                check_link_path(self.path)
             master, slave = os.openpty()
             # Raw from the start: a cooked pty would buffer lines, echo, and eat control bytes
             # of binary frames written before the reader sets its own mode.
             tty.setraw(slave)
+            target = os.ttyname(slave)
+            try:
+                self._link(target)
+            except OSError as exc:
+                os.close(master)
+                os.close(slave)
+                raise PtyLinkError(f"{self.path}: cannot make the link ({exc})") from exc
             # The pty keeps its slave end open so bytes queue up until a reader opens it.
-            self._master, self._slave = master, slave
-            tmp_link = self.path.with_name(self.path.name + ".new")
-            if tmp_link.is_symlink() or tmp_link.exists():
+            self._master, self._slave, self._target = master, slave, target
+
+    def _link(self, target: str) -> None:
+        """Point :attr:`path` at ``target`` in one step (a reader never sees it missing)."""
+        for n in range(100):
+            # A name of our own beside the link, so nothing of the user's is touched.
+            tmp_link = self.path.with_name(f".{self.path.name}.{os.getpid()}-{n}.new")
+            try:
+                tmp_link.symlink_to(target)
+            except FileExistsError:
+                continue
+            try:
+                os.replace(tmp_link, self.path)
+            except OSError:
                 tmp_link.unlink()
-            tmp_link.symlink_to(os.ttyname(slave))
-            os.replace(tmp_link, self.path)
+                raise
+            return
+        raise FileExistsError(f"no free temporary name beside {self.path}")
 
     def unplug(self) -> None:
         """Close the pty: a reader's next read fails as on a pulled cable."""
@@ -91,7 +175,7 @@ class PtyDevice:
 
     def close(self) -> None:
         self.unplug()
-        if self.path.is_symlink():
+        if self._target is not None and _link_target(self.path) == self._target:
             self.path.unlink()
         if self._tmp is not None:
             self._tmp.cleanup()
@@ -112,6 +196,8 @@ def play(
 ) -> int:
     """Write timed frames ``(seconds, bytes)`` at their times (``speed`` times real time);
     returns how many were written (frames due while unplugged are lost, as on a real link)."""
+    if not (math.isfinite(speed) and speed > 0):
+        raise ValueError(f"speed must be a finite number above 0, got {speed!r}")
     start = time.monotonic()
     first: float | None = None
     written = 0

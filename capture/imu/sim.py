@@ -154,6 +154,13 @@ def draw_imu(side: str, rng: np.random.Generator, rate_hz: int = DEFAULT_RATE_HZ
     """A chip, a strap and a board clock, each within its stated tolerance."""
     if side not in SIDES:
         raise ValueError(f"side must be one of {SIDES}, got {side!r}")
+    if (
+        isinstance(rate_hz, bool)
+        or not isinstance(rate_hz, int | np.integer)
+        or not 1 <= rate_hz <= 65535
+    ):
+        # The info frame carries the rate as 16 bits.
+        raise ValueError(f"the sample rate must be an integer of 1 to 65535 Hz, got {rate_hz!r}")
     chip = ImuChip(
         accel_bias_g=rng.uniform(-1.0, 1.0, 3) * np.array(ACCEL_ZERO_G_TOL_G),
         accel_matrix=_error_matrix(rng),

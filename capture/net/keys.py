@@ -126,10 +126,14 @@ def generate_studio_keys(
     if not curve_available():
         raise KeyFileError("this ZeroMQ build has no CURVE security; install pyzmq from its wheels")
     out = Path(folder)
-    out.mkdir(parents=True, exist_ok=True)
+    # Everything is checked before anything is made: a refused run leaves no folder behind.
     ids = [check_node_id(n) for n in node_ids]
+    if not ids:
+        raise KeyFileError("no node ids: give at least one node")
     if len(set(ids)) != len(ids):
-        raise KeyFileError(f"node ids must be unique, got {ids}")
+        dupes = sorted({n for n in ids if ids.count(n) > 1})
+        raise KeyFileError(f"node ids must be unique; given more than once: {dupes}")
+    _check_folder(out)
     existing = [n for n in ids if (out / (n + SECRET_SUFFIX)).exists()]
     if existing and not overwrite:
         raise FileExistsError(
@@ -137,14 +141,28 @@ def generate_studio_keys(
             "secret files to those nodes)"
         )
     names = ([] if (out / (SERVER_KEY_NAME + SECRET_SUFFIX)).exists() else [SERVER_KEY_NAME]) + ids
-    for name in names:
-        _public, secret_file = zmq.auth.create_certificates(out, name)
-        os.chmod(secret_file, 0o600)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for name in names:
+            _public, secret_file = zmq.auth.create_certificates(out, name)
+            os.chmod(secret_file, 0o600)
+    except OSError as exc:
+        raise KeyFileError(f"{out}: cannot write the key files ({exc.strerror or exc})") from exc
     return StudioKeys(
         out,
         _public_text(out / (SERVER_KEY_NAME + PUBLIC_SUFFIX)),
         {n: _public_text(out / (n + PUBLIC_SUFFIX)) for n in ids},
     )
+
+
+def _check_folder(out: Path) -> None:
+    """``out`` is a folder, or can become one (no file in the way)."""
+    for place in (out, *out.parents):
+        if place.is_dir():
+            break
+        if place.exists():
+            what = "is a file" if place == out else f"lies under {place}, a file"
+            raise KeyFileError(f"{out}: {what}; --out needs a folder for the key files")
 
 
 class ZapHandler:

@@ -24,6 +24,7 @@ gives it (``docs/conventions.md``). See ``docs/network.md`` for the API.
 from __future__ import annotations
 
 import logging
+import math
 import os
 import queue
 import threading
@@ -270,6 +271,12 @@ class NetworkStudio:
         heartbeat_timeout_s: float | None = None,
         clock: Clock | None = None,
     ) -> None:
+        if not (math.isfinite(wait_for_nodes_s) and wait_for_nodes_s >= 0):
+            raise ValueError(f"wait_for_nodes_s must be 0 or more, got {wait_for_nodes_s!r}")
+        if heartbeat_timeout_s is not None and not (
+            math.isfinite(heartbeat_timeout_s) and heartbeat_timeout_s > 0
+        ):
+            raise ValueError(f"heartbeat_timeout_s must be above 0, got {heartbeat_timeout_s!r}")
         self.studio = studio if isinstance(studio, StudioFile) else load_studio_file(Path(studio))
         cfg = self.studio.server
         self._bind = _tcp_endpoint(

@@ -116,6 +116,22 @@ def check_bind(bind: str, secure: bool, where: str) -> str:
     return bind
 
 
+# The keys each table may hold; any other is refused (a misspelt key would be ignored).
+STUDIO_KEYS = ("name", "layout", "description", "calibration", "server", "node")
+INLINE_LAYOUT_KEYS = ("reference_sensor", "nominal_fps", "sensor")
+SERVER_KEYS = ("bind", "secret_key_file", "heartbeat_timeout_s")
+NODE_KEYS = ("id", "public_key", "host")
+SENSOR_KEYS = ("id", "position_m", "target_m", "roll_deg")
+
+
+def _check_keys(raw: dict[str, object], known: tuple[str, ...], where: str) -> None:
+    unknown = [k for k in raw if k not in known]
+    if unknown:
+        raise StudioFileError(
+            f"{where}: unknown key {unknown[0]!r}; the known keys are {', '.join(known)}"
+        )
+
+
 def _str(raw: dict[str, object], key: str, where: str) -> str | None:
     value = raw.get(key)
     if value is None:
@@ -128,12 +144,17 @@ def _str(raw: dict[str, object], key: str, where: str) -> str | None:
 def parse_studio_file(data: dict[str, object], source: str, base: Path) -> StudioFile:
     """A studio from parsed TOML; relative paths are taken from ``base`` (the file's folder)."""
     layout_ref = _str(data, "layout", source)
+    if layout_ref is not None and "sensor" in data:
+        raise StudioFileError(f"{source}: give either 'layout' or [[sensor]] tables, not both")
+    inline = layout_ref is None
+    _check_keys(data, STUDIO_KEYS + (INLINE_LAYOUT_KEYS if inline else ()), f"{source}: top level")
+    raw_sensors = data.get("sensor")
+    if inline and isinstance(raw_sensors, list):
+        for i, raw in enumerate(raw_sensors):
+            if isinstance(raw, dict):
+                _check_keys(raw, SENSOR_KEYS, f"{source}: [[sensor]] {i + 1}")
     try:
         if layout_ref is not None:
-            if "sensor" in data:
-                raise StudioFileError(
-                    f"{source}: give either 'layout' or [[sensor]] tables, not both"
-                )
             is_path = layout_ref.endswith(".toml") or "/" in layout_ref
             layout = load_layout(base / layout_ref if is_path else layout_ref)
         else:
@@ -148,6 +169,7 @@ def parse_studio_file(data: dict[str, object], source: str, base: Path) -> Studi
     if not isinstance(raw_server, dict):
         raise StudioFileError(f"{source}: [server] must be a table")
     where = f"{source}: [server]"
+    _check_keys(raw_server, SERVER_KEYS, where)
     secret = _str(raw_server, "secret_key_file", where)
     timeout = raw_server.get("heartbeat_timeout_s", DEFAULT_HEARTBEAT_TIMEOUT_S)
     if not isinstance(timeout, int | float) or isinstance(timeout, bool) or not timeout > 0:
@@ -172,6 +194,7 @@ def parse_studio_file(data: dict[str, object], source: str, base: Path) -> Studi
                 raise StudioFileError(f"{where}: expected a table with an 'id'")
             node_id = raw["id"]
             where = f"{source}: node {node_id!r}"
+            _check_keys(raw, NODE_KEYS, f"{where} ([[node]] {i + 1})")
             try:
                 check_node_id(node_id)
                 key = _str(raw, "public_key", where)
@@ -215,9 +238,17 @@ def parse_studio_file(data: dict[str, object], source: str, base: Path) -> Studi
 def load_studio_file(path: str | Path) -> StudioFile:
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        data = tomllib.loads(p.read_bytes().decode("utf-8"))
     except FileNotFoundError as exc:
         raise StudioFileError(f"{p}: no such studio file") from exc
+    except IsADirectoryError as exc:
+        raise StudioFileError(f"{p}: is a folder; give the studio file (TOML)") from exc
+    except OSError as exc:
+        raise StudioFileError(f"{p}: cannot read ({exc.strerror or exc})") from exc
+    except UnicodeDecodeError as exc:
+        raise StudioFileError(
+            f"{p}: not UTF-8 text (byte {exc.start}); a studio file is TOML text"
+        ) from exc
     except tomllib.TOMLDecodeError as exc:
         raise StudioFileError(f"{p}: not valid TOML ({exc})") from exc
     studio = parse_studio_file(data, str(p), p.resolve().parent)

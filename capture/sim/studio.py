@@ -57,6 +57,14 @@ TPOSE_BLEND_S = 0.5
 TRUTH_FPS = 60.0
 
 
+class SimulationError(ValueError):
+    """A simulation that cannot run: a bad configuration value, or too little time."""
+
+
+def _finite(value: float) -> bool:
+    return bool(np.isfinite(value))
+
+
 @dataclass(frozen=True)
 class SimulationConfig:
     seconds: float | None = None  # of motion; None plays the whole clip
@@ -67,6 +75,24 @@ class SimulationConfig:
     wand_seconds: float = WAND_SECONDS
     calibration_pose_seconds: float = CALIBRATION_POSE_SECONDS
     tpose_seconds: float = 0.0  # a T-pose hold before the motion (after the wand phase)
+
+    def __post_init__(self) -> None:
+        # Checked here, not deep inside numpy (a negative seed) or as an empty recording.
+        if self.seconds is not None and not (_finite(self.seconds) and self.seconds > 0):
+            raise SimulationError(f"seconds of motion must be above 0, got {self.seconds!r}")
+        for name, seed in (("seed", self.seed), ("placement_seed", self.placement_seed)):
+            if seed is not None and seed < 0:
+                raise SimulationError(f"{name} must be an integer of 0 or more, got {seed!r}")
+        if self.depth not in ("none", "calibration", "all"):
+            raise SimulationError(f"depth must be none, calibration or all, got {self.depth!r}")
+        if self.wand and not (_finite(self.wand_seconds) and self.wand_seconds > 0):
+            raise SimulationError(f"wand_seconds must be above 0, got {self.wand_seconds!r}")
+        for name, hold in (
+            ("tpose_seconds", self.tpose_seconds),
+            ("calibration_pose_seconds", self.calibration_pose_seconds),
+        ):
+            if not (_finite(hold) and hold >= 0):
+                raise SimulationError(f"{name} must be 0 or more, got {hold!r}")
 
 
 @dataclass(frozen=True)
@@ -216,6 +242,11 @@ class SimulatedStudio:
         info = SensorInfo(sensor_id, self.layout.intrinsics, self.layout.nominal_fps)
         clock = sample_clock(sensor_id, rng, self.layout.nominal_fps)
         schedule = frame_schedule(clock, 0.0, self.end_s, rng)
+        if schedule.frame_index.size == 0:
+            raise SimulationError(
+                f"sensor {sensor_id!r} captures no frame in {self.end_s:.3f} s of studio time "
+                f"at {self.layout.nominal_fps:g} fps; play a longer stretch of the motion"
+            )
         times = schedule.capture_time_s
         truth = self.motion.joints_at(times)
         pose = self.true_world_from_sensor[sensor_id]

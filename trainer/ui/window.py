@@ -11,6 +11,7 @@ import os
 import sys
 from pathlib import Path
 
+from trainer.errors import UserError
 from trainer.ui import screens
 from trainer.ui._pygame import pygame
 from trainer.ui.snapshots import Command, Snapshot
@@ -131,7 +132,10 @@ class Window:
         out = Path(path)
         if out.suffix.lower() != ".png":
             raise ValueError(f"{out}: a frame is saved as PNG; give a path ending in .png")
-        out.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+        except (FileExistsError, NotADirectoryError) as exc:
+            raise UserError(f"{out.parent}: cannot save screens there: {exc.strerror}") from exc
         pygame.image.save(self._surface, str(out))
         return out
 
