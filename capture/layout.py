@@ -177,4 +177,22 @@ def load_layout(name_or_path: str | Path) -> StudioLayout:
         raise LayoutError(f"{path}: cannot read ({exc.strerror or exc})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise LayoutError(f"{path}: not valid TOML ({exc})") from exc
+    _check_keys(data, LAYOUT_KEYS, f"{path}: top level")
+    sensors = data.get("sensor")
+    for i, raw in enumerate(sensors if isinstance(sensors, list) else []):
+        if isinstance(raw, dict):
+            _check_keys(raw, SENSOR_KEYS, f"{path}: [[sensor]] {i + 1}")
     return parse_layout(data, str(path))
+
+
+# The keys a layout file may hold; a misspelt one (``rol_deg``) is refused, not ignored.
+LAYOUT_KEYS = ("name", "description", "reference_sensor", "nominal_fps", "sensor")
+SENSOR_KEYS = ("id", "position_m", "target_m", "roll_deg")
+
+
+def _check_keys(raw: dict[str, object], known: tuple[str, ...], where: str) -> None:
+    unknown = [k for k in raw if k not in known]
+    if unknown:
+        raise LayoutError(
+            f"{where}: unknown key {unknown[0]!r}; the known keys are {', '.join(known)}"
+        )

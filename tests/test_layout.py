@@ -1,10 +1,11 @@
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from capture.geometry import invert_pose, transform_points
-from capture.layout import LayoutError, layout_to_toml, load_layout, parse_layout
+from capture.layout import LAYOUTS_DIR, LayoutError, layout_to_toml, load_layout, parse_layout
 
 
 @pytest.mark.parametrize("name,count", [("four", 4), ("eight", 8)])
@@ -52,3 +53,15 @@ def test_errors_name_the_field(tmp_path) -> None:  # type: ignore[no-untyped-def
     bad.write_text("name = ")
     with pytest.raises(LayoutError, match="not valid TOML"):
         load_layout(bad)
+
+
+def test_a_misspelt_key_in_a_layout_file_is_refused(tmp_path: Path) -> None:
+    text = (LAYOUTS_DIR / "four.toml").read_text()
+    bad = tmp_path / "studio.toml"
+    bad.write_text(text.replace("roll_deg", "rol_deg", 1))  # in the first [[sensor]]
+    with pytest.raises(LayoutError, match="unknown key 'rol_deg'; the known keys are"):
+        load_layout(bad)
+    top = tmp_path / "top.toml"
+    top.write_text("nominal_fsp = 30\n" + text)
+    with pytest.raises(LayoutError, match=r"top level: unknown key 'nominal_fsp'"):
+        load_layout(top)
