@@ -785,8 +785,13 @@ def gather_wand_recording(args: argparse.Namespace) -> Path:
         studio.request_streams(depth=True, depth_fps=CALIBRATION_DEPTH_FPS)
         print(f"waiting for the nodes on {studio.endpoint} ...", file=sys.stderr)
         deadline = time.monotonic() + args.wait_for_nodes + 5
+        # A node welcomed before the others starts streaming at once, its empty-room frame
+        # first: kept, and written at the recording's start (the calibration needs it).
+        backgrounds: dict[str, DepthFrame] = {}
         while not studio.started and time.monotonic() < deadline:
-            studio.poll(0.1)
+            for frame in studio.poll(0.1):
+                if isinstance(frame, DepthFrame) and frame.is_background:
+                    backgrounds[frame.sensor_id] = frame
         if not studio.started or all(n.state == "waiting" for n in studio.status().nodes):
             raise UserError(
                 f"no node connected within {args.wait_for_nodes:g} s; start the nodes with "
@@ -807,6 +812,9 @@ def gather_wand_recording(args: argparse.Namespace) -> Path:
         report = start
         make_folder_for(path, "--save-recording")
         with RecordingWriter(path, studio.sensors(), metadata=meta, overwrite=args.force) as writer:
+            for frame in backgrounds.values():
+                writer.write(frame)
+                depth[frame.sensor_id] = 1
             while time.monotonic() - start < args.record_seconds:
                 for frame in studio.poll(0.05):
                     writer.write(frame)

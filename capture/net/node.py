@@ -197,6 +197,10 @@ class CaptureNode:
         self._heartbeat_ns = 250_000_000
         self._last_server_ns: int | None = None
         self._background: npt.NDArray[np.uint16] | None = None
+        # The empty-room frame is sent once per depth stream, whenever that starts: a
+        # calibration needs it, and the driver gives it only once, at its start.
+        self._background_frame: DepthFrame | None = None
+        self._background_sent = False
         self.frames_sent = 0
         self.frames_dropped = 0
         self.depth_sent = 0
@@ -298,6 +302,8 @@ class CaptureNode:
             log.warning("node %s: ignored a %s message", self.link.node_id, m.kind.name.lower())
 
     def _set_streams(self, streams: Streams) -> None:
+        if streams.flags & STREAM_DEPTH and not self._streams.flags & STREAM_DEPTH:
+            self._background_sent = False  # a new depth stream: its background first
         if streams != self._streams:
             log.info(
                 "node %s: streams now depth=%s points=%s",
@@ -310,6 +316,10 @@ class CaptureNode:
     def _send_frames(self, now: int) -> None:
         s = self._streams
         wanted = Wanted(depth=bool(s.flags & (STREAM_DEPTH | STREAM_POINTS)), depth_fps=s.depth_fps)
+        background = self._background_frame
+        if s.flags & STREAM_DEPTH and background is not None and not self._background_sent:
+            self._background_sent = self.link.send(background)
+            self.depth_sent += int(self._background_sent)
         for capture in self.driver.read(now, wanted):
             if isinstance(capture, SkeletonFrame):
                 if self.link.send(capture):
@@ -320,8 +330,12 @@ class CaptureNode:
             assert isinstance(capture, DepthFrame)
             if capture.is_background:
                 self._background = capture.depth_mm
+                self._background_frame = capture
+                self._background_sent = False
             if s.flags & STREAM_DEPTH and self.link.send(capture):
                 self.depth_sent += 1
+                if capture.is_background:
+                    self._background_sent = True
             if s.flags & STREAM_POINTS and not capture.is_background:
                 points = depth_points(capture.depth_mm, self.info.intrinsics, self._background)
                 self.link.send(
