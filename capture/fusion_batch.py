@@ -104,6 +104,7 @@ from capture.fusion_robust import (
     UNKNOWN_BONE_VAR_M2,
     RobustFuserError,
     reference_bone_lengths,
+    start_sign_evidence,
 )
 from capture.skeleton import (
     BONES,
@@ -314,11 +315,31 @@ def _takes(times: list[float], body: list[bool]) -> tuple[IndexArray, BoolArray,
     return take_start, take_start >= 0, fresh
 
 
+def _toward_reference(x: F32Array, valid: F32Array, positions: Array) -> Array:
+    """``(T, 2)``: the horizontal direction (x, z) from the body's centre to sensor 0 (the
+    reference), not normalised; 0 where the body is unknown. The centre is the sensors'
+    mean SpineMid where any sees it, else the mean of every known joint (the live rule)."""
+    mid_w = valid[:, :, J.SpineMid]  # (S, T)
+    mid_n = mid_w.sum(axis=0)
+    mid = (x[:, :, :, J.SpineMid] * mid_w[:, None]).sum(axis=0) / np.maximum(mid_n, 1.0)
+    all_n = valid.sum(axis=(0, 2))
+    every = (x * valid[:, None]).sum(axis=(0, 3)) / np.maximum(all_n, 1.0)
+    centre = np.where(mid_n > 0, mid, every)  # (3, T)
+    out = np.stack([positions[0, 0] - centre[0], positions[0, 2] - centre[2]], axis=1)
+    return np.asarray(out * (all_n > 0)[:, None], dtype=np.float64)
+
+
 def _facing(
-    x: F32Array, valid: F32Array, times: list[float], fresh: BoolArray
+    x: F32Array,
+    valid: F32Array,
+    times: list[float],
+    fresh: BoolArray,
+    starts: BoolArray,
+    positions: Array,
 ) -> tuple[Array, F32Array]:
     """Facing ``(T, 2)`` (x, z) from the sensors, and each sensor's left-minus-right
-    ``(S, 3, T)`` of its shoulders plus hips (complete pairs only)."""
+    ``(S, 3, T)`` of its shoulders plus hips (complete pairs only). At a take's first
+    frame (``starts``) the live rule's ``start_sign_evidence`` sets the sign."""
     pairs = valid[..., _PAIR_LEFT] * valid[..., _PAIR_RIGHT]  # (S, T, 2)
     lr = (pairs[:, None] * (x[..., _PAIR_LEFT] - x[..., _PAIR_RIGHT])).sum(axis=-1)
     fx, fz = -lr[:, 2], lr[:, 0]
@@ -339,6 +360,10 @@ def _facing(
     cue_x = cue[0].tolist()
     cue_z = cue[2].tolist()
     flags = fresh.tolist()
+    begins = starts.tolist()
+    toward = _toward_reference(x, valid, positions).tolist()
+    n_sensors = x.shape[0]
+    seen = (valid.max(axis=2) > 0).sum(axis=0).tolist()  # sensors with a body, per frame
 
     # Along the continuous consensus axis, average the cue over the live guard's time.
     n = len(times)
@@ -362,7 +387,14 @@ def _facing(
             along = (cue_x[i] * sx + cue_z[i] * sz) / counts[i]
             if not sign_on:
                 average = along
-                sign = -1.0 if along < 0 else 1.0
+                decide = along
+                if begins[i]:
+                    tx, tz = toward[i]
+                    side = float(np.sign(tx * sx + tz * sz))
+                    decide = start_sign_evidence(along, seen[i], n_sensors, side)
+                    if decide != along:
+                        average = 0.0  # the cue was not taken: it is no evidence yet
+                sign = -1.0 if decide < 0 else 1.0
                 sign_on = True
             else:
                 dt = times[i] - times[i - 1] if times[i] > times[i - 1] else DEFAULT_DT_S
@@ -644,7 +676,8 @@ def fuse_robust_batch(
     decide = body & live[:, None]
 
     # Facing and the first pass of swap decisions, from the sensors alone.
-    facing, lr = _facing(x, valid, time_list, fresh)
+    starts = fresh & (take_start == np.arange(n_frames))
+    facing, lr = _facing(x, valid, time_list, fresh, starts, positions)
     cos_view = _cos_view(x, valid, positions, facing)
     prior = _angle_prior(cos_view)
     own = -lr[:, 2] * facing[None, :, 0] + lr[:, 0] * facing[None, :, 1]

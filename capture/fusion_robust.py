@@ -127,6 +127,15 @@ SWAP_COST_CLIP = 6.0
 SWAP_FACING_LOGIT = 6.0
 FACING_LINE_SCALE_M = 0.15
 
+# A take starts facing the reference sensor (the studio's front, by the screen: the T-pose
+# that measures the performer is done facing it). Seen from the back a Kinect puts the feet
+# toward itself, so the label-free cue of one sensor, or of four in a straight-legged
+# stance, can point either way. At a take's first frame the cue decides the sign only when
+# it is clear (beyond GUARD_FLIP_M per cue vector) and comes from at least this share of
+# the sensors; otherwise the sign that faces the reference sensor is taken, and the guard
+# corrects it from the moving body as ever.
+START_CUE_SENSOR_SHARE = 0.5
+
 # --- the guard against a wholesale mirror --------------------------------------------
 # Each forward-cue vector (foot - ankle, knee - hip/ankle midpoint) is clipped to this
 # length (m), so one outlier cannot dominate.
@@ -311,6 +320,32 @@ def forward_cue(joints: Array, valid: BoolArray) -> tuple[Array, int]:
     return np.asarray(total), int(ok.sum())
 
 
+def toward_reference(
+    axis: tuple[float, float], joints: Array, valid: BoolArray, positions: Array
+) -> float:
+    """+1 if the horizontal ``axis`` points from the body toward sensor 0 (the reference),
+    -1 if away, 0 when unknown. ``joints`` ``(S, 25, 3)``, ``valid`` ``(S, 25)``; the body's
+    centre is the sensors' mean SpineMid where known, else the mean of every known joint."""
+    mid = valid[:, J.SpineMid]
+    if mid.any():
+        centre = joints[mid, J.SpineMid].mean(axis=0)
+    elif valid.any():
+        centre = joints[valid].mean(axis=0)
+    else:
+        return 0.0
+    dot = axis[0] * float(positions[0, 0] - centre[0]) + axis[1] * float(
+        positions[0, 2] - centre[2]
+    )
+    return float(np.sign(dot))
+
+
+def start_sign_evidence(along: float, seen: int, sensors: int, toward: float) -> float:
+    """At a take's first frame: the cue (m per vector along the axis) where it is clear and
+    seen by enough sensors, else the reference sensor's side (START_CUE_SENSOR_SHARE)."""
+    clear = abs(along) > GUARD_FLIP_M and seen >= START_CUE_SENSOR_SHARE * sensors
+    return along if clear or toward == 0.0 else toward
+
+
 def _facing_of(left_minus_right: Array) -> tuple[float, float] | None:
     """Horizontal unit facing ``(x, z)`` from a left-minus-right vector; None if vertical."""
     fx, fz = -float(left_minus_right[2]), float(left_minus_right[0])
@@ -417,7 +452,7 @@ class RobustFuser:
             facing = _facing_of(_LEFT_RIGHT @ pred) or self._facing
             centre = pred[J.SpineMid]
         else:
-            facing = self._first_facing(x, valid)
+            facing = self._first_facing(x, valid, None if self._running else positions)
             seen_mid = valid[:, J.SpineMid]
             centre = x[seen_mid, J.SpineMid].mean(axis=0) if seen_mid.any() else x[valid].mean(0)
         fx, fz = facing
@@ -458,8 +493,14 @@ class RobustFuser:
 
     # --- facing and swaps ----------------------------------------------------------------
 
-    def _first_facing(self, x: Array, valid: BoolArray) -> tuple[float, float]:
-        """Facing from the sensors alone: a sign-free line consensus, signed by the feet."""
+    def _first_facing(
+        self, x: Array, valid: BoolArray, start_positions: Array | None = None
+    ) -> tuple[float, float]:
+        """Facing from the sensors alone: a sign-free line consensus, signed by the feet.
+
+        ``start_positions`` (the sensors' positions, the reference sensor first) at a take's
+        start: see START_CUE_SENSOR_SHARE.
+        """
         lr = self._sensor_left_right(x, valid)
         fx, fz = -lr[:, 2], lr[:, 0]
         # Doubled angles make a line and its opposite agree; their mean halves back.
@@ -467,8 +508,14 @@ class RobustFuser:
         mag = np.hypot(fx, fz)
         half = 0.5 * math.atan2(float(mag @ np.sin(2 * ang)), float(mag @ np.cos(2 * ang)))
         axis = (math.sin(half), math.cos(half))
-        cue, _ = forward_cue(x, valid)
-        if cue[0] * axis[0] + cue[2] * axis[1] < 0:
+        cue, count = forward_cue(x, valid)
+        along = (float(cue[0]) * axis[0] + float(cue[2]) * axis[1]) / max(count, 1)
+        if start_positions is not None:
+            seen = int(valid.any(axis=1).sum())
+            along = start_sign_evidence(
+                along, seen, valid.shape[0], toward_reference(axis, x, valid, start_positions)
+            )
+        if along < 0:
             axis = (-axis[0], -axis[1])
         return axis
 
