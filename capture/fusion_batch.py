@@ -12,7 +12,8 @@ output, which a batch computation does not have before it is done:
    cue of the feet and knees). The consensus axis is followed continuously through the
    take and the cue is averaged along it over :data:`GUARD_TIME_S`, the live guard's time,
    so the sign rests on half a second of evidence, not on one frame; it flips only when
-   the averaged cue points backward by more than :data:`GUARD_FLIP_M`.
+   the averaged cue points backward by more than :data:`GUARD_FLIP_M`. A take's first
+   frame takes its sign by the live rule (``start_sign_evidence``).
 2. **Swaps.** The live method judges a sensor's labels against the filter's prediction,
    which follows from the previous frames' decisions. Here the same log-odds are summed
    from what needs no previous output: the angle prior; the sensor's own facing against

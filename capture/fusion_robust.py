@@ -8,7 +8,9 @@ Per frame, in this order (the reasons and the measurements are in
    On a take's first frame (or after the body was lost) there is no prediction: the
    sensors' shoulder and hip lines give the facing up to its sign (a sign-free consensus),
    and the feet and knees give the sign: feet lie ahead of the ankles and bent knees ahead
-   of the hip-ankle line whichever side a tracker calls left.
+   of the hip-ankle line whichever side a tracker calls left. At a take's start a weak cue,
+   or one from under half the sensors, gives way to the reference sensor's side (the
+   T-pose faces it).
 3. **Swaps**: per sensor, is it reporting left and right swapped (a Kinect seeing the
    performer's back assumes it sees the front)? The evidence, summed as log-odds: the angle
    between the facing and the direction to the sensor, the sensor's decision in the
