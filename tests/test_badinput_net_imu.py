@@ -296,6 +296,15 @@ def test_serve_refuses_one_file_for_both_recordings(
     err = error_of([*argv, "--record", str(rec.parent)], capsys)
     assert f"{rec.parent}: is a folder; give a file name" in err
     assert leftovers(tmp_path) == [] and rec.read_bytes() == b"a recording of mine"
+    view = tmp_path / "view.rrd"
+    view.write_bytes(b"a view of mine")
+    err = error_of(
+        ["studio", "serve", str(studio), "--seconds", "0", "--view-save", str(view)], capsys
+    )
+    assert f"{view} exists" in err and "--overwrite" in err  # the saved view is kept
+    err = error_of([*argv, "--record", str(view), "--view-save", str(view)], capsys)
+    assert "--record and --view-save are the same file" in err
+    assert view.read_bytes() == b"a view of mine"
 
 
 def test_serve_makes_folders_and_fails_when_no_node_came(

@@ -407,14 +407,17 @@ class _Outputs:
         self.record: Any = None
         self.fused: Any = None
         self.fused_count = 0
-        paths = {"--record": args.record, "--fused": args.fused}
+        paths = {"--record": args.record, "--fused": args.fused, "--view-save": args.view_save}
         for flag, p in paths.items():
             if p:
                 claim_output(Path(p), flag, "--overwrite", args.overwrite)
-        if args.record and args.fused and same_path(Path(args.record), Path(args.fused)):
-            raise UserError(
-                f"--record and --fused are the same file ({args.record}); give two file names"
-            )
+        given = [(flag, Path(p)) for flag, p in paths.items() if p]
+        for i, (flag_a, a) in enumerate(given):
+            for flag_b, b in given[i + 1 :]:
+                if same_path(a, b):
+                    raise UserError(
+                        f"{flag_a} and {flag_b} are the same file ({a}); give two file names"
+                    )
 
     def open(self, studio: Any) -> None:
         from capture.recording import RecordingError
@@ -552,6 +555,8 @@ def open_view_for(args: argparse.Namespace, studio: Any, fusion: Any) -> Any:
         return None
     from capture.view import ViewError, open_studio_view
 
+    if args.view_save:
+        make_folder_for(Path(args.view_save), "--view-save")
     try:
         return open_studio_view(
             studio.studio.layout,
