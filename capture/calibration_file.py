@@ -5,13 +5,14 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-import tomllib
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
+
+from capture.toml_file import TomlFileError, read_toml_file
 
 FORMAT_NAME = "dojo-calibration"
 FORMAT_VERSION = 1
@@ -202,17 +203,7 @@ def parse_calibration(
 def load_calibration(path: str | Path, known_sensors: Iterable[str] | None = None) -> Calibration:
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise CalibrationFileError(f"{p}: no such calibration file") from exc
-    except IsADirectoryError as exc:
-        raise CalibrationFileError(f"{p}: is a folder, not a calibration file") from exc
-    except UnicodeDecodeError as exc:
-        raise CalibrationFileError(
-            f"{p}: not UTF-8 text (byte {exc.start}); expected a calibration file (TOML)"
-        ) from exc
-    except OSError as exc:
-        raise CalibrationFileError(f"{p}: cannot read ({exc.strerror or exc})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise CalibrationFileError(f"{p}: not valid TOML ({exc})") from exc
+        data = read_toml_file(p, "calibration file")
+    except TomlFileError as exc:
+        raise CalibrationFileError(str(exc)) from exc
     return parse_calibration(data, str(p), known_sensors)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -10,6 +9,7 @@ import numpy as np
 import numpy.typing as npt
 
 from capture.frames import KINECT_V2_DEPTH, Intrinsics
+from capture.toml_file import TomlFileError, read_toml_file, unknown_key_message
 
 LAYOUTS_DIR = Path(__file__).resolve().parent.parent / "assets" / "studios"
 
@@ -164,19 +164,9 @@ def load_layout(name_or_path: str | Path) -> StudioLayout:
             known = sorted(p.stem for p in LAYOUTS_DIR.glob("*.toml"))
             raise LayoutError(f"unknown layout {name_or_path!r}; bundled layouts: {known}")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise LayoutError(f"{path}: no such layout file") from exc
-    except IsADirectoryError as exc:
-        raise LayoutError(f"{path}: is a folder, not a layout file") from exc
-    except UnicodeDecodeError as exc:
-        raise LayoutError(
-            f"{path}: not UTF-8 text (byte {exc.start}); expected a studio layout (TOML)"
-        ) from exc
-    except OSError as exc:
-        raise LayoutError(f"{path}: cannot read ({exc.strerror or exc})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise LayoutError(f"{path}: not valid TOML ({exc})") from exc
+        data = read_toml_file(path, "layout file")
+    except TomlFileError as exc:
+        raise LayoutError(str(exc)) from exc
     _check_keys(data, LAYOUT_KEYS, f"{path}: top level")
     sensors = data.get("sensor")
     for i, raw in enumerate(sensors if isinstance(sensors, list) else []):
@@ -191,8 +181,6 @@ SENSOR_KEYS = ("id", "position_m", "target_m", "roll_deg")
 
 
 def _check_keys(raw: dict[str, object], known: tuple[str, ...], where: str) -> None:
-    unknown = [k for k in raw if k not in known]
-    if unknown:
-        raise LayoutError(
-            f"{where}: unknown key {unknown[0]!r}; the known keys are {', '.join(known)}"
-        )
+    message = unknown_key_message(raw, known, where)
+    if message:
+        raise LayoutError(message)

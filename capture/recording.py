@@ -142,6 +142,17 @@ def _nearest_existing(path: Path) -> Path:
     return Path(".")
 
 
+def same_file(a: Path, b: Path) -> bool:
+    """Whether two paths name one file (also through links and ``..``, or when neither
+    exists yet)."""
+    try:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+    except OSError:
+        pass
+    return a.resolve() == b.resolve()
+
+
 def check_output_path(
     path: str | os.PathLike[str],
     *,
@@ -162,9 +173,7 @@ def check_output_path(
         raise OutputPathError(f"{out}: expected a {suffix} file name, got {out.name!r}")
     for source in inputs:
         src = Path(source)
-        if src.exists() and out.exists() and os.path.samefile(src, out):
-            raise OutputPathError(f"{out}: is the input {src}; write the output to another file")
-        if out.resolve() == src.resolve():
+        if same_file(src, out):
             raise OutputPathError(f"{out}: is the input {src}; write the output to another file")
     folder = _nearest_existing(out.parent)
     if not folder.is_dir():

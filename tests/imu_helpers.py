@@ -5,8 +5,8 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from studio_helpers import true_pose_calibration
 
-from capture.calibration_file import Calibration, SensorCalibration
 from capture.clip import MotionClip
 from capture.frames import SkeletonFrame
 from capture.imu.fusion import SensorSkeletons
@@ -25,21 +25,7 @@ def simulated_take(precog_kicks: MotionClip) -> dict[str, Any]:
     sim = SimulatedStudio(clip, layout, SimulationConfig(seed=4, tpose_seconds=2.0))
     ref = layout.reference_sensor
     ref_latency = sim.runs[ref].clock.latency_s
-    calibration = Calibration(
-        ref,
-        "2026-01-01T00:00:00Z",
-        "test",
-        tuple(
-            SensorCalibration(
-                sid,
-                sim.true_world_from_sensor[sid],
-                0.0,
-                0,
-                (r.clock.latency_s - ref_latency) * 1e3,
-            )
-            for sid, r in sim.runs.items()
-        ),
-    )
+    calibration = true_pose_calibration(sim)
     frames = [f for f in sim.frames(("skeleton",)) if isinstance(f, SkeletonFrame)]
     seq = to_world(streams_from_frames(frames), calibration)
     reference = reference_for("robust", seq)

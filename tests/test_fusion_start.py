@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 from conftest import ASSETS
+from studio_helpers import true_pose_calibration
 
-from capture.calibration_file import Calibration, SensorCalibration
 from capture.frames import SkeletonFrame
 from capture.fusion_robust import GUARD_FLIP_M, start_sign_evidence
 from capture.geometry import facing_direction
@@ -41,21 +41,7 @@ def test_a_four_sensor_take_faces_the_front_from_its_t_pose(clip_name: str, seed
     sim = SimulatedStudio(clip, layout, SimulationConfig(seed=seed, tpose_seconds=2.0))
     ref = layout.reference_sensor
     latency = sim.runs[ref].clock.latency_s
-    calibration = Calibration(  # the true poses: this tests the fusion, not calibration
-        ref,
-        "2026-01-01T00:00:00Z",
-        "test",
-        tuple(
-            SensorCalibration(
-                sid,
-                sim.true_world_from_sensor[sid],
-                0.0,
-                0,
-                (r.clock.latency_s - latency) * 1e3,
-            )
-            for sid, r in sim.runs.items()
-        ),
-    )
+    calibration = true_pose_calibration(sim)  # this tests the fusion, not calibration
     frames = [f for f in sim.frames(("skeleton",)) if isinstance(f, SkeletonFrame)]
     sequence = to_world(streams_from_frames(frames), calibration)
     reference = reference_for("robust", sequence)

@@ -368,35 +368,16 @@ def fused_skeleton_frame(sensor_id: str, index: int, t_ns: int, fused: Any) -> A
     return SkeletonFrame(sensor_id, index, t_ns, t_ns, bool((tracking > 0).any()), joints, tracking)
 
 
-def same_path(a: Path, b: Path) -> bool:
-    """Whether two paths name one file (also through links, or when neither exists yet)."""
-    try:
-        if a.exists() and b.exists():
-            return os.path.samefile(a, b)
-    except OSError:
-        pass
-    return a.resolve() == b.resolve()
-
-
 def claim_output(path: Path, flag: str, replace_flag: str, replace: bool) -> None:
     """Check that an output file may be written: nothing of the user's is lost."""
-    if path.is_dir():
-        raise UserError(f"{path}: is a folder; give a file name")
-    if path.exists() and not replace:
+    from capture.recording import OutputPathError, check_output_path
+
+    if path.is_file() and not replace:
         raise UserError(f"{path} exists; choose another {flag} or pass {replace_flag}")
-    for place in path.parents:
-        if place.is_dir():
-            break
-        if place.exists():
-            raise UserError(f"{flag} {path}: {place} is not a folder")
-
-
-def make_folder_for(path: Path, flag: str) -> None:
-    """The missing folders above an output file, made once the command is about to write."""
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"{flag} {path}: cannot make its folder ({exc.strerror or exc})") from exc
+        check_output_path(path)
+    except OutputPathError as exc:
+        raise UserError(f"{flag} {exc}") from exc
 
 
 class _Outputs:
@@ -411,10 +392,12 @@ class _Outputs:
         for flag, p in paths.items():
             if p:
                 claim_output(Path(p), flag, "--overwrite", args.overwrite)
+        from capture.recording import same_file
+
         given = [(flag, Path(p)) for flag, p in paths.items() if p]
         for i, (flag_a, a) in enumerate(given):
             for flag_b, b in given[i + 1 :]:
-                if same_path(a, b):
+                if same_file(a, b):
                     raise UserError(
                         f"{flag_a} and {flag_b} are the same file ({a}); give two file names"
                     )
@@ -435,12 +418,10 @@ class _Outputs:
         meta = {"kind": "network", "studio": str(self.args.studio), "command": shlex.join(sys.argv)}
         meta["reference_sensor"] = studio.studio.layout.reference_sensor
         if self.args.record and self.record is None:
-            make_folder_for(Path(self.args.record), "--record")
             self.record = RecordingWriter(
                 self.args.record, studio.sensors(), metadata=meta, overwrite=self.args.overwrite
             )
         if self.args.fused and self.fused is None:
-            make_folder_for(Path(self.args.fused), "--fused")
             self.fused = RecordingWriter(
                 self.args.fused,
                 [SensorInfo(FUSED_SENSOR_ID, KINECT_V2_DEPTH)],
@@ -553,17 +534,18 @@ def open_view_for(args: argparse.Namespace, studio: Any, fusion: Any) -> Any:
     """A :class:`~capture.view.StudioView` for ``--view`` / ``--view-save``, or ``None``."""
     if not (args.view or args.view_save):
         return None
+    from capture.recording import OutputPathError, make_parent_folders
     from capture.view import ViewError, open_studio_view
 
-    if args.view_save:
-        make_folder_for(Path(args.view_save), "--view-save")
     try:
+        if args.view_save:
+            make_parent_folders(Path(args.view_save))
         return open_studio_view(
             studio.studio.layout,
             None if fusion is None else fusion.calibration,
             save_path=args.view_save,
         )
-    except ViewError as exc:
+    except (ViewError, OutputPathError) as exc:
         raise UserError(str(exc)) from exc
 
 
@@ -815,7 +797,6 @@ def gather_wand_recording(args: argparse.Namespace) -> Path:
         depth: dict[str, int] = {}
         start = time.monotonic()
         report = start
-        make_folder_for(path, "--save-recording")
         with RecordingWriter(path, studio.sensors(), metadata=meta, overwrite=args.force) as writer:
             for frame in backgrounds.values():
                 writer.write(frame)

@@ -22,13 +22,13 @@ node needs a public key; without one the server binds loopback addresses only.
 from __future__ import annotations
 
 import ipaddress
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import urlsplit
 
 from capture.layout import LayoutError, StudioLayout, layout_to_toml, load_layout, parse_layout
 from capture.net.keys import KeyFileError, check_node_id, check_z85_key
+from capture.toml_file import TomlFileError, read_toml_file, unknown_key_message
 
 DEFAULT_PORT = 5555
 DEFAULT_BIND = f"tcp://127.0.0.1:{DEFAULT_PORT}"
@@ -125,11 +125,9 @@ SENSOR_KEYS = ("id", "position_m", "target_m", "roll_deg")
 
 
 def _check_keys(raw: dict[str, object], known: tuple[str, ...], where: str) -> None:
-    unknown = [k for k in raw if k not in known]
-    if unknown:
-        raise StudioFileError(
-            f"{where}: unknown key {unknown[0]!r}; the known keys are {', '.join(known)}"
-        )
+    message = unknown_key_message(raw, known, where)
+    if message:
+        raise StudioFileError(message)
 
 
 def _str(raw: dict[str, object], key: str, where: str) -> str | None:
@@ -238,19 +236,9 @@ def parse_studio_file(data: dict[str, object], source: str, base: Path) -> Studi
 def load_studio_file(path: str | Path) -> StudioFile:
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_bytes().decode("utf-8"))
-    except FileNotFoundError as exc:
-        raise StudioFileError(f"{p}: no such studio file") from exc
-    except IsADirectoryError as exc:
-        raise StudioFileError(f"{p}: is a folder; give the studio file (TOML)") from exc
-    except OSError as exc:
-        raise StudioFileError(f"{p}: cannot read ({exc.strerror or exc})") from exc
-    except UnicodeDecodeError as exc:
-        raise StudioFileError(
-            f"{p}: not UTF-8 text (byte {exc.start}); a studio file is TOML text"
-        ) from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise StudioFileError(f"{p}: not valid TOML ({exc})") from exc
+        data = read_toml_file(p, "studio file")
+    except TomlFileError as exc:
+        raise StudioFileError(str(exc)) from exc
     studio = parse_studio_file(data, str(p), p.resolve().parent)
     return StudioFile(**{**studio.__dict__, "path": p})
 
