@@ -106,6 +106,7 @@ from capture.fusion_robust import (
     RobustFuserError,
     reference_bone_lengths,
     start_sign_evidence,
+    toward_reference,
 )
 from capture.skeleton import (
     BONES,
@@ -316,20 +317,6 @@ def _takes(times: list[float], body: list[bool]) -> tuple[IndexArray, BoolArray,
     return take_start, take_start >= 0, fresh
 
 
-def _toward_reference(x: F32Array, valid: F32Array, positions: Array) -> Array:
-    """``(T, 2)``: the horizontal direction (x, z) from the body's centre to sensor 0 (the
-    reference), not normalised; 0 where the body is unknown. The centre is the sensors'
-    mean SpineMid where any sees it, else the mean of every known joint (the live rule)."""
-    mid_w = valid[:, :, J.SpineMid]  # (S, T)
-    mid_n = mid_w.sum(axis=0)
-    mid = (x[:, :, :, J.SpineMid] * mid_w[:, None]).sum(axis=0) / np.maximum(mid_n, 1.0)
-    all_n = valid.sum(axis=(0, 2))
-    every = (x * valid[:, None]).sum(axis=(0, 3)) / np.maximum(all_n, 1.0)
-    centre = np.where(mid_n > 0, mid, every)  # (3, T)
-    out = np.stack([positions[0, 0] - centre[0], positions[0, 2] - centre[2]], axis=1)
-    return np.asarray(out * (all_n > 0)[:, None], dtype=np.float64)
-
-
 def _facing(
     x: F32Array,
     valid: F32Array,
@@ -362,9 +349,6 @@ def _facing(
     cue_z = cue[2].tolist()
     flags = fresh.tolist()
     begins = starts.tolist()
-    toward = _toward_reference(x, valid, positions).tolist()
-    n_sensors = x.shape[0]
-    seen = (valid.max(axis=2) > 0).sum(axis=0).tolist()  # sensors with a body, per frame
 
     # Along the continuous consensus axis, average the cue over the live guard's time.
     n = len(times)
@@ -389,10 +373,12 @@ def _facing(
             if not sign_on:
                 average = along
                 decide = along
-                if begins[i]:
-                    tx, tz = toward[i]
-                    side = float(np.sign(tx * sx + tz * sz))
-                    decide = start_sign_evidence(along, seen[i], n_sensors, side)
+                if begins[i]:  # the live rule on this frame's views (a take starts rarely)
+                    joints = x[:, :, i].transpose(0, 2, 1).astype(np.float64)  # (S, 25, 3)
+                    known = valid[:, i] > 0
+                    side = toward_reference((sx, sz), joints, known, positions)
+                    seen = int(known.any(axis=1).sum())
+                    decide = start_sign_evidence(along, seen, x.shape[0], side)
                     if decide != along:
                         average = 0.0  # the cue was not taken: it is no evidence yet
                 sign = -1.0 if decide < 0 else 1.0
