@@ -102,8 +102,8 @@ def _fused_recording(path: Path, fps: float | None) -> LoadedFile:
                     "sensor's own space. Run `dojo reconstruct` on it and import the result",
                 )
             frames = list(rec.frames(kinds={"skeleton"}, sensor_ids={FUSED_SENSOR_ID}))
-        except RecordingError as exc:
-            raise ClipImportError(path, str(exc)) from exc
+        except RecordingError as exc:  # its message names the file already
+            raise ClipImportError(path, str(exc).removeprefix(f"{path}: ")) from exc
     notes += [str(w.message) for w in caught]
     skeletons = [f for f in frames if isinstance(f, SkeletonFrame)]
     if not skeletons:
@@ -512,12 +512,9 @@ def import_folder(
 
 
 def _reason(path: Path, exc: Exception) -> str:
-    """The message without the file's name (the summary line names it), however often a
-    wrapped reader's message repeats it."""
+    """The message without the file's name (the summary line names it)."""
     text = str(exc)
-    while text.startswith((f"{path}: ", f"{path}, ")):
-        text = text[len(str(path)) + 2 :]
-    return text
+    return text.removeprefix(f"{path}: ").removeprefix(f"{path}, ")
 
 
 # ----------------------------------------------------------------------------- seeding

@@ -240,17 +240,8 @@ def load_joint_map(path: str | Path) -> dict[str, str]:
     return {str(k): str(v) for k, v in table.items()}
 
 
-def without_repeated_path(text: str) -> str:
-    """``'a.mcap: a.mcap: is not ...'`` -> ``'a.mcap: is not ...'`` (a reader's message
-    wrapped once more by a caller that also named the file)."""
-    head, sep, rest = text.partition(": ")
-    while sep and rest.startswith(head + ": "):
-        rest = rest[len(head) + 2 :]
-    return f"{head}{sep}{rest}"
-
-
 def _fail(exc: Exception) -> UserError:
-    return UserError(without_repeated_path(str(exc)))
+    return UserError(str(exc))
 
 
 JOINT_MAP_HINT = (
@@ -305,8 +296,7 @@ def run_import(args: argparse.Namespace) -> int:
     except UnknownSkeletonError as exc:
         if joint_map:
             raise _fail(exc) from exc
-        message = without_repeated_path(str(exc))
-        raise UserError(f"{message} On the command line: {JOINT_MAP_HINT}.") from exc
+        raise UserError(f"{exc} On the command line: {JOINT_MAP_HINT}.") from exc
     except (ClipReadError, StoreError, RecordingError) as exc:
         raise _fail(exc) from exc
     finally:
