@@ -7,13 +7,17 @@ The rules and their constants are the live method's, imported from
 ``capture.fusion_robust``; what changes is where the live method leans on its own previous
 output, which a batch computation does not have before it is done:
 
-1. **Facing** comes from the sensors in every frame (the live method's first-frame rule:
-   a sign-free consensus of the shoulder and hip lines, signed by the label-free forward
-   cue of the feet and knees). The consensus axis is followed continuously through the
-   take and the cue is averaged along it over :data:`GUARD_TIME_S`, the live guard's time,
-   so the sign rests on half a second of evidence, not on one frame; it flips only when
-   the averaged cue points backward by more than :data:`GUARD_FLIP_M`. A take's first
-   frame takes its sign by the live rule (``start_sign_evidence``).
+1. **Facing** comes from the sensors in every frame: a sign-free consensus of the
+   shoulder and hip lines, followed continuously through the take, signed by the
+   label-free forward cue of the feet and knees (each cue vector weighted by its joints'
+   tracking states). The live method signs it with a guard that averages the cue over
+   half a second; here the whole take is at hand, so the sign is the most likely sequence
+   over the take (:func:`_sign_path`): changing it costs :data:`SIGN_CHANGE_M_S` of cue,
+   a take starts facing the reference sensor unless its first frame's cue is clear by the
+   live rule (``start_sign_evidence``), and a body reacquired after a gap faces as it
+   did. A wrong stretch is thus undone where it began, and half a second of noisy feet
+   no longer turns the body round. This is the one rule that looks further ahead than
+   the next frame.
 2. **Swaps.** The live method judges a sensor's labels against the filter's prediction,
    which follows from the previous frames' decisions. Here the same log-odds are summed
    from what needs no previous output: the angle prior; the sensor's own facing against
@@ -84,7 +88,6 @@ from capture.fusion_robust import (
     FACING_LINE_SCALE_M,
     FORWARD_CUE_CLIP_M,
     GUARD_FLIP_M,
-    GUARD_TIME_S,
     LOST_S,
     MANOEUVRE_GAIN,
     MANOEUVRE_NIS,
@@ -157,6 +160,17 @@ _MAX_INV_TUKEY2 = np.float32(1.0 / (TUKEY_C * MIN_SCALE_M) ** 2)
 _BONE_INV_SIGMA32 = _BONE_INV_SIGMA.astype(np.float32)
 _CUE_T = np.ascontiguousarray(_CUE.T, dtype=np.float32)  # (25, 4)
 _CUE_NEEDS32 = _CUE_NEEDS.astype(np.float32)
+# The facing's sign over a take (offline, so every frame's cue counts): changing it costs
+# as much forward cue as 1.5 s at the live guard's threshold (GUARD_FLIP_M per vector)
+# against the sign held. Noise in the feet of four sensors (an ankle's error is 7 cm, a foot
+# offset 7-10 cm) can hold the cue backward for half a second; it rarely holds it for
+# longer, and a real wrong sign keeps it backward for as long as it lasts.
+SIGN_CHANGE_M_S = GUARD_FLIP_M * 1.5
+# A take's start is held to face the reference sensor by this much cue (the two signs'
+# scores differ by twice it). Under half the change cost, so that the take's first frames
+# can never dodge the prior by a change of sign just after them: they take the sign the
+# rest of the take settles on.
+SIGN_START_PRIOR_M_S = SIGN_CHANGE_M_S / 4
 
 
 # --- helpers --------------------------------------------------------------------------------
@@ -320,14 +334,21 @@ def _takes(times: list[float], body: list[bool]) -> tuple[IndexArray, BoolArray,
 def _facing(
     x: F32Array,
     valid: F32Array,
+    state_w: F32Array,
     times: list[float],
     fresh: BoolArray,
     starts: BoolArray,
     positions: Array,
 ) -> tuple[Array, F32Array]:
     """Facing ``(T, 2)`` (x, z) from the sensors, and each sensor's left-minus-right
-    ``(S, 3, T)`` of its shoulders plus hips (complete pairs only). At a take's first
-    frame (``starts``) the live rule's ``start_sign_evidence`` sets the sign."""
+    ``(S, 3, T)`` of its shoulders plus hips (complete pairs only).
+
+    The axis is the sign-free consensus of the shoulder and hip lines, followed
+    continuously from each fresh frame (a take's start or a reacquired body). Its sign is
+    the most likely one over the whole take given the forward cue (:func:`_sign_path`): a
+    take starts facing the reference sensor and a reacquired body as it faced before the
+    gap, unless the cue says otherwise.
+    """
     pairs = valid[..., _PAIR_LEFT] * valid[..., _PAIR_RIGHT]  # (S, T, 2)
     lr = (pairs[:, None] * (x[..., _PAIR_LEFT] - x[..., _PAIR_RIGHT])).sum(axis=-1)
     fx, fz = -lr[:, 2], lr[:, 0]
@@ -338,29 +359,35 @@ def _facing(
     defined = (np.hypot(c2, s2) > TINY).tolist()
     doubled = np.arctan2(s2, c2).tolist()
 
-    # The label-free forward cue of every sensor (the live rule), summed per frame.
+    # The label-free forward cue of every sensor (the live rule), each vector weighted by
+    # its joints' tracking-state weights (an inferred foot is a guess with 2.5x the error).
     vectors = np.matmul(x, _CUE_T)  # (S, 3, T, 4)
-    cue_ok = np.matmul(1.0 - valid, _CUE_NEEDS32) == 0  # (S, T, 4)
+    complete = np.matmul(1.0 - valid, _CUE_NEEDS32) == 0  # (S, T, 4)
+    cue_w = complete * np.exp(np.matmul(np.log(np.maximum(state_w, TINY)), _CUE_NEEDS32))
     length = np.sqrt(np.square(vectors).sum(axis=1))
-    scale = cue_ok * np.minimum(1.0, FORWARD_CUE_CLIP_M / np.maximum(length, TINY))
+    scale = cue_w * np.minimum(1.0, FORWARD_CUE_CLIP_M / np.maximum(length, TINY))
     cue = np.einsum("stc,sktc->kt", scale, vectors)  # (3, T)
-    counts = cue_ok.sum(axis=(0, 2)).tolist()
+    weight = cue_w.sum(axis=(0, 2)).tolist()
     cue_x = cue[0].tolist()
     cue_z = cue[2].tolist()
     flags = fresh.tolist()
     begins = starts.tolist()
 
-    # Along the continuous consensus axis, average the cue over the live guard's time.
+    # Along the continuous axis: the cue (m per vector, times the frame's time step) and,
+    # at each stretch's first frame with an axis, how its sign relates to what came before.
     n = len(times)
-    out: list[tuple[float, float]] = [(0.0, 1.0)] * n
+    axis = np.zeros((n, 2))
+    evidence = np.zeros(n)
+    link = np.ones(n)  # +-1: the sign that keeps the facing as it was; 0: a take's start
     angle = 0.0
-    average = 0.0
-    sign = 1.0
-    axis_on = False  # the axis is followed continuously since the last fresh start
-    sign_on = False  # the sign has been set since then
+    axis_on = False  # the axis is followed continuously since the last fresh frame
+    anchored = False  # this stretch's sign has been tied to what came before
+    start_pending = False
+    previous: tuple[float, float] | None = None  # the axis at the last frame with one
     for i in range(n):
         if flags[i]:
-            axis_on = sign_on = False
+            axis_on = anchored = False
+            start_pending = bool(begins[i])
         if defined[i]:
             a = doubled[i]
             if axis_on:
@@ -368,29 +395,70 @@ def _facing(
             angle = a
             axis_on = True
         sx, sz = math.sin(0.5 * angle), math.cos(0.5 * angle)
-        if axis_on and counts[i] > 0:
-            along = (cue_x[i] * sx + cue_z[i] * sz) / counts[i]
-            if not sign_on:
-                average = along
-                decide = along
-                if begins[i]:  # the live rule on this frame's views (a take starts rarely)
-                    joints = x[:, :, i].transpose(0, 2, 1).astype(np.float64)  # (S, 25, 3)
-                    known = valid[:, i] > 0
-                    side = toward_reference((sx, sz), joints, known, positions)
-                    seen = int(known.any(axis=1).sum())
-                    decide = start_sign_evidence(along, seen, x.shape[0], side)
-                    if decide != along:
-                        average = 0.0  # the cue was not taken: it is no evidence yet
-                sign = -1.0 if decide < 0 else 1.0
-                sign_on = True
-            else:
-                dt = times[i] - times[i - 1] if times[i] > times[i - 1] else DEFAULT_DT_S
-                keep = math.exp(-min(dt, MAX_DT_S) / GUARD_TIME_S)
-                average = keep * average + (1.0 - keep) * along
-                if sign * average < -GUARD_FLIP_M:
-                    sign = -sign
-        out[i] = (sign * sx, sign * sz)
-    return np.array(out).reshape(n, 2), np.asarray(lr, dtype=np.float32)
+        axis[i] = sx, sz
+        if not axis_on:
+            continue
+        along = (cue_x[i] * sx + cue_z[i] * sz) / weight[i] if weight[i] > 0 else 0.0
+        if not anchored:
+            anchored = True
+            if start_pending:
+                # The live start rule: a take faces the reference sensor (its T-pose) unless
+                # the first frame's cue is clear and seen by enough sensors. Here that is
+                # a prior, which the rest of the take's cue can still overturn.
+                link[i] = 0.0
+                joints = x[:, :, i].transpose(0, 2, 1).astype(np.float64)  # (S, 25, 3)
+                known = valid[:, i] > 0
+                side = toward_reference((sx, sz), joints, known, positions)
+                seen = int(known.any(axis=1).sum())
+                if start_sign_evidence(along, seen, x.shape[0], side) != along:
+                    evidence[i] += side * SIGN_START_PRIOR_M_S
+            elif previous is not None:  # reacquired: facing as it did before the gap
+                link[i] = 1.0 if sx * previous[0] + sz * previous[1] >= 0.0 else -1.0
+        dt = times[i] - times[i - 1] if i and times[i] > times[i - 1] else DEFAULT_DT_S
+        evidence[i] += along * min(dt, MAX_DT_S)
+        previous = (sx, sz)
+    return axis * _sign_path(evidence, link)[:, None], np.asarray(lr, dtype=np.float32)
+
+
+def _sign_path(evidence: Array, link: Array) -> Array:
+    """The most likely signs ``(T,)`` (+-1) of the facing axis (Viterbi, two states).
+
+    ``evidence[t]``: cue along the axis (m per vector times s; positive favours +1),
+    gained by the state that agrees with it. ``link[t]``: +-1, the sign at t that keeps
+    the previous frame's facing (any other costs SIGN_CHANGE_M_S); 0, no tie to the
+    previous frame (a take's start). So a stretch facing the wrong way is overturned
+    once its cue against the sign held exceeds SIGN_CHANGE_M_S, and it is overturned
+    where it began, not half a second later.
+    """
+    n = evidence.size
+    plus = minus = 0.0
+    from_plus: list[tuple[bool, bool]] = [(True, False)] * n  # per state: came from +1?
+    e_list = evidence.tolist()
+    l_list = link.tolist()
+    for i in range(n):
+        e, tie = e_list[i], l_list[i]
+        if tie == 0.0:  # a new take: both states start from the best so far
+            best = plus >= minus
+            came = (best, best)
+            p_prev = m_prev = max(plus, minus)
+        elif tie > 0:
+            p_stay, p_swap = plus, minus - SIGN_CHANGE_M_S
+            m_stay, m_swap = minus, plus - SIGN_CHANGE_M_S
+            came = (p_stay >= p_swap, m_swap > m_stay)
+            p_prev, m_prev = max(p_stay, p_swap), max(m_stay, m_swap)
+        else:  # the facing keeps by the sign changing
+            p_keep, p_other = minus, plus - SIGN_CHANGE_M_S
+            m_keep, m_other = plus, minus - SIGN_CHANGE_M_S
+            came = (p_other >= p_keep, m_keep >= m_other)
+            p_prev, m_prev = max(p_keep, p_other), max(m_keep, m_other)
+        from_plus[i] = came
+        plus, minus = p_prev + e, m_prev - e
+    signs = np.ones(n)
+    state = plus >= minus
+    for i in range(n - 1, -1, -1):
+        signs[i] = 1.0 if state else -1.0
+        state = from_plus[i][0 if state else 1]
+    return signs
 
 
 def _cos_view(x: F32Array, valid: F32Array, positions: Array, facing: Array) -> Array:
@@ -633,8 +701,9 @@ def fuse_robust_batch(
     ``times_s`` ``(T,)`` increasing. The output follows the live method's contract: every
     bone at the reference length, state 2 where a tracked report survived, 1 where inferred
     or held, 0 with NaN before a joint was seen and once the take is lost. Frame t uses
-    frames up to t + 1. Raises :class:`~capture.fusion_robust.RobustFuserError` for arrays
-    of the wrong shapes or states, or a reference without 24 positive bone lengths.
+    frames up to t + 1, except for the facing's sign, which weighs the whole take. Raises
+    :class:`~capture.fusion_robust.RobustFuserError` for arrays of the wrong shapes or
+    states, or a reference without 24 positive bone lengths.
     """
     raw = np.asarray(sequence_joints, dtype=np.float64)
     states_in = np.asarray(tracking)
@@ -664,7 +733,7 @@ def fuse_robust_batch(
 
     # Facing and the first pass of swap decisions, from the sensors alone.
     starts = fresh & (take_start == np.arange(n_frames))
-    facing, lr = _facing(x, valid, time_list, fresh, starts, positions)
+    facing, lr = _facing(x, valid, state_w, time_list, fresh, starts, positions)
     cos_view = _cos_view(x, valid, positions, facing)
     prior = _angle_prior(cos_view)
     own = -lr[:, 2] * facing[None, :, 0] + lr[:, 0] * facing[None, :, 1]

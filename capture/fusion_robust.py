@@ -130,12 +130,12 @@ SWAP_FACING_LOGIT = 6.0
 FACING_LINE_SCALE_M = 0.15
 
 # A take starts facing the reference sensor (the studio's front, by the screen: the T-pose
-# that measures the performer is done facing it). Seen from the back a Kinect puts the feet
-# toward itself, so the label-free cue of one sensor, or of four in a straight-legged
-# stance, can point either way. At a take's first frame the cue decides the sign only when
-# it is clear (beyond GUARD_FLIP_M per cue vector) and comes from at least this share of
-# the sensors; otherwise the sign that faces the reference sensor is taken, and the guard
-# corrects it from the moving body as ever.
+# that measures the performer is done facing it). An ankle's and a foot's tracker error
+# is as large as the foot's forward offset, so the label-free cue of one sensor, or of
+# four in a straight-legged stance, can point either way. At a take's first frame the cue
+# decides the sign only when it is clear (beyond GUARD_FLIP_M per cue vector) and comes
+# from at least this share of the sensors; otherwise the sign that faces the reference
+# sensor is taken, and the guard corrects it from the moving body as ever.
 START_CUE_SENSOR_SHARE = 0.5
 
 # --- the guard against a wholesale mirror --------------------------------------------

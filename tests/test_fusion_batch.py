@@ -302,6 +302,8 @@ def test_constant_velocity_is_followed_without_lag() -> None:
 
 
 def test_a_frame_depends_on_at_most_the_next_one(salsa8: tuple[Views, Array]) -> None:
+    # Later frames reach back only through the facing's sign, which a clear take such as
+    # this one does not change.
     views, truth = salsa8
     reference = reference_for(truth)
     full, full_states = batch(views, reference)

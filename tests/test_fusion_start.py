@@ -32,7 +32,7 @@ def test_the_cue_decides_only_when_clear_and_seen_by_enough_sensors() -> None:
 
 
 # (clip, seed): takes whose first fused frames faced backward before the rule (the first
-# frame seen by the back sensor alone, its feet put toward itself); 4 of 36 such starts
+# frame seen by the back sensor alone, its noisy feet pointing back); 4 of 36 such starts
 # over the bundled PRECOG clips and seeds 0-11, none since.
 @pytest.mark.parametrize(("clip_name", "seed"), [("Seq1_1.csv", 5), ("Seq3_1.csv", 9)])
 def test_a_four_sensor_take_faces_the_front_from_its_t_pose(clip_name: str, seed: int) -> None:
