@@ -14,10 +14,11 @@ import numpy as np
 import numpy.typing as npt
 
 from capture.calibration_file import Calibration
+from capture.cross_sensor_bones import cross_sensor_bone_lengths
 from capture.frames import SkeletonFrame
 from capture.fusion import Fuser, MeanFuser, ReferenceModel, SensorView, SingleSensorFuser
 from capture.poses import t_pose_joints, t_pose_with_bones
-from capture.skeleton import RECONSTRUCTION_JOINTS, TRACKED, bone_lengths
+from capture.skeleton import BONES, RECONSTRUCTION_JOINTS, TRACKED, bone_lengths
 from capture.skeleton import Joint as J
 from capture.sync import SensorStream, SyncedSequence, synchronize
 
@@ -28,6 +29,15 @@ Array = npt.NDArray[np.float64]
 TPOSE_WINDOW_S = 1.5
 # Fewest fully tracked front-sensor frames for a reference model.
 MIN_TPOSE_FRAMES = 5
+# The bones shorter than the trackers' error at their two ends: ankle -> foot and wrist ->
+# hand (capture.skeleton.BONES order).
+_SHORT_BONES = np.array(
+    [
+        b
+        for b, (_, child) in enumerate(BONES)
+        if child in (J.FootLeft, J.FootRight, J.HandLeft, J.HandRight)
+    ]
+)
 
 METHODS = ("single", "mean", "paper", "robust")
 
@@ -146,6 +156,12 @@ def reference_from_front(sequence: WorldSequence, all_sensors: bool = False) -> 
                 pooled = np.nanmedian(bone_lengths(views[whole]), axis=0)
             # Bones to joints some trackers never report keep the front sensor's length.
             lengths = np.where(np.isfinite(pooled), pooled, lengths)
+        # Feet and hands are shorter than the trackers' error at each end, so every median
+        # of measured lengths makes them 1.3-2.5 times too long; the sensors' cross
+        # products do not (capture.cross_sensor_bones).
+        crossed = cross_sensor_bone_lengths(views, sequence.tracking[window])
+        short = _SHORT_BONES[np.isfinite(crossed[_SHORT_BONES])]
+        lengths[short] = crossed[short]
     # Bones nobody measured (a tracker that never reports thumbs) take a standard adult's
     # proportions, scaled to the bones that were measured.
     standard = bone_lengths(t_pose_joints())

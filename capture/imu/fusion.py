@@ -18,8 +18,9 @@ reference model's bone lengths, and each foot IMU's samples (on the host clock).
    less inside a kick (the tracker's raised-leg and fast-limb errors,
    ``capture/sim/tracker.py``), so the IMU carries the foot through it.
 5. **Foot joint**: the corrected ankle plus the foot's usual offset from it in the body's
-   heading frame, measured over the take from the sensors' own skeletons (the fused foot
-   sits at the reference model's foot length, which noise in the T-pose inflates).
+   heading frame, measured over the take from the sensors' own skeletons (steadier in a
+   kick than the fused foot's offset from its ankle: 53.6 against 55.8 mm of ankle and foot
+   error, eight sensors, the first 16 PRECOG takes).
 
 Lengths and offsets come from the sensors' own skeletons when they are given
 (:class:`SensorSkeletons`): the shank's length as the median of knee-minus-ankle along the
