@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -166,6 +167,37 @@ def test_pty_frames_commands_and_gaps() -> None:
         assert stats.dropped == 3 and "#hello" in stats.log
         assert device.read_commands() == b"MODE BIN\nRATE 200\nINFO\nSTART\n"
         driver.close()
+
+
+@needs_pty
+def test_pty_with_no_reader_drops_frames_instead_of_blocking() -> None:
+    from capture.imu.pty import PtyDevice
+
+    device = PtyDevice()
+    frame = frames(0, 1)
+    sent: list[bool] = []
+    # Far more than a pty holds, in a thread: the writes blocked forever before.
+    writer = threading.Thread(
+        target=lambda: sent.extend(device.write(frame) for _ in range(20_000)), daemon=True
+    )
+    writer.start()
+    writer.join(timeout=10.0)
+    if writer.is_alive():  # the device's lock is held for good: leave it, do not close
+        pytest.fail("writing with no reader blocked")
+    try:
+        assert sent[0] and not all(sent)
+        # A reader that comes later gets the frames from then on.
+        driver = ImuDriver(str(device.path), configure=False)
+        assert driver.open()
+        end = time.monotonic() + 5.0
+        latest = False
+        while not latest and time.monotonic() < end:
+            device.write(frames(5, 1))
+            latest = any(s.sample.seq == 5 for s in driver.poll())
+        driver.close()
+        assert latest
+    finally:
+        device.close()
 
 
 @needs_pty

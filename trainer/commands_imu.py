@@ -460,11 +460,16 @@ def run_imu_simulate(args: argparse.Namespace) -> int:
             f"{motion.end_s:.1f} s at {args.speed:g}x)",
             flush=True,
         )
+        sent = 0
         try:
             for _ in range(args.repeat):
-                play(device, frames, speed=args.speed)
+                sent += play(device, frames, speed=args.speed)
         except KeyboardInterrupt:
-            pass
+            return 0
+    # Frames due while nobody read the port (its buffer full) are lost, as from a board.
+    due = len(frames) * args.repeat
+    lost = f"; {due - sent} lost while nobody read the port" if sent < due else ""
+    print(f"{device.path}: {sent} of {due} frames sent{lost}")
     return 0
 
 

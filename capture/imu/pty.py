@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+import select
 import tempfile
 import threading
 import time
@@ -22,6 +23,9 @@ from pathlib import Path
 
 # Where pseudo-terminals live: Linux /dev/pts/N, macOS /dev/ttysNNN.
 PTY_PREFIXES = ("/dev/pts/", "/dev/ttys")
+# How long a frame the pty took in part may wait for the reader to take the rest (s):
+# several frame periods of a 100-200 Hz board.
+PARTIAL_FRAME_WAIT_S = 0.05
 
 
 class PtyLinkError(ValueError):
@@ -120,6 +124,7 @@ class PtyDevice:
                 os.close(slave)
                 raise PtyLinkError(f"{self.path}: cannot make the link ({exc})") from exc
             # The pty keeps its slave end open so bytes queue up until a reader opens it.
+            os.set_blocking(master, False)
             self._master, self._slave, self._target = master, slave, target
 
     def _link(self, target: str) -> None:
@@ -148,20 +153,30 @@ class PtyDevice:
             self._master = self._slave = None
 
     def write(self, data: bytes) -> bool:
-        """Send bytes; False (nothing sent) while unplugged."""
+        """Send bytes; False (nothing sent) while unplugged, or while nobody reads and the
+        pty's buffer is full: a board streaming to a port nobody reads loses its frames
+        too, and the sender must not stall (``dojo imu simulate`` before a reader opens)."""
         with self._lock:
             if self._master is None:
                 return False
             view = memoryview(data)
-            while view:
-                n = os.write(self._master, view)
-                view = view[n:]
+            try:
+                view = view[os.write(self._master, view) :]
+            except BlockingIOError:
+                return False
+            # A frame half taken: give the reader a moment for the rest. If it does not
+            # come, the frame is cut, as on a real link, and the reader resyncs.
+            deadline = time.monotonic() + PARTIAL_FRAME_WAIT_S
+            while view and (left := deadline - time.monotonic()) > 0:
+                select.select([], [self._master], [], left)
+                try:
+                    view = view[os.write(self._master, view) :]
+                except BlockingIOError:
+                    continue
             return True
 
     def read_commands(self) -> bytes:
         """Whatever the reader wrote to the device (its configuration commands)."""
-        import select
-
         with self._lock:
             if self._master is None:
                 return b""
