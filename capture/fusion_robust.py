@@ -33,9 +33,9 @@ Per frame, in this order (the reasons and the measurements are in
    bones end at the reference model's lengths (the 19 joints of the paper and the six
    extremities: hand tips, thumbs and feet are fused and constrained the same way).
 
-A slow guard compares the fused feet and knees (the label-free forward cue) with the fused
-facing, and mirrors the whole state if they disagree for a while, so that a wholesale
-left/right error cannot persist.
+A slow guard compares the sensors' feet and knees (the label-free forward cue, weighted by
+tracking state) with the fused facing, and mirrors the whole state if they disagree for a
+while, so that a wholesale left/right error cannot persist.
 
 Delay: none. Frame t is computed from frames up to t, and the filter follows a joint that
 moves at constant velocity without lag.
@@ -147,8 +147,7 @@ FORWARD_CUE_CLIP_M = 0.2
 # sensors), short enough to undo a wholesale mirror within a second.
 GUARD_TIME_S = 0.5
 # Mirror the whole state when the averaged cue (per vector, m, along the fused facing)
-# points backward by more than this. In the test clips (three seeds, both layouts) it runs
-# at +3 to +12 cm and its lowest point after the first second was -0.4 cm.
+# points backward by more than this.
 GUARD_FLIP_M = 0.02
 
 # --- temporal filter (a constant-velocity Kalman filter per joint) ------------------------
@@ -322,6 +321,19 @@ def forward_cue(joints: Array, valid: BoolArray) -> tuple[Array, int]:
     return np.asarray(total), int(ok.sum())
 
 
+def weighted_forward_cue(joints: Array, valid: BoolArray, state_w: Array) -> tuple[Array, float]:
+    """:func:`forward_cue` of ``(S, 25, 3)`` skeletons with each vector weighted by the
+    product of its joints' tracking-state weights ``(S, 25)`` (an inferred foot is a guess
+    with 2.5x the error): the weighted sum and the sum of the weights."""
+    vectors = np.matmul(_CUE, joints)  # (S, 4, 3)
+    ok = np.matmul(~valid, _CUE_NEEDS) == 0  # (S, 4)
+    w = ok * np.exp(np.matmul(np.log(np.maximum(state_w, 1e-12)), _CUE_NEEDS))
+    scale = w * np.minimum(1.0, FORWARD_CUE_CLIP_M / np.maximum(_norm(vectors), 1e-12))
+    total = (scale[..., None] * vectors).reshape(-1, 3).sum(axis=0)
+    total[1] = 0.0
+    return np.asarray(total), float(w.sum())
+
+
 def toward_reference(
     axis: tuple[float, float], joints: Array, valid: BoolArray, positions: Array
 ) -> float:
@@ -486,7 +498,7 @@ class RobustFuser:
 
         self._update(fused, seen, weight_sum, dt)
         out = self._bones(self._x)
-        self._guard_facing(out, dt)
+        self._guard_facing(out, dt, x, valid, states)
         out_states = np.where(
             tracked, TRACKED, np.where(self._known, INFERRED, NOT_TRACKED)
         ).astype(np.uint8)
@@ -686,15 +698,23 @@ class RobustFuser:
         n2 = np.einsum("bk,bk->b", d, d)[:, None] + 1e-18
         return np.asarray(y[J.SpineBase] + _PATHS @ (d * (lengths / np.sqrt(n2))))
 
-    def _guard_facing(self, out: Array, dt: float) -> None:
-        """Keep the fused facing; mirror the whole state if the forward cue says backward."""
+    def _guard_facing(
+        self, out: Array, dt: float, x: Array, valid: BoolArray, states: StateArray
+    ) -> None:
+        """Keep the fused facing; mirror the whole state if the forward cue says backward.
+
+        The cue is the sensors' own (``x`` ``(S, 25, 3)``, ``valid``, ``states``), each
+        vector weighted by its joints' tracking states, as in the batch form: the fused
+        feet lie at the reference model's foot length and follow the filter, so they
+        confirm the state more than they test it.
+        """
         facing = _facing_of(_LEFT_RIGHT @ out)
         if facing is None:
             return
-        cue, count = forward_cue(out, self._known)
-        if count:
+        cue, weight = weighted_forward_cue(x, valid, _STATE_WEIGHT[states] * valid)
+        if weight > 0:
             a = math.exp(-dt / GUARD_TIME_S)
-            along = (float(cue[0]) * facing[0] + float(cue[2]) * facing[1]) / count
+            along = (float(cue[0]) * facing[0] + float(cue[2]) * facing[1]) / weight
             self._guard = a * self._guard + (1 - a) * along
         if self._guard < -GUARD_FLIP_M:
             self._mirror_state()
