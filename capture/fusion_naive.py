@@ -119,22 +119,26 @@ def _facing_of(joints: list[Vec]) -> tuple[float, float] | None:
     return (fx / n, fz / n) if n > 1e-6 else None
 
 
-def _forward_cue(skeletons: list[list[Vec]], valid: list[list[bool]]) -> tuple[Vec, int]:
-    """The label-free forward cue summed over skeletons, and how many vectors made it."""
+def _forward_cue(
+    skeletons: list[list[Vec]], valid: list[list[bool]], state_w: list[list[float]] | None = None
+) -> tuple[Vec, float]:
+    """The label-free forward cue summed over skeletons, and the vectors' weight: each
+    counts 1, or with ``state_w`` the product of its joints' tracking-state weights."""
     total = [0.0, 0.0, 0.0]
-    count = 0
-    for joints, ok in zip(skeletons, valid, strict=True):
+    weight = 0.0
+    for s, (joints, ok) in enumerate(zip(skeletons, valid, strict=True)):
         for terms in _CUE_TERMS:
             if not all(ok[j] for j, _ in terms):
                 continue
+            w = math.prod(state_w[s][j] for j, _ in terms) if state_w is not None else 1.0
             vec = [sum(c * joints[j][k] for j, c in terms) for k in range(3)]
             n = math.sqrt(vec[0] ** 2 + vec[1] ** 2 + vec[2] ** 2)
-            scale = min(1.0, FORWARD_CUE_CLIP_M / max(n, 1e-12))
+            scale = w * min(1.0, FORWARD_CUE_CLIP_M / max(n, 1e-12))
             for k in range(3):
                 total[k] += scale * vec[k]
-            count += 1
+            weight += w
     total[1] = 0.0
-    return total, count
+    return total, weight
 
 
 class NaiveRobustFuser:
@@ -263,7 +267,11 @@ class NaiveRobustFuser:
 
         self._update(fused, seen, weight_sum, dt)
         out = self._bones(self._x)
-        self._guard_facing(out, dt)
+        state_w = [
+            [_state_weight(st) if ok else 0.0 for st, ok in zip(states[s], valid[s], strict=True)]
+            for s in range(n_sensors)
+        ]
+        self._guard_facing(out, dt, x, valid, state_w)
         joints = np.array(out)
         joints[~np.array(self._known)] = np.nan
         out_states = np.array(
@@ -492,14 +500,21 @@ class NaiveRobustFuser:
             out[joint] = [out[parent][k] + d[k] * self._lengths[b] / n for k in range(3)]
         return out
 
-    def _guard_facing(self, out: list[Vec], dt: float) -> None:
+    def _guard_facing(
+        self,
+        out: list[Vec],
+        dt: float,
+        x: list[list[Vec]],
+        valid: list[list[bool]],
+        state_w: list[list[float]],
+    ) -> None:
         facing = _facing_of(out)
         if facing is None:
             return
-        cue, count = _forward_cue([out], [self._known])
-        if count:
+        cue, weight = _forward_cue(x, valid, state_w)
+        if weight > 0:
             a = math.exp(-dt / GUARD_TIME_S)
-            along = (cue[0] * facing[0] + cue[2] * facing[1]) / count
+            along = (cue[0] * facing[0] + cue[2] * facing[1]) / weight
             self._guard = a * self._guard + (1 - a) * along
         if self._guard < -GUARD_FLIP_M:
             self._mirror_state()

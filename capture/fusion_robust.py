@@ -305,29 +305,23 @@ _CUE = _forward_cue_matrix()
 _CUE_NEEDS = (_CUE != 0).astype(np.float64).T  # (25, 4): joints each cue vector needs
 
 
-def forward_cue(joints: Array, valid: BoolArray) -> tuple[Array, int]:
-    """Label-free horizontal vector toward the performer's front, and how many made it.
+def forward_cue(
+    joints: Array, valid: BoolArray, state_w: Array | None = None
+) -> tuple[Array, float]:
+    """Label-free horizontal vector toward the performer's front, and the vectors' weight.
 
     ``joints``: ``(25, 3)`` or ``(S, 25, 3)``, finite (any value where not ``valid``).
     Feet lie ahead of the ankles and bent knees ahead of the hip-ankle midpoint whichever
     side a tracker calls left, so swapping the labels leaves the cue unchanged. Each of
-    the four vectors per skeleton is clipped to :data:`FORWARD_CUE_CLIP_M`.
+    the four vectors per skeleton is clipped to :data:`FORWARD_CUE_CLIP_M`. With
+    ``state_w`` (tracking-state weights, shaped as ``valid``) each vector counts with the
+    product of its joints' weights (an inferred foot is a guess with 2.5x the error);
+    without, every complete vector counts 1, and the weight is how many made it.
     """
     vectors = np.matmul(_CUE, joints)  # (..., 4, 3)
-    ok = np.matmul(~valid, _CUE_NEEDS) == 0  # (..., 4)
-    scale = ok * np.minimum(1.0, FORWARD_CUE_CLIP_M / np.maximum(_norm(vectors), 1e-12))
-    total = (scale[..., None] * vectors).reshape(-1, 3).sum(axis=0)
-    total[1] = 0.0
-    return np.asarray(total), int(ok.sum())
-
-
-def weighted_forward_cue(joints: Array, valid: BoolArray, state_w: Array) -> tuple[Array, float]:
-    """:func:`forward_cue` of ``(S, 25, 3)`` skeletons with each vector weighted by the
-    product of its joints' tracking-state weights ``(S, 25)`` (an inferred foot is a guess
-    with 2.5x the error): the weighted sum and the sum of the weights."""
-    vectors = np.matmul(_CUE, joints)  # (S, 4, 3)
-    ok = np.matmul(~valid, _CUE_NEEDS) == 0  # (S, 4)
-    w = ok * np.exp(np.matmul(np.log(np.maximum(state_w, 1e-12)), _CUE_NEEDS))
+    w = (np.matmul(~valid, _CUE_NEEDS) == 0).astype(np.float64)  # (..., 4)
+    if state_w is not None:
+        w *= np.exp(np.matmul(np.log(np.maximum(state_w, 1e-12)), _CUE_NEEDS))
     scale = w * np.minimum(1.0, FORWARD_CUE_CLIP_M / np.maximum(_norm(vectors), 1e-12))
     total = (scale[..., None] * vectors).reshape(-1, 3).sum(axis=0)
     total[1] = 0.0
@@ -487,10 +481,11 @@ class RobustFuser:
             (1.0 - DISTANCE_GAIN_PER_M * REFERENCE_DISTANCE_M)
             + DISTANCE_GAIN_PER_M * _norm(x - positions[:, None, :]),
         )
-        w = _STATE_WEIGHT[states] * valid / np.square(view_gain[:, None] * dist_gain)
+        state_w = _STATE_WEIGHT[states] * valid
+        w = state_w / np.square(view_gain[:, None] * dist_gain)
 
         plausible = self._plausibility(x, valid)
-        median_w = _STATE_WEIGHT[states] * valid * plausible
+        median_w = state_w * plausible
         fused, robust_w = self._robust_mean(x, w, median_w, pred)
         weight_sum = robust_w.sum(axis=0)
         seen = weight_sum > 1e-9
@@ -498,7 +493,7 @@ class RobustFuser:
 
         self._update(fused, seen, weight_sum, dt)
         out = self._bones(self._x)
-        self._guard_facing(out, dt, x, valid, states)
+        self._guard_facing(out, dt, x, valid, state_w)
         out_states = np.where(
             tracked, TRACKED, np.where(self._known, INFERRED, NOT_TRACKED)
         ).astype(np.uint8)
@@ -699,11 +694,11 @@ class RobustFuser:
         return np.asarray(y[J.SpineBase] + _PATHS @ (d * (lengths / np.sqrt(n2))))
 
     def _guard_facing(
-        self, out: Array, dt: float, x: Array, valid: BoolArray, states: StateArray
+        self, out: Array, dt: float, x: Array, valid: BoolArray, state_w: Array
     ) -> None:
         """Keep the fused facing; mirror the whole state if the forward cue says backward.
 
-        The cue is the sensors' own (``x`` ``(S, 25, 3)``, ``valid``, ``states``), each
+        The cue is the sensors' own (``x`` ``(S, 25, 3)``, ``valid``, ``state_w``), each
         vector weighted by its joints' tracking states, as in the batch form: the fused
         feet lie at the reference model's foot length and follow the filter, so they
         confirm the state more than they test it.
@@ -711,7 +706,7 @@ class RobustFuser:
         facing = _facing_of(_LEFT_RIGHT @ out)
         if facing is None:
             return
-        cue, weight = weighted_forward_cue(x, valid, _STATE_WEIGHT[states] * valid)
+        cue, weight = forward_cue(x, valid, state_w)
         if weight > 0:
             a = math.exp(-dt / GUARD_TIME_S)
             along = (float(cue[0]) * facing[0] + float(cue[2]) * facing[1]) / weight
