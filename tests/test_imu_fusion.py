@@ -14,6 +14,7 @@ from capture.imu.fusion import (
     FusionSettings,
     ImuFusionError,
     SensorSkeletons,
+    blended_foot,
     correct_feet,
     legs_swapped,
 )
@@ -202,3 +203,35 @@ def test_a_window_without_the_tpose_uses_the_priors(take: dict[str, Any]) -> Non
     err = np.linalg.norm(corr.joints[during][:, feet] - truth[keep][during][:, feet], axis=-1)
     base = np.linalg.norm(fused[keep][during][:, feet] - truth[keep][during][:, feet], axis=-1)
     assert np.nanmean(err) < 0.8 * np.nanmean(base)
+
+
+def test_blended_foot_moves_toward_the_fused_foot_where_there_is_one() -> None:
+    model = np.zeros((3, 3))
+    fused = np.array([[0.1, 0.0, 0.0], [np.nan, np.nan, np.nan], [0.0, -0.2, 0.0]])
+    out = blended_foot(model, fused, 0.4)
+    assert np.allclose(out, [[0.04, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, -0.08, 0.0]])
+    assert np.allclose(model, 0.0)  # the model is not changed in place
+
+
+def test_the_fused_foot_anchors_the_ankle_where_the_ankle_is_lost(take: dict[str, Any]) -> None:
+    """With the fused ankles gone, the fused feet still tell the track where the ankles
+    are: over those frames the track's ankle is nearer the truth with the feet than
+    without them."""
+    times, fused, truth = take["times"], take["fused"], take["truth"]
+    lost = times < take["kicks"][0].start_s  # the T-pose, the guard and the punch
+    no_ankles = fused.copy()
+    no_ankles[lost, J.AnkleLeft] = np.nan
+    no_ankles[lost, J.AnkleRight] = np.nan
+    no_feet = no_ankles.copy()
+    no_feet[lost, J.FootLeft] = np.nan
+    no_feet[lost, J.FootRight] = np.nan
+
+    def ankle_error(joints: np.ndarray) -> float:
+        corr = correct_feet(times, joints, take["reference"], take["imus"])
+        err = [
+            np.linalg.norm(corr.tracks[side].ankle[lost] - truth[lost, joint], axis=-1)
+            for side, joint in (("left", J.AnkleLeft), ("right", J.AnkleRight))
+        ]
+        return float(np.nanmean(err))
+
+    assert ankle_error(no_ankles) < 0.8 * ankle_error(no_feet)

@@ -11,16 +11,18 @@ reference model's bone lengths, and each foot IMU's samples (on the host clock).
    IMUs' shanks in the swapped way, the skeleton's legs are swapped back (a front/back
    confusion that survived the depth fusion).
 4. **Track**: the point under the strap follows the IMU's acceleration (gravity removed in
-   the fitted world), anchored by two measurements each skeleton frame: the skeleton's ankle,
-   and the skeleton's knee plus the IMU's shank direction at the shank's length (the knee is
-   tracked better than the ankle during a kick). A first pass gives the ankle's height, which
+   the fitted world), anchored by three measurements each skeleton frame: the skeleton's
+   ankle, the skeleton's foot less its usual offset (step 5), and the skeleton's knee plus
+   the IMU's shank direction at the shank's length (the knee is tracked better than the
+   ankle during a kick). A first pass gives the ankle's height, which
    gives the kicks (``capture.imu.kicks``); in the second pass both measurements count for
    less inside a kick (the tracker's raised-leg and fast-limb errors,
    ``capture/sim/tracker.py``), so the IMU carries the foot through it.
 5. **Foot joint**: the corrected ankle plus the foot's usual offset from it in the body's
-   heading frame, measured over the take from the sensors' own skeletons (steadier in a
-   kick than the fused foot's offset from its ankle: 53.6 against 55.8 mm of ankle and foot
-   error, eight sensors, the first 16 PRECOG takes).
+   heading frame (measured over the take from the sensors' own skeletons), moved 40 % of
+   the way toward the fused foot: the offset cannot follow the foot turning at the ankle,
+   the fused foot can but with the tracker's error, and the two errors are about as large
+   and largely independent.
 
 Lengths and offsets come from the sensors' own skeletons when they are given
 (:class:`SensorSkeletons`): the shank's length as the median of knee-minus-ankle along the
@@ -85,8 +87,13 @@ class FusionSettings:
     ankle_sigma_m: float = 0.06
     chain_sigma_m: float = 0.05
     # Inside a kick the tracker's errors grow (raised leg, fast limb): the sigmas times these.
+    # The fused foot, the track's third measurement, counts as the fused ankle does.
     kick_ankle_gain: float = 3.0
     kick_chain_gain: float = 1.5
+    # The foot joint: the corrected ankle plus the foot's usual offset, moved this share of
+    # the way toward the fused foot (the offset misses how the foot turns at the ankle; the
+    # fused foot sees it, with the tracker's error).
+    foot_blend: float = 0.4
     # The correction starts this long before a kick's onset and ends this long after its end
     # (the wind-up and the landing are tracked badly too), blended in over blend_s.
     kick_pad_s: float = 0.35
@@ -337,6 +344,15 @@ def foot_offset(side: str, frames: Array, joints: Array, sensors: SensorSkeleton
     return np.asarray(frames @ median)
 
 
+def blended_foot(model: Array, fused: Array, share: float) -> Array:
+    """The model foot ``(T, 3)`` moved ``share`` of the way toward the fused foot where
+    there is one."""
+    have = np.isfinite(fused).all(axis=1)
+    out = model.copy()
+    out[have] += share * (fused[have] - model[have])
+    return out
+
+
 def shank_length(
     side: str,
     reference: ReferenceModel,
@@ -361,11 +377,17 @@ def _track_ankle(
     times_s: Array,
     joints: Array,
     shank_len: float,
+    foot_from_ankle: Array,
     kick_mask: npt.NDArray[np.bool_],
     settings: FusionSettings,
 ) -> Array:
-    """The ankle's track ``(T, 3)`` on the skeleton clock, sigmas inflated in ``kick_mask``."""
-    _, knee, ankle, _ = LEGS[imu.series.side]
+    """The ankle's track ``(T, 3)`` on the skeleton clock, sigmas inflated in ``kick_mask``.
+
+    Three measurements each skeleton frame: the fused ankle, the fused knee down the IMU's
+    shank, and the fused foot less its usual offset (a separate joint with its own tracker
+    error, so it adds to what the ankle says).
+    """
+    _, knee, ankle, foot = LEGS[imu.series.side]
     s = imu.series
     att_world = imu.mount.world_from_sensor(imu.attitude)
     specific = s.accel_m_s2 * (GRAVITY_M_S2 / imu.gravity_norm)
@@ -377,12 +399,15 @@ def _track_ankle(
     lever_m = wfs_m @ lever
     z_ankle = joints[:, ankle] + lever_m
     z_chain = joints[:, knee] - shank_len * (wfs_m @ imu.mount.axis_in_sensor) + lever_m
-    s1 = settings.ankle_sigma_m * np.where(kick_mask, settings.kick_ankle_gain, 1.0)
-    s2 = settings.chain_sigma_m * np.where(kick_mask, settings.kick_chain_gain, 1.0)
-    w1 = np.where(np.isfinite(z_ankle).all(axis=1), 1.0 / s1**2, 0.0)
-    w2 = np.where(np.isfinite(z_chain).all(axis=1), 1.0 / s2**2, 0.0)
-    wsum = w1 + w2
-    z = np.nan_to_num(z_ankle) * w1[:, None] + np.nan_to_num(z_chain) * w2[:, None]
+    z_foot = joints[:, foot] - foot_from_ankle + lever_m
+    s_joint = settings.ankle_sigma_m * np.where(kick_mask, settings.kick_ankle_gain, 1.0)
+    s_chain = settings.chain_sigma_m * np.where(kick_mask, settings.kick_chain_gain, 1.0)
+    wsum = np.zeros(times_s.size)
+    z = np.zeros((times_s.size, 3))
+    for meas, sig in ((z_ankle, s_joint), (z_chain, s_chain), (z_foot, s_joint)):
+        w = np.where(np.isfinite(meas).all(axis=1), 1.0 / sig**2, 0.0)
+        wsum += w
+        z += np.nan_to_num(meas) * w[:, None]
     with np.errstate(invalid="ignore", divide="ignore"):
         z = z / wsum[:, None]
         sigma = 1.0 / np.sqrt(wsum)
@@ -453,8 +478,9 @@ def correct_feet(
     no_kicks = np.zeros(times_s.size, dtype=bool)
     kicks: list[Kick] = []
     heights: dict[str, Array] = {}
+    offsets = {s: foot_offset(s, heading_frames(heading), work, sensors) for s in prepared}
     for side, imu in prepared.items():
-        first = _track_ankle(imu, times_s, work, lengths[side], no_kicks, settings)
+        first = _track_ankle(imu, times_s, work, lengths[side], offsets[side], no_kicks, settings)
         heights[side] = first[:, 1]
         kicks += detect_kicks(times_s, first[:, 1], side)
     kicks.sort(key=lambda k: k.onset_s)
@@ -463,8 +489,8 @@ def correct_feet(
     out = work.copy()
     tracks: dict[str, FootTrack] = {}
     for side, imu in prepared.items():
-        ankle = _track_ankle(imu, times_s, work, lengths[side], inside, settings)
-        foot = ankle + foot_offset(side, heading_frames(heading), work, sensors)
+        ankle = _track_ankle(imu, times_s, work, lengths[side], offsets[side], inside, settings)
+        foot = blended_foot(ankle + offsets[side], work[:, LEGS[side][3]], settings.foot_blend)
         for j, est in ((LEGS[side][2], ankle), (LEGS[side][3], foot)):
             base = work[:, j]
             have = np.asarray(np.isfinite(base).all(axis=1), dtype=bool)
