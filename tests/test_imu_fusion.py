@@ -11,12 +11,15 @@ from scipy.spatial.transform import Rotation
 
 from capture.clip import MotionClip
 from capture.imu.fusion import (
+    UNTRACKED_SIGMA_M,
     FusionSettings,
     ImuFusionError,
     SensorSkeletons,
     blended_foot,
     correct_feet,
+    joint_sigma,
     legs_swapped,
+    sensor_spread,
 )
 from capture.imu.kicks import FLOOR_BAND_M, detect_kicks
 from capture.imu.orientation import StillStart, attitude, fit_shank_mount
@@ -235,3 +238,27 @@ def test_the_fused_foot_anchors_the_ankle_where_the_ankle_is_lost(take: dict[str
         return float(np.nanmean(err))
 
     assert ankle_error(no_ankles) < 0.8 * ankle_error(no_feet)
+
+
+def test_sensor_spread_takes_the_nearer_twin_and_only_tracked_sensors() -> None:
+    """Three sensors: one beside the fused ankle, one that reports it as the other ankle
+    (seen from behind), one that tracked only the other ankle; and a frame no sensor
+    tracked."""
+    joints = np.zeros((2, 25, 3))
+    joints[:, J.AnkleRight] = [0.3, 0.0, 0.0]
+    sensor = np.zeros((2, 3, 25, 3))
+    tracking = np.full((2, 3, 25), 2, dtype=np.uint8)
+    sensor[:, 0, J.AnkleLeft] = [0.02, 0.0, 0.0]  # 2 cm from the fused left ankle
+    sensor[:, 0, J.AnkleRight] = [0.3, 0.0, 0.0]
+    sensor[:, 1, J.AnkleRight] = [0.0, 0.06, 0.0]  # the left ankle under the right's label
+    sensor[:, 1, J.AnkleLeft] = [0.3, 0.0, 0.0]
+    sensor[:, 2, J.AnkleLeft] = [0.0, 0.0, 0.5]
+    sensor[:, 2, J.AnkleRight] = [0.29, 0.0, 0.0]  # the right ankle: not a reading of the left
+    tracking[:, 2, J.AnkleLeft] = 1  # inferred: not counted
+    tracking[1, :, J.AnkleLeft] = 1
+    tracking[1, :, J.AnkleRight] = 1
+    spread = sensor_spread(joints, SensorSkeletons(sensor, tracking), J.AnkleLeft)
+    assert spread[0] == pytest.approx(0.04)  # the median of 2 and 6 cm
+    assert np.isnan(spread[1])
+    sigma = joint_sigma(joints, SensorSkeletons(sensor, tracking), J.AnkleLeft)
+    assert sigma[0] == pytest.approx(0.04) and sigma[1] == pytest.approx(UNTRACKED_SIGMA_M)

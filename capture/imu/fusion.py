@@ -14,10 +14,12 @@ reference model's bone lengths, and each foot IMU's samples (on the host clock).
    the fitted world), anchored by three measurements each skeleton frame: the skeleton's
    ankle, the skeleton's foot less its usual offset (step 5), and the skeleton's knee plus
    the IMU's shank direction at the shank's length (the knee is tracked better than the
-   ankle during a kick). A first pass gives the ankle's height, which
-   gives the kicks (``capture.imu.kicks``); in the second pass both measurements count for
-   less inside a kick (the tracker's raised-leg and fast-limb errors,
-   ``capture/sim/tracker.py``), so the IMU carries the foot through it.
+   ankle during a kick). The fused ankle's and foot's uncertainty is each frame's own: how
+   far the sensors that tracked the joint lie from it (:func:`joint_sigma`), which grows by
+   itself in a raised or fast leg. A first pass gives the ankle's height, which gives the
+   kicks (``capture.imu.kicks``); in the second pass the knee chain counts for less inside
+   a kick (the tracker's raised-leg and fast-limb errors, ``capture/sim/tracker.py``), so
+   the IMU carries the foot through it.
 5. **Foot joint**: the corrected ankle plus the foot's usual offset from it in the body's
    heading frame (measured over the take from the sensors' own skeletons), moved 40 % of
    the way toward the fused foot: the offset cannot follow the foot turning at the ankle,
@@ -57,7 +59,7 @@ from capture.imu.orientation import (
 )
 from capture.imu.series import GRAVITY_M_S2, SIDES, ImuSeries
 from capture.imu.smoother import ACCEL_NOISE_Q, OFFSET_WALK_Q, track_point
-from capture.skeleton import TRACKED
+from capture.skeleton import MIRROR, TRACKED
 from capture.skeleton import Joint as J
 
 Array = npt.NDArray[np.float64]
@@ -77,13 +79,19 @@ HEADING_SMOOTH_S = 0.5
 # and below the ankle.
 FOOT_FORWARD_M = 0.08
 FOOT_DROP_M = 0.04
+# A fused ankle or foot's uncertainty, when the sensors' own skeletons are at hand, is how
+# far the sensors that tracked it lie from it (their median distance), never below this
+# floor; one that no sensor tracked (inferred everywhere) counts for this little.
+SPREAD_FLOOR_M = 0.03
+UNTRACKED_SIGMA_M = 0.30
 
 
 @dataclass(frozen=True)
 class FusionSettings:
-    # Measurement sigmas (m) outside kicks: the fused ankle (Kinect ankles and feet are the
-    # worst-tracked joints, several cm) and knee + IMU shank (knee error plus the reference
-    # length's mismatch).
+    # Measurement sigmas (m) outside kicks: the fused ankle and foot (Kinect ankles and feet
+    # are the worst-tracked joints, several cm; used without the sensors' own skeletons,
+    # which give each frame its own, see sensor_spread) and knee + IMU shank (knee error
+    # plus the reference length's mismatch).
     ankle_sigma_m: float = 0.06
     chain_sigma_m: float = 0.05
     # Inside a kick the tracker's errors grow (raised leg, fast limb): the sigmas times these.
@@ -353,6 +361,33 @@ def blended_foot(model: Array, fused: Array, share: float) -> Array:
     return out
 
 
+def sensor_spread(joints: Array, sensors: SensorSkeletons, joint: int) -> Array:
+    """Per frame ``(T,)``, the median distance from the fused ``joint`` of the sensors that
+    tracked it; NaN where none did. A sensor that sees the body from behind reports left
+    and right swapped, so each tracked reading of the joint or its twin on the other side
+    counts for whichever of the two fused joints it is nearer (the nearer reading, if a
+    sensor has two for this one)."""
+    fused = joints[:, joint][:, None, :]
+    fused_twin = joints[:, MIRROR[joint]][:, None, :]
+    near = np.full(sensors.tracking.shape[:2], np.inf)
+    for j in (joint, MIRROR[joint]):
+        reading = sensors.joints[:, :, j]
+        d = np.linalg.norm(reading - fused, axis=-1)
+        ours = d <= np.linalg.norm(reading - fused_twin, axis=-1)
+        near = np.fmin(near, np.where((sensors.tracking[:, :, j] == TRACKED) & ours, d, np.inf))
+    near[~np.isfinite(near)] = np.nan
+    out = np.full(joints.shape[0], np.nan)
+    some = np.isfinite(near).any(axis=1)
+    out[some] = np.nanmedian(near[some], axis=1)
+    return out
+
+
+def joint_sigma(joints: Array, sensors: SensorSkeletons, joint: int) -> Array:
+    """The fused joint's measurement sigma per frame ``(T,)`` from the sensors' spread."""
+    spread = sensor_spread(joints, sensors, joint)
+    return np.where(np.isfinite(spread), np.maximum(spread, SPREAD_FLOOR_M), UNTRACKED_SIGMA_M)
+
+
 def shank_length(
     side: str,
     reference: ReferenceModel,
@@ -380,12 +415,14 @@ def _track_ankle(
     foot_from_ankle: Array,
     kick_mask: npt.NDArray[np.bool_],
     settings: FusionSettings,
+    joint_sigmas: tuple[Array, Array] | None = None,
 ) -> Array:
     """The ankle's track ``(T, 3)`` on the skeleton clock, sigmas inflated in ``kick_mask``.
 
     Three measurements each skeleton frame: the fused ankle, the fused knee down the IMU's
     shank, and the fused foot less its usual offset (a separate joint with its own tracker
-    error, so it adds to what the ankle says).
+    error, so it adds to what the ankle says). ``joint_sigmas``: the fused ankle's and
+    foot's own sigmas per frame (:func:`joint_sigma`), which replace the fixed ones.
     """
     _, knee, ankle, foot = LEGS[imu.series.side]
     s = imu.series
@@ -400,11 +437,15 @@ def _track_ankle(
     z_ankle = joints[:, ankle] + lever_m
     z_chain = joints[:, knee] - shank_len * (wfs_m @ imu.mount.axis_in_sensor) + lever_m
     z_foot = joints[:, foot] - foot_from_ankle + lever_m
-    s_joint = settings.ankle_sigma_m * np.where(kick_mask, settings.kick_ankle_gain, 1.0)
+    if joint_sigmas is None:
+        s_ankle = settings.ankle_sigma_m * np.where(kick_mask, settings.kick_ankle_gain, 1.0)
+        s_foot = s_ankle
+    else:
+        s_ankle, s_foot = joint_sigmas
     s_chain = settings.chain_sigma_m * np.where(kick_mask, settings.kick_chain_gain, 1.0)
     wsum = np.zeros(times_s.size)
     z = np.zeros((times_s.size, 3))
-    for meas, sig in ((z_ankle, s_joint), (z_chain, s_chain), (z_foot, s_joint)):
+    for meas, sig in ((z_ankle, s_ankle), (z_chain, s_chain), (z_foot, s_foot)):
         w = np.where(np.isfinite(meas).all(axis=1), 1.0 / sig**2, 0.0)
         wsum += w
         z += np.nan_to_num(meas) * w[:, None]
@@ -479,8 +520,16 @@ def correct_feet(
     kicks: list[Kick] = []
     heights: dict[str, Array] = {}
     offsets = {s: foot_offset(s, heading_frames(heading), work, sensors) for s in prepared}
+    sigmas: dict[str, tuple[Array, Array] | None] = {
+        s: None
+        if sensors is None
+        else (joint_sigma(work, sensors, LEGS[s][2]), joint_sigma(work, sensors, LEGS[s][3]))
+        for s in prepared
+    }
     for side, imu in prepared.items():
-        first = _track_ankle(imu, times_s, work, lengths[side], offsets[side], no_kicks, settings)
+        first = _track_ankle(
+            imu, times_s, work, lengths[side], offsets[side], no_kicks, settings, sigmas[side]
+        )
         heights[side] = first[:, 1]
         kicks += detect_kicks(times_s, first[:, 1], side)
     kicks.sort(key=lambda k: k.onset_s)
@@ -489,7 +538,9 @@ def correct_feet(
     out = work.copy()
     tracks: dict[str, FootTrack] = {}
     for side, imu in prepared.items():
-        ankle = _track_ankle(imu, times_s, work, lengths[side], offsets[side], inside, settings)
+        ankle = _track_ankle(
+            imu, times_s, work, lengths[side], offsets[side], inside, settings, sigmas[side]
+        )
         foot = blended_foot(ankle + offsets[side], work[:, LEGS[side][3]], settings.foot_blend)
         for j, est in ((LEGS[side][2], ankle), (LEGS[side][3], foot)):
             base = work[:, j]
