@@ -90,7 +90,7 @@ UNTRACKED_SIGMA_M = 0.30
 class FusionSettings:
     # Measurement sigmas (m) outside kicks: the fused ankle and foot (Kinect ankles and feet
     # are the worst-tracked joints, several cm; used without the sensors' own skeletons,
-    # which give each frame its own, see sensor_spread) and knee + IMU shank (knee error
+    # which give each frame its own, see joint_sigma) and knee + IMU shank (knee error
     # plus the reference length's mismatch).
     ankle_sigma_m: float = 0.06
     chain_sigma_m: float = 0.05
@@ -417,12 +417,13 @@ def _track_ankle(
     settings: FusionSettings,
     joint_sigmas: tuple[Array, Array] | None = None,
 ) -> Array:
-    """The ankle's track ``(T, 3)`` on the skeleton clock, sigmas inflated in ``kick_mask``.
+    """The ankle's track ``(T, 3)`` on the skeleton clock.
 
     Three measurements each skeleton frame: the fused ankle, the fused knee down the IMU's
     shank, and the fused foot less its usual offset (a separate joint with its own tracker
     error, so it adds to what the ankle says). ``joint_sigmas``: the fused ankle's and
-    foot's own sigmas per frame (:func:`joint_sigma`), which replace the fixed ones.
+    foot's own sigmas per frame (:func:`joint_sigma`), which replace the fixed ones;
+    inside ``kick_mask`` the knee chain's sigma (and the fixed ones) are inflated.
     """
     _, knee, ankle, foot = LEGS[imu.series.side]
     s = imu.series
@@ -514,12 +515,12 @@ def correct_feet(
     }
     swapped = legs_swapped(times_s, joints, shank_up, settings)
     work = _swap_legs(joints, swapped)
-    heading = _heading(work, times_s)
+    body_frames = heading_frames(_heading(work, times_s))
     lengths = {s: shank_length(s, reference, shank_up[s], sensors) for s in prepared}
     no_kicks = np.zeros(times_s.size, dtype=bool)
     kicks: list[Kick] = []
     heights: dict[str, Array] = {}
-    offsets = {s: foot_offset(s, heading_frames(heading), work, sensors) for s in prepared}
+    offsets = {s: foot_offset(s, body_frames, work, sensors) for s in prepared}
     sigmas: dict[str, tuple[Array, Array] | None] = {
         s: None
         if sensors is None
