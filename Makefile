@@ -1,16 +1,39 @@
-# The two commands: `make demo` and `make test`. Both create .venv when it is missing.
+# The two commands: `make demo` and `make test`. Both create .venv from the lock when it is
+# missing or older than the lock (README, "Installing").
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+LOCK := requirements/all.lock.txt
+NODE_LOCK := requirements/node.lock.txt
+LOCKED := $(VENV)/.locked
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint typecheck unit bench clean
+# `make lock` keeps every pin that still satisfies pyproject.toml; UPGRADE moves some forward:
+# `make lock UPGRADE=numpy` (one or more names) or `make lock UPGRADE=all`.
+UPGRADE ?=
+ifeq ($(UPGRADE),all)
+UPGRADE_FLAGS := --upgrade
+else
+UPGRADE_FLAGS := $(foreach name,$(UPGRADE),--upgrade-package $(name))
+endif
+COMPILE := $(BIN)/uv pip compile --universal --python-version 3.11 --generate-hashes \
+	--custom-compile-command "make lock" --quiet
 
-$(STAMP): pyproject.toml
-	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
-	touch $(STAMP)
+.PHONY: demo test lint typecheck unit check-lock lock bench clean
+
+# The environment is made anew whenever the lock changes, so that it holds exactly the lock:
+# pip installs the hashed pins with --no-deps, and nothing else comes from the index.
+$(LOCKED): $(LOCK)
+	@if [ -d $(VENV) ]; then echo "$(LOCK) changed: making $(VENV) anew from it"; fi
+	rm -rf $(VENV)
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --require-hashes --no-deps -r $(LOCK)
+	touch $@
+
+# The project itself, built with the locked setuptools (no isolated build downloading another).
+$(STAMP): $(LOCKED) pyproject.toml
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	touch $@
 
 demo: $(STAMP)
 	$(BIN)/dojo demo
@@ -21,10 +44,19 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
+check-lock: $(STAMP)
+	$(BIN)/python tools/check_lock.py
+
 unit: $(STAMP)
 	$(BIN)/pytest
 
-test: lint typecheck unit
+test: lint typecheck check-lock unit
+
+lock: $(STAMP)
+	$(COMPILE) $(UPGRADE_FLAGS) --all-extras \
+		pyproject.toml requirements/build.in -o $(LOCK)
+	$(COMPILE) -c $(LOCK) pyproject.toml requirements/build.in -o $(NODE_LOCK)
+	@echo "wrote $(LOCK) and $(NODE_LOCK); now run make test (it installs the new lock)"
 
 bench: $(STAMP)
 	$(BIN)/dojo bench studio

@@ -42,7 +42,9 @@ def synthetic_depth(
     body = across**2 + ((v - intrinsics.cy) / 150.0) ** 2 < 1.0
     z = np.where(body, BODY_DISTANCE_M - 0.1 * np.sqrt(np.clip(1 - across**2, 0, 1)), z)
     sigma_m = (1.5 - 0.5 * z + 0.3 * z**2) / 1000.0  # axial noise (docs/simulator.md)
-    depth_mm = np.round((z + rng.normal(0.0, 1.0, z.shape) * sigma_m) * 1000.0)
+    depth_mm: npt.NDArray[np.float64] = np.round(
+        (z + rng.normal(0.0, 1.0, z.shape) * sigma_m) * 1000.0
+    )
     depth_mm[(z > intrinsics.max_range_m) | (rng.random(z.shape) < DROPOUT_SHARE)] = 0
     return depth_mm.astype(np.uint16)
 

@@ -23,7 +23,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from dtaidistance import dtw_ndim
 from scipy.fft import irfft, next_fast_len, rfft
 
 from scoring.features import ScoringError, flat_series
@@ -162,6 +161,10 @@ def shifted(student: Array, lag_frames: float, expert_frames: int) -> tuple[int,
 
 def warping_path(expert: Array, student: Array, band_frames: int) -> IntArray:
     """DTW path ``(P, 2)`` (expert frame, student frame) on the 15-dim series, in a band."""
+    # Imported here so that scoring imports (and the command line builds) where the
+    # trainer extra is not installed, as on a capture node.
+    from dtaidistance import dtw_ndim
+
     path = dtw_ndim.warping_path(
         flat_series(expert),
         flat_series(student),

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import os
+import importlib.metadata
 import sys
 import warnings
 from collections.abc import Sequence
@@ -14,7 +14,16 @@ from trainer.arg_types import seed_list
 from trainer.commands_node import add_bench_network, add_node_command, add_studio_network_commands
 from trainer.commands_score import add_bench_scoring, add_eval_scoring, add_score_commands
 from trainer.demo import run_demo
-from trainer.errors import UserError
+from trainer.errors import call_command
+from trainer.extras import DISTRIBUTION
+
+
+def package_version() -> str:
+    """The installed package's version, from its metadata (pyproject.toml's ``version``)."""
+    try:
+        return importlib.metadata.version(DISTRIBUTION)
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown (not installed as a package)"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -22,6 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="dojo",
         description="Dance and Taekwondo training with multi-sensor motion capture.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     demo = sub.add_parser(
@@ -124,21 +134,7 @@ def add_eval_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    try:
-        code: int = args.func(args)
-    except UserError as exc:
-        print(f"dojo: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("dojo: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:
-        # The reader went away (``dojo score ... | head``): not an error of ours. Point
-        # stdout at /dev/null so the interpreter's final flush does not fail again.
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-        return 141  # 128 + SIGPIPE, what a shell tool reports
-    return code
+    return call_command(args)
 
 
 def _show_warning(

@@ -21,7 +21,7 @@ from types import FrameType
 from typing import Any
 
 from trainer.arg_types import non_negative_float, non_negative_int, positive_float, positive_int
-from trainer.errors import UserError
+from trainer.errors import UserError, call_command
 
 DRIVER_HELP = "sim:K (sensor K of the simulated studio), replay:FILE, kinect2 or orbbec"
 
@@ -556,13 +556,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="dojo")
     sub = parser.add_subparsers(dest="command", required=True)
     add_node_command(sub)
-    args = parser.parse_args(argv)
-    try:
-        code: int = args.func(args)
-    except UserError as exc:
-        print(f"dojo: error: {exc}", file=sys.stderr)
-        return 2
-    return code
+    return call_command(parser.parse_args(argv))
 
 
 if __name__ == "__main__":

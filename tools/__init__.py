@@ -1,0 +1,1 @@
+"""Project tooling run from a checkout (not part of the installed package)."""
