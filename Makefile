@@ -52,11 +52,16 @@ unit: $(STAMP)
 
 test: lint typecheck check-lock unit
 
+# Each lock is written to a copy (uv keeps the copy's pins as preferences) and replaces the
+# lock only when it differs, so an unchanged lock does not make .venv anew.
 lock: $(STAMP)
-	$(COMPILE) $(UPGRADE_FLAGS) --all-extras \
-		pyproject.toml requirements/build.in -o $(LOCK)
-	$(COMPILE) -c $(LOCK) pyproject.toml requirements/build.in -o $(NODE_LOCK)
-	@echo "wrote $(LOCK) and $(NODE_LOCK); now run make test (it installs the new lock)"
+	cp $(LOCK) $(LOCK).new
+	$(COMPILE) $(UPGRADE_FLAGS) --all-extras pyproject.toml requirements/build.in -o $(LOCK).new
+	cmp -s $(LOCK).new $(LOCK) && rm $(LOCK).new || mv $(LOCK).new $(LOCK)
+	cp $(NODE_LOCK) $(NODE_LOCK).new
+	$(COMPILE) -c $(LOCK) pyproject.toml requirements/build.in -o $(NODE_LOCK).new
+	cmp -s $(NODE_LOCK).new $(NODE_LOCK) && rm $(NODE_LOCK).new || mv $(NODE_LOCK).new $(NODE_LOCK)
+	@echo "$(LOCK) and $(NODE_LOCK) are up to date; run make test (it installs a changed lock)"
 
 bench: $(STAMP)
 	$(BIN)/dojo bench studio
