@@ -2,7 +2,8 @@
 
     python3 tools/bench_commands.py --out DIR [--runs 3]
 
-Each run clones this checkout's HEAD into DIR/run-N, then times three steps there: the
+Each run clones this checkout's HEAD into DIR/run-N/main (with ``shared`` beside it linked
+to this checkout's ``../shared``, where the tests find the recordings, as CI has), then times three steps there: the
 install (``make .venv/.installed``: a new venv from the lock, with pip's cache off so every
 package is downloaded as on a new machine), ``make demo`` after it and ``make test`` after
 it. Prints each run and the medians as a BENCHMARKS.md table. DIR must be new or empty.
@@ -52,8 +53,10 @@ def main() -> int:
     ).stdout.strip()
     times: dict[str, list[float]] = {name: [] for name, _ in STEPS}
     for run in range(1, args.runs + 1):
-        clone = out / f"run-{run}"
+        clone = out / f"run-{run}" / "main"
         subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
+        if (ROOT.parent / "shared").is_dir():
+            (clone.parent / "shared").symlink_to(ROOT.parent / "shared")
         for name, argv in STEPS:
             seconds = timed(argv, clone, out / f"run-{run}-{name.replace(' ', '-')}.log")
             times[name].append(seconds)
