@@ -3,10 +3,11 @@
     python3 tools/bench_commands.py --out DIR [--runs 3]
 
 Each run clones this checkout's HEAD into DIR/run-N/main (with ``shared`` beside it linked
-to this checkout's ``../shared``, where the tests find the recordings, as CI has), then times three steps there: the
-install (``make .venv/.installed``: a new venv from the lock, with pip's cache off so every
-package is downloaded as on a new machine), ``make demo`` after it and ``make test`` after
-it. Prints each run and the medians as a BENCHMARKS.md table. DIR must be new or empty.
+to this checkout's ``../shared``, where the tests find the recordings, as CI has), then
+times three steps there: the install (``make .venv/.installed``: a new venv from the lock,
+with pip's cache off so every package is downloaded as on a new machine), ``make demo``
+after it and ``make test`` after it. Prints each run and the medians as a BENCHMARKS.md
+table. DIR must be new or empty.
 """
 
 from __future__ import annotations
