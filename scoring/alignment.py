@@ -132,12 +132,15 @@ def estimate_lag(expert: Array, student: Array, fps: float, max_lag_s: float = M
     return lag
 
 
-def shifted(student: Array, lag_frames: float, expert_frames: int) -> tuple[int, Array]:
-    """The student's features at expert frames ``i`` shifted by the lag: ``s(i + lag)``.
+def shifted(
+    student: Array, lag_frames: float, expert_frames: int, unit: bool = True
+) -> tuple[int, Array]:
+    """The student's series at expert frames ``i`` shifted by the lag: ``s(i + lag)``.
 
-    Linear interpolation between the two nearest student frames, renormalised to unit
-    length. Returns the first expert frame of the overlap and ``(n, 5, 3)`` for the
-    overlap's ``n`` frames (empty when there is none).
+    Linear interpolation between the two nearest student frames (``(T, K, 3)``), each
+    vector renormalised to unit length when ``unit`` (directions; positions are not).
+    Returns the first expert frame of the overlap and ``(n, K, 3)`` for the overlap's
+    ``n`` frames (empty when there is none).
     """
     ts = student.shape[0]
     first = max(0, int(np.ceil(-lag_frames - 1e-9)))
@@ -153,14 +156,22 @@ def shifted(student: Array, lag_frames: float, expert_frames: int) -> tuple[int,
     mixed = np.where(w > 1e-9, b, 0.0) * w + np.where(w < 1.0 - 1e-9, a, 0.0) * (1.0 - w)
     mixed = np.where((w > 1e-9) & ~np.isfinite(b), np.nan, mixed)
     mixed = np.where((w < 1.0 - 1e-9) & ~np.isfinite(a), np.nan, mixed)
+    if not unit:
+        return first, np.asarray(mixed)
     norm = np.linalg.norm(mixed, axis=-1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
         out = np.where(norm > 1e-9, mixed / norm, np.nan)
     return first, np.asarray(out)
 
 
-def warping_path(expert: Array, student: Array, band_frames: int) -> IntArray:
-    """DTW path ``(P, 2)`` (expert frame, student frame) on the 15-dim series, in a band."""
+def warping_path(
+    expert: Array, student: Array, band_frames: int, step_penalty: float = DTW_STEP_PENALTY
+) -> IntArray:
+    """DTW path ``(P, 2)`` (expert frame, student frame) on the flattened series, in a band.
+
+    ``expert`` and ``student`` are ``(T, K, 3)`` (NaN read as 0, see :func:`flat_series`);
+    ``step_penalty`` is the squared distance each non-diagonal step costs.
+    """
     # Imported here so that scoring imports (and the command line builds) where the
     # trainer extra is not installed, as on a capture node.
     from dtaidistance import dtw_ndim
@@ -169,7 +180,7 @@ def warping_path(expert: Array, student: Array, band_frames: int) -> IntArray:
         flat_series(expert),
         flat_series(student),
         window=max(1, band_frames),
-        penalty=float(np.sqrt(DTW_STEP_PENALTY)),  # dtaidistance squares the penalty
+        penalty=float(np.sqrt(step_penalty)),  # dtaidistance squares the penalty
         use_c=True,
     )
     return np.asarray(path, dtype=np.int64).reshape(-1, 2)
@@ -198,36 +209,90 @@ def tempo_from_path(path: IntArray, band_frames: int) -> float:
     return 1.0 / slope if slope > 0.0 else 1.0
 
 
-def warp(expert: Array, student: Array, fps: float, lag_frames: float) -> Alignment:
-    """Remove the lag, warp within ``DTW_BAND_S``, and score every expert frame of the overlap.
+@dataclass(frozen=True)
+class WarpPath:
+    """The lag-corrected student paired with the expert by DTW.
 
+    ``expert_start``: the expert frame where the overlap begins; ``frames``: the overlap's
+    length in expert frames; ``path``: ``(P, 2)`` (expert frame from ``expert_start``,
+    index into ``moved``); ``moved``: the student's series at the lag-shifted times.
+    """
+
+    lag_frames: float
+    expert_start: int
+    frames: int
+    path: IntArray
+    moved: Array
+    band_frames: int
+    # What the path's student index is offset by against the lag-corrected time: 0 when
+    # ``moved`` is shifted by the lag, the lag itself when it is the student as recorded.
+    path_lag: float = 0.0
+
+    def per_expert_frame(self, pair_values: Array) -> Array:
+        """``(P, K)`` values of the path's pairs -> ``(frames, K)``: each expert frame's mean
+        over the student frames paired with it (NaN where none is known)."""
+        finite = np.isfinite(pair_values)
+        sums = np.zeros((self.frames, pair_values.shape[1]))
+        counts = np.zeros((self.frames, pair_values.shape[1]))
+        np.add.at(sums, self.path[:, 0], np.where(finite, pair_values, 0.0))
+        np.add.at(counts, self.path[:, 0], finite)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.asarray(np.where(counts > 0, sums / np.maximum(counts, 1.0), np.nan))
+
+    def deviation_frames(self) -> Array:
+        """``(frames,)`` the mean paired student frame minus the expert frame, after the lag."""
+        pairs = np.bincount(self.path[:, 0], minlength=self.frames).astype(np.float64)
+        offset = np.bincount(
+            self.path[:, 0], weights=self.path[:, 1] - self.path[:, 0], minlength=self.frames
+        )
+        return np.asarray(offset / np.maximum(pairs, 1.0) - self.path_lag)
+
+    def tempo_ratio(self) -> float:
+        return tempo_from_path(self.path, self.band_frames)
+
+
+def warp_path(
+    expert: Array,
+    student: Array,
+    fps: float,
+    lag_frames: float,
+    unit: bool = True,
+    step_penalty: float = DTW_STEP_PENALTY,
+    whole: bool = False,
+) -> WarpPath:
+    """Remove the lag from ``student`` and pair it with ``expert`` by DTW within
+    ``DTW_BAND_S``. ``unit``: the series are directions (see :func:`shifted`).
+
+    ``whole``: instead of cutting both to the overlap the lag leaves, pair the whole
+    clips, the band widened by the lag: a short clip (one strike) keeps all its frames.
     Raises :class:`ScoringError` when the lag leaves no overlap.
     """
-    start, moved = shifted(student, lag_frames, expert.shape[0])
+    band = round(DTW_BAND_S * fps)
+    if whole:
+        wide = band + int(np.ceil(abs(lag_frames)))
+        path = warping_path(expert, student, wide, step_penalty)
+        return WarpPath(lag_frames, 0, expert.shape[0], path, student, band, lag_frames)
+    start, moved = shifted(student, lag_frames, expert.shape[0], unit=unit)
     n = moved.shape[0]
     if n == 0:
         raise ScoringError("after the lag, the clips do not overlap")
-    seg = expert[start : start + n]
-    band = round(DTW_BAND_S * fps)
-    path = warping_path(seg, moved, band)
-    pair_sims = eq10(seg[path[:, 0]], moved[path[:, 1]])  # (P, 5)
-    # Each expert frame counts once: the mean over the student frames paired with it.
-    finite = np.isfinite(pair_sims)
-    sums = np.zeros((n, pair_sims.shape[1]))
-    counts = np.zeros((n, pair_sims.shape[1]))
-    np.add.at(sums, path[:, 0], np.where(finite, pair_sims, 0.0))
-    np.add.at(counts, path[:, 0], finite)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        per_frame = np.where(counts > 0, sums / np.maximum(counts, 1.0), np.nan)
-    pairs = np.bincount(path[:, 0], minlength=n).astype(np.float64)
-    offset = np.bincount(path[:, 0], weights=path[:, 1] - path[:, 0], minlength=n)
-    deviation = offset / np.maximum(pairs, 1.0)
+    path = warping_path(expert[start : start + n], moved, band, step_penalty)
+    return WarpPath(lag_frames, start, n, path, moved, band)
+
+
+def warp(expert: Array, student: Array, fps: float, lag_frames: float) -> Alignment:
+    """Remove the lag, warp within ``DTW_BAND_S``, and score every expert frame of the
+    overlap with eq. 10. Raises :class:`ScoringError` when the lag leaves no overlap.
+    """
+    paired = warp_path(expert, student, fps, lag_frames)
+    seg = expert[paired.expert_start : paired.expert_start + paired.frames]
+    pair_sims = eq10(seg[paired.path[:, 0]], paired.moved[paired.path[:, 1]])  # (P, 5)
     return Alignment(
         lag_frames=lag_frames,
-        expert_start=start,
-        per_frame=np.asarray(per_frame),
-        deviation_frames=np.asarray(deviation),
-        tempo_ratio=tempo_from_path(path, band),
+        expert_start=paired.expert_start,
+        per_frame=paired.per_expert_frame(pair_sims),
+        deviation_frames=paired.deviation_frames(),
+        tempo_ratio=paired.tempo_ratio(),
     )
 
 

@@ -63,31 +63,19 @@ class LiveScore:
     lag_ms: float  # the online lag estimate (positive: the student is late)
 
 
-class LiveScorer:
-    """Scores a student frame by frame against ``expert`` over the last ``window_s`` seconds.
+class LiveWindow:
+    """What both live scorers share: the candidate lags, the student's start facing, and
+    per candidate and limb the running sums of a per-frame value over the last
+    ``window_s`` (a ring buffer that doubles when updates come faster than planned)."""
 
-    ``update(joints, time_s)``: ``joints`` is the student's ``(25, 3)`` skeleton (NaN where
-    missing), ``time_s`` the time since the expert's clip started playing. A time earlier
-    than the last one starts the scoring afresh (the routine was restarted). ``mirror``:
-    the student performs the expert's mirror image (limbs are the student's own).
-    """
-
-    def __init__(self, expert: MotionClip, window_s: float = 2.0, mirror: bool = False) -> None:
+    def __init__(self, expert: MotionClip, window_s: float, mirror: bool) -> None:
         if not (window_s > 0.0 and math.isfinite(window_s)):
             raise ValueError(f"window_s must be a positive number of seconds, got {window_s}")
-        ref = at_scoring_rate(mirrored(expert) if mirror else expert)
+        self._ref = at_scoring_rate(mirrored(expert) if mirror else expert)
         self._fps = SCORING_FPS
         self._window_s = float(window_s)
-        vectors = feature_vectors(ref.positions_m)
-        known = np.isfinite(vectors[..., 0])
-        frames = vectors.shape[0]
-        # One extra all-unknown row stands for "no expert frame at this lag".
-        self._expert = np.zeros((frames + 1, FEATURE_COUNT, 3))
-        self._expert[:frames] = np.where(known[..., None], vectors, 0.0)
-        self._expert_known = np.zeros((frames + 1, FEATURE_COUNT))
-        self._expert_known[:frames] = known
-        self._frames = frames
-        self._expert_yaw = start_facing_yaw(ref.positions_m, self._fps)
+        self._frames = self._ref.frame_count
+        self._expert_yaw = start_facing_yaw(self._ref.positions_m, self._fps)
         lo = math.floor(LIVE_MIN_LAG_S * self._fps)
         hi = math.ceil(LIVE_MAX_LAG_S * self._fps)
         self._lags = np.arange(lo, hi + 1, dtype=np.int64)
@@ -96,7 +84,7 @@ class LiveScorer:
     def _reset(self) -> None:
         cands = self._lags.size
         cap = max(4, math.ceil(self._window_s * INITIAL_UPDATES_PER_S) + 1)
-        self._sims = np.zeros((cap, cands, FEATURE_COUNT))
+        self._values = np.zeros((cap, cands, FEATURE_COUNT))
         self._known = np.zeros((cap, cands, FEATURE_COUNT))
         self._times = np.zeros(cap)
         self._head = 0  # slot of the oldest entry
@@ -106,12 +94,12 @@ class LiveScorer:
         self._last_time = -math.inf
         self._start_time: float | None = None
         self._facing = [0.0, 0.0]  # summed (x, z) of the student's start facing
-        self._rotation = np.eye(3)
+        self._student_yaw: float | None = None
 
     def _grow(self) -> None:
         order = (self._head + np.arange(self._size)) % self._times.size
         cap = 2 * self._times.size
-        for name in ("_sims", "_known"):
+        for name in ("_values", "_known"):
             old = getattr(self, name)
             new = np.zeros((cap, *old.shape[1:]))
             new[: self._size] = old[order]
@@ -139,13 +127,16 @@ class LiveScorer:
             self._start_time = time_s
         self._facing[0] += fx / norm
         self._facing[1] += fz / norm
-        if self._expert_yaw is not None:
-            angle = self._expert_yaw - math.atan2(self._facing[0], self._facing[1])
-            c, s = math.cos(angle), math.sin(angle)
-            self._rotation = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+        self._student_yaw = math.atan2(self._facing[0], self._facing[1])
 
-    def update(self, student_joints: npt.ArrayLike, time_s: float) -> LiveScore:
-        """Add one student frame and return the last window's scores."""
+    def _expert_rows(self, time_s: float) -> npt.NDArray[np.int64]:
+        """The expert frame each candidate lag pairs with now (``self._frames``: none)."""
+        idx = round(time_s * self._fps) - self._lags
+        idx[(idx < 0) | (idx >= self._frames)] = self._frames
+        return idx
+
+    def _begin(self, student_joints: npt.ArrayLike, time_s: float) -> tuple[Array, float]:
+        """Start an update: restart on a time going back, refine the start facing."""
         t = float(time_s)
         if t < self._last_time:
             self._reset()
@@ -153,23 +144,13 @@ class LiveScorer:
         pos = np.asarray(student_joints, dtype=np.float64)
         if self._start_time is None or t < self._start_time + FACING_WINDOW_S:
             self._update_facing(pos, t)
+        return pos, t
 
-        seg = pos[_ENDS] - pos[_STARTS]
-        norm = np.sqrt((seg * seg).sum(axis=1))
-        known = norm > MIN_SEGMENT_M  # False for NaN too
-        unit = np.where(known[:, None], seg / np.where(known, norm, 1.0)[:, None], 0.0)
-        unit = unit @ self._rotation.T
-
-        idx = round(t * self._fps) - self._lags
-        idx[(idx < 0) | (idx >= self._frames)] = self._frames
-        dots = (self._expert[idx] * unit).sum(axis=2)  # (candidates, 5)
-        both = self._expert_known[idx] * known
-        sims = 50.0 * (dots + 1.0) * both
-
-        # Drop what fell out of the window, then add the new frame.
+    def _push(self, values: Array, known: Array, t: float) -> None:
+        """Drop what fell out of the window, then add this frame's ``(candidates, 5)``."""
         cap = self._times.size
         while self._size and self._times[self._head] < t - self._window_s:
-            self._sum -= self._sims[self._head]
+            self._sum -= self._values[self._head]
             self._count -= self._known[self._head]
             self._head = (self._head + 1) % cap
             self._size -= 1
@@ -177,25 +158,16 @@ class LiveScorer:
             self._grow()
             cap = self._times.size
         slot = (self._head + self._size) % cap
-        self._sims[slot] = sims
-        self._known[slot] = both
+        self._values[slot] = values
+        self._known[slot] = known
         self._times[slot] = t
         self._size += 1
-        self._sum += sims
-        self._count += both
-        return self._score()
+        self._sum += values
+        self._count += known
 
-    def _score(self) -> LiveScore:
-        total = self._count.sum(axis=1)
-        best_total = float(total.max())
-        if best_total <= 0.5:
-            nan = float("nan")
-            return LiveScore(nan, dict.fromkeys(FEATURE_NAMES, nan), nan)
-        mean = np.where(
-            total >= MIN_CANDIDATE_COVERAGE * best_total,
-            self._sum.sum(axis=1) / np.maximum(total, 1.0),
-            -np.inf,
-        )
+    def _best(self, mean: Array) -> tuple[int, float]:
+        """The best candidate of ``mean`` (higher is better; -inf excluded) and its lag in
+        frames, refined below a frame by a parabola."""
         best = int(np.argmax(mean))
         lag = float(self._lags[best])
         if 0 < best < mean.size - 1:
@@ -203,6 +175,77 @@ class LiveScorer:
             curvature = y0 - 2.0 * y1 + y2
             if math.isfinite(curvature) and curvature < 0.0:
                 lag += min(0.5, max(-0.5, 0.5 * (y0 - y2) / curvature))
+        return best, lag
+
+    def _covered(self) -> Array | None:
+        """Which candidates have enough pairs to win (None before anything was compared)."""
+        total = self._count.sum(axis=1)
+        best_total = float(total.max())
+        if best_total <= 0.5:
+            return None
+        return np.asarray(total >= MIN_CANDIDATE_COVERAGE * best_total)
+
+
+def unknown_live_score() -> LiveScore:
+    nan = float("nan")
+    return LiveScore(nan, dict.fromkeys(FEATURE_NAMES, nan), nan)
+
+
+class LiveScorer(LiveWindow):
+    """The paper's scorer live: eq. 10 of the five feature vectors, against ``expert`` over
+    the last ``window_s`` seconds.
+
+    ``update(joints, time_s)``: ``joints`` is the student's ``(25, 3)`` skeleton (NaN where
+    missing), ``time_s`` the time since the expert's clip started playing. A time earlier
+    than the last one starts the scoring afresh (the routine was restarted). ``mirror``:
+    the student performs the expert's mirror image (limbs are the student's own).
+    """
+
+    def __init__(self, expert: MotionClip, window_s: float = 2.0, mirror: bool = False) -> None:
+        super().__init__(expert, window_s, mirror)
+        vectors = feature_vectors(self._ref.positions_m)
+        known = np.isfinite(vectors[..., 0])
+        frames = vectors.shape[0]
+        # One extra all-unknown row stands for "no expert frame at this lag".
+        self._expert = np.zeros((frames + 1, FEATURE_COUNT, 3))
+        self._expert[:frames] = np.where(known[..., None], vectors, 0.0)
+        self._expert_known = np.zeros((frames + 1, FEATURE_COUNT))
+        self._expert_known[:frames] = known
+        self._turned_for: float | None = None
+        self._turn = np.eye(3)
+
+    def update(self, student_joints: npt.ArrayLike, time_s: float) -> LiveScore:
+        """Add one student frame and return the last window's scores."""
+        pos, t = self._begin(student_joints, time_s)
+        seg = pos[_ENDS] - pos[_STARTS]
+        norm = np.sqrt((seg * seg).sum(axis=1))
+        known = norm > MIN_SEGMENT_M  # False for NaN too
+        unit = np.where(known[:, None], seg / np.where(known, norm, 1.0)[:, None], 0.0)
+        unit = unit @ self._rotation().T
+        idx = self._expert_rows(t)
+        dots = (self._expert[idx] * unit).sum(axis=2)  # (candidates, 5)
+        both = self._expert_known[idx] * known
+        self._push(50.0 * (dots + 1.0) * both, both, t)
+        return self._score()
+
+    def _rotation(self) -> Array:
+        """The turn of the student's start facing onto the expert's (made once per change)."""
+        if self._turned_for != self._student_yaw:
+            self._turned_for = self._student_yaw
+            self._turn = np.eye(3)
+            if self._expert_yaw is not None and self._student_yaw is not None:
+                angle = self._expert_yaw - self._student_yaw
+                c, s = math.cos(angle), math.sin(angle)
+                self._turn = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+        return self._turn
+
+    def _score(self) -> LiveScore:
+        covered = self._covered()
+        if covered is None:
+            return unknown_live_score()
+        total = self._count.sum(axis=1)
+        mean = np.where(covered, self._sum.sum(axis=1) / np.maximum(total, 1.0), -np.inf)
+        best, lag = self._best(mean)
         counts = self._count[best]
         limb = np.where(counts > 0.5, self._sum[best] / np.maximum(counts, 1.0), np.nan)
         return LiveScore(

@@ -78,7 +78,7 @@ def test_score_two_bundled_clips(capsys: pytest.CaptureFixture[str]) -> None:
 def test_score_text_report(capsys: pytest.CaptureFixture[str]) -> None:
     assert dojo_score([str(SEQ1_1), str(SEQ1_1)]) == 0
     text = capsys.readouterr().out
-    assert "overall similarity: 100.0 %" in text
+    assert "scorer: pose v1" in text and "overall similarity: 100.0 %" in text
     assert "timing offset: 0 ms" in text and "timing score:  100.0 %" in text
     for limb in FEATURE_NAMES:
         assert limb in text
@@ -164,7 +164,8 @@ def test_bench_scoring_writes_its_section(tmp_path: Path) -> None:
     assert run_bench_scoring(args) == 0
     text = doc.read_text()
     assert "kept" in text and "## Scoring (`dojo bench scoring`)" in text
-    assert "<!-- bench scoring: start -->" in text and "LiveScorer.update" in text
+    assert "<!-- bench scoring: start -->" in text
+    assert "pose: live update, one frame" in text and "paper: session, 5400 frames" in text
     assert run_bench_scoring(args) == 0
     assert doc.read_text().count("<!-- bench scoring: start -->") == 1
 
@@ -194,53 +195,79 @@ def quick_report(four_calibration: Path) -> dict[str, Any]:
 
 
 def test_quick_self_checks(quick_report: dict[str, Any]) -> None:
-    for r in quick_report["self"]:
-        assert r["identity_pct"] >= ev.IDENTITY_MIN_PCT and r["identity_pass"]
-        assert r["delayed_pct"] >= ev.DELAY_MIN_PCT
-        assert r["lag_error_ms"] <= 1000.0 / r["fps"] and r["delayed_pass"]
-        pcts = [n["overall_pct"] for n in r["noise"]]
-        assert pcts[0] >= ev.IDENTITY_MIN_PCT and all(np.diff(pcts) < 0) and r["noise_pass"]
+    assert set(quick_report["by_scorer"]) == {"pose", "paper"}
+    for name, by in quick_report["by_scorer"].items():
+        for r in by["self"]:
+            assert r["identity_pct"] >= ev.IDENTITY_MIN_PCT and r["identity_pass"], name
+            assert r["delayed_pct"] >= ev.DELAY_MIN_PCT
+            assert r["lag_error_ms"] <= 1000.0 / r["fps"] and r["delayed_pass"]
+            pcts = [n["overall_pct"] for n in r["noise"]]
+            assert pcts[0] >= ev.IDENTITY_MIN_PCT and r["noise_falling"] and r["noise_pass"]
+            assert pcts[-1] < pcts[0]  # 8 cm of noise shows on either scale
+    assert quick_report["by_scorer"]["pose"]["self"][0]["noise_2cm_cost_pts"] <= 3.0
 
 
-def test_quick_capture_stack_within_two_points(quick_report: dict[str, Any]) -> None:
-    capture = quick_report["capture"]
-    assert capture["layout"] == "four" and capture["pairs"]
-    for r in capture["pairs"]:
-        assert r["frames"] >= 0.9 * ev.CAPTURE_SECONDS_QUICK * ev.CAPTURE_FPS
-        assert abs(r["diff_pts"]) <= ev.CAPTURE_MAX_DIFF_PTS and r["pass"]
-    assert capture["pass"]
+def test_quick_capture_stack_within_each_scorers_target(quick_report: dict[str, Any]) -> None:
+    for name, by in quick_report["by_scorer"].items():
+        capture = by["capture"]
+        assert capture["layout"] == "four" and capture["pairs"]
+        assert capture["max_diff_pts"] == ev.TARGETS[name].capture_max_diff_pts
+        for r in capture["pairs"]:
+            assert r["frames"] >= 0.9 * ev.CAPTURE_SECONDS_QUICK * ev.CAPTURE_FPS
+            assert abs(r["diff_pts"]) <= capture["max_diff_pts"] and r["pass"]
 
 
-# Far above chance (a coin ranks half right) is what the scoring does today on these
-# performers; the evaluation's target is PRECOG_MIN_SHARE (see docs/scoring.md).
+# Far above chance (a coin ranks half right): what the paper's scorer does on these three
+# performers; the pose scorer must do better than it, and tell right from wrong by far.
 PRECOG_QUICK_FLOOR = 0.75
 
 
 def test_quick_precog_ranks_same_strike_above_different(quick_report: dict[str, Any]) -> None:
-    p = quick_report["precog"]
-    assert p["comparisons"] == 3 * 2 * 8 * 7  # ordered performer pairs x strikes x others
-    assert p["mean_same_pct"] > p["mean_different_pct"]
-    assert p["share"] >= PRECOG_QUICK_FLOOR, f"ranked right {p['share']:.1%}"
-    # One performer's strike in another of their sequences is told from their other
-    # strikes more surely than another performer's: the features separate strikes, and
-    # what the cross-performer figure loses is how differently two people strike.
-    w = p["within_performer"]
-    assert w["comparisons"] > 0 and w["mean_same_pct"] > w["mean_different_pct"]
-    assert w["share"] > p["share"], w
+    pose = quick_report["by_scorer"]["pose"]["precog"]
+    paper = quick_report["by_scorer"]["paper"]["precog"]
+    for p in (pose, paper):
+        assert p["comparisons"] == 3 * 2 * 8 * 7  # ordered performer pairs x strikes x others
+        assert p["mean_same_pct"] > p["mean_different_pct"]
+        assert p["share"] >= PRECOG_QUICK_FLOOR, f"ranked right {p['share']:.1%}"
+        # One performer's strike in another of their sequences is told from their other
+        # strikes more surely than another performer's.
+        w = p["within_performer"]
+        assert w["comparisons"] > 0 and w["mean_same_pct"] > w["mean_different_pct"]
+        assert w["share"] > p["share"], w
+    assert pose["share"] > paper["share"] + 0.05 and pose["auc"] > paper["auc"]
+    # The student's scale: a right strike by someone else reads high, a wrong one low.
+    assert pose["median_same_pct"] >= 75.0 and pose["median_different_pct"] <= 45.0
+
+
+def test_quick_cases_are_plainly_wrong_for_the_pose_scorer(quick_report: dict[str, Any]) -> None:
+    pose = quick_report["by_scorer"]["pose"]["cases"]
+    assert pose["kick_pass"] and pose["salsa_pass"], pose
+    assert max(pose["kick_left_leg_pct"], pose["kick_right_leg_pct"]) <= 50.0
+    paper = quick_report["by_scorer"]["paper"]["cases"]
+    # The paper's scorer reads the wrong kick as nearly right: why the pose scorer exists.
+    assert paper["kick_overall_pct"] > pose["kick_overall_pct"] + 40.0
 
 
 def test_quick_salsa_same_dancer_above_walk(quick_report: dict[str, Any]) -> None:
-    s = quick_report["salsa"]
-    assert len(s["pairs"]) == len(ev.SALSA_PAIRS_QUICK)
-    for r in s["pairs"]:
-        assert r["same_dancer_pct"] > r["walk_pct"], r
+    for name, by in quick_report["by_scorer"].items():
+        s = by["salsa"]
+        assert len(s["pairs"]) == len(ev.SALSA_PAIRS_QUICK)
+        for r in s["pairs"]:
+            assert r["same_dancer_pct"] > r["walk_pct"], (name, r)
+    for r in quick_report["by_scorer"]["pose"]["salsa"]["pairs"]:
+        assert r["margin_pts"] >= 15.0 and r["pass"], r
 
 
 def test_quick_report_text_has_every_verdict(quick_report: dict[str, Any]) -> None:
     text = ev.report_text(quick_report)
-    assert "against itself" in text and "PRECOG strikes" in text and "capture stack" in text
+    assert "itself" in text and "PRECOG strikes" in text and "capture stack" in text
+    assert "the verdict is pose v1's" in text
     verdicts = text.count("PASS") + text.count("FAIL")
-    rows = 3 * len(quick_report["self"]) + 1 + len(quick_report["salsa"]["pairs"])
-    rows += len(quick_report["capture"]["pairs"]) + 1
+    rows = 0
+    for by in quick_report["by_scorer"].values():
+        rows += 3 * len(by["self"]) + 1 + 2 + len(by["salsa"]["pairs"])
+        rows += len(by["capture"]["pairs"]) + 1  # and the scorer's own line
+    rows += 1  # overall
     assert verdicts == rows
+    assert "the scale fitted again on performers 1, 3, 5" in text
     json.dumps(quick_report)  # JSON-ready

@@ -384,12 +384,12 @@ def test_best_per_day_keeps_the_best_complete_session(store: ProgressStore) -> N
     store.add_session(entry(start=day2 + timedelta(days=1), overall=97.0, complete=False))
 
     bests = store.best_per_day("kim", "taegeuk-1")
-    assert [(b.day, b.routine_id, b.best.session_id) for b in bests] == [
+    assert [(b.day, b.trend.routine_id, b.best.session_id) for b in bests] == [
         (date(2024, 5, 6), "taegeuk-1", best_1),
         (date(2024, 5, 7), "taegeuk-1", best_2),
     ]
     everything = store.best_per_day("Kim")
-    assert [(b.day, b.routine_id) for b in everything] == [
+    assert [(b.day, b.trend.routine_id) for b in everything] == [
         (date(2024, 5, 6), "other"),
         (date(2024, 5, 6), "taegeuk-1"),
         (date(2024, 5, 7), "taegeuk-1"),
@@ -423,3 +423,81 @@ def test_best_by_day_works_on_new_entries_too() -> None:
     entries = [entry(overall=80.0), entry(overall=82.0, start=T0 + timedelta(minutes=5))]
     (only,) = best_by_day(entries)
     assert only.best.overall_pct == 82.0
+
+
+# The layout of a version 1 store, as programs before the scorer column wrote it.
+_V1_LIMBS = ", ".join(f"{limb}_pct REAL" for limb in FEATURE_NAMES)
+_V1_SCHEMA = (
+    "CREATE TABLE students (id INTEGER PRIMARY KEY, name TEXT NOT NULL, "
+    "name_key TEXT NOT NULL UNIQUE, created_at TEXT NOT NULL)",
+    "CREATE TABLE sessions (id INTEGER PRIMARY KEY AUTOINCREMENT, student_id INTEGER NOT "
+    "NULL REFERENCES students (id), routine_id TEXT NOT NULL, routine_title TEXT NOT NULL, "
+    "started_at TEXT NOT NULL, ended_at TEXT NOT NULL, complete INTEGER NOT NULL CHECK "
+    f"(complete IN (0, 1)), overall_pct REAL, {_V1_LIMBS}, lag_ms REAL, timing_score_pct "
+    "REAL, tempo_ratio REAL, mirror INTEGER NOT NULL CHECK (mirror IN (0, 1)), "
+    "practice_tempo REAL NOT NULL, recording TEXT, worst_moments TEXT NOT NULL, timeline "
+    "TEXT NOT NULL, stored_at TEXT NOT NULL)",
+    "CREATE TRIGGER sessions_kept_update BEFORE UPDATE ON sessions BEGIN SELECT "
+    "RAISE(ABORT, 'a stored session is never changed or deleted'); END",
+)
+
+
+def test_a_version_1_store_is_moved_forward_and_its_sessions_were_the_papers(
+    tmp_path: Path,
+) -> None:
+    (tmp_path / "old").mkdir()
+    db = sqlite3.connect(tmp_path / "old" / DB_NAME)
+    for statement in _V1_SCHEMA:
+        db.execute(statement)
+    db.execute("INSERT INTO students VALUES (1, 'Kim', 'kim', '2024-05-06T10:00:00+00:00')")
+    limbs = ", ".join("80.0" for _ in FEATURE_NAMES)
+    db.execute(
+        "INSERT INTO sessions VALUES (NULL, 1, 'taegeuk-1', 'Taegeuk 1', "
+        "'2024-05-06T10:00:00+00:00', '2024-05-06T10:01:35+00:00', 1, 91.5, "
+        f"{limbs}, 180.0, 92.0, 0.97, 0, 1.0, NULL, '[]', '[]', '2024-05-06T10:01:36+00:00')"
+    )
+    db.execute("PRAGMA user_version = 1")
+    db.commit()
+    db.close()
+    with ProgressStore.open(tmp_path / "old") as store:
+        (old,) = store.sessions("kim")
+        assert old.scorer == "paper v1" and old.overall_pct == 91.5
+        new_id = store.add_session(entry(start=T0 + timedelta(days=1), scorer="pose v1"))
+        assert [e.scorer for e in store.sessions("kim")] == ["paper v1", "pose v1"]
+        assert store.sessions("kim", scorer="pose v1")[0].session_id == new_id
+    check = sqlite3.connect(tmp_path / "old" / DB_NAME)
+    assert check.execute("PRAGMA user_version").fetchone()[0] == STORE_VERSION == 2
+    check.close()
+
+
+def test_two_scorers_are_two_trends(tmp_path: Path) -> None:
+    with ProgressStore.open(tmp_path) as store:
+        store.add_session(entry(start=T0, overall=91.0, scorer="paper v1"))
+        store.add_session(entry(start=T0 + timedelta(hours=1), overall=60.0, scorer="pose v1"))
+        store.add_session(entry(start=T0 + timedelta(days=1), overall=70.0, scorer="pose v1"))
+        bests = store.best_per_day("kim", "taegeuk-1")
+        assert [(b.day.day, b.trend.scorer, b.best.overall_pct) for b in bests] == [
+            (6, "paper v1", 91.0),
+            (6, "pose v1", 60.0),
+            (7, "pose v1", 70.0),
+        ]
+        # The paper's 91 is no earlier best of the pose scorer's trend.
+        before = store.previous_best("kim", "taegeuk-1", T0 + timedelta(days=2), "pose v1")
+        assert before is not None and before.overall_pct == 70.0
+
+
+def test_a_scorer_label_must_name_a_scorer_and_version(tmp_path: Path) -> None:
+    with ProgressStore.open(tmp_path) as store, pytest.raises(ProgressError, match="scorer"):
+        store.add_session(entry(scorer="pose"))
+
+
+def test_routine_titles_name_the_scorer_only_where_two_are_shown() -> None:
+    from trainer.report_stats import routine_titles
+
+    one = [entry(scorer="pose v1"), entry(routine="other", scorer="pose v1")]
+    assert list(routine_titles(one).values()) == ["Routine taegeuk-1", "Routine other"]
+    two = [entry(scorer="paper v1"), entry(scorer="pose v1")]
+    assert list(routine_titles(two).values()) == [
+        "Routine taegeuk-1 (paper v1)",
+        "Routine taegeuk-1 (pose v1)",
+    ]

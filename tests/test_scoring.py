@@ -17,10 +17,11 @@ from capture.skeleton import MIRROR
 from capture.skeleton import Joint as J
 from expert_db.readers import read_clip
 from scoring.alignment import timing_score
+from scoring.bench import time_scorers
 from scoring.features import FEATURE_NAMES, ScoringError, feature_vectors
 from scoring.live import LiveScorer
 from scoring.mirror import mirrored
-from scoring.session import SessionScore, score_session, time_scoring
+from scoring.session import SessionScore, score_session
 
 FRAME_MS = 1000.0 / 30.0
 
@@ -234,12 +235,13 @@ def test_live_scorer_mirror_and_restart(precog_kicks: MotionClip) -> None:
     assert score.similarity_pct > 99.0 and abs(score.lag_ms) < FRAME_MS
 
 
-def test_speed_figures() -> None:
-    figures = time_scoring(repeats=2)
-    print("scoring speed:", {k: round(v, 1) for k, v in figures.items()})
-    assert figures["session_frames"] == 5400.0
-    assert figures["score_session_median_ms"] > 0.0
-    assert figures["live_update_median_us"] > 0.0
+def test_speed_figures_for_every_scorer() -> None:
+    results = time_scorers(repeats=1)
+    assert set(results) == {"pose", "paper"}
+    for figures in results.values():
+        assert figures["session_frames"] == 5400.0
+        assert figures["score_session_median_ms"] > 0.0
+        assert figures["live_update_p99_us"] >= figures["live_update_median_us"] > 0.0
 
 
 def test_tempo_drift_is_warped_and_measured(salsa_follow: MotionClip) -> None:

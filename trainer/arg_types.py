@@ -67,3 +67,17 @@ def seed_list(text: str) -> list[int]:
     if not text.strip() or any(not p for p in parts):
         raise argparse.ArgumentTypeError(f"expected seeds like 0,1,2, got {text!r}")
     return [non_negative_int(p) for p in parts]
+
+
+def add_scorer_argument(parser: argparse.ArgumentParser, what: str = "score") -> None:
+    """``--method NAME``: which scorer (``scoring.scorers``) makes the scores."""
+    from scoring.scorers import DEFAULT_SCORER, SCORERS
+
+    described = "; ".join(f"{s.name}: {s.summary}" for s in SCORERS.values())
+    parser.add_argument(
+        "--method",
+        choices=tuple(SCORERS),
+        default=DEFAULT_SCORER,
+        help=f"the scorer that makes the {what} (default {DEFAULT_SCORER}; {described}; "
+        "docs/scoring.md)",
+    )

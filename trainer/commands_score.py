@@ -8,7 +8,6 @@ recording written by ``dojo reconstruct``. The scoring itself is ``scoring.sessi
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import sys
 from dataclasses import dataclass
@@ -22,6 +21,7 @@ from capture.frames import SkeletonFrame
 from capture.recording import Recording, RecordingError
 from expert_db.clip_file import ClipFileError, is_clip_file, read_clip_file
 from expert_db.store import StoreError
+from trainer.arg_types import add_scorer_argument
 from trainer.commands_bench import write_bench_section
 from trainer.commands_reconstruct import FUSED_SENSOR_ID
 from trainer.errors import UserError
@@ -35,8 +35,9 @@ FILE_SUFFIXES = frozenset({".bvh", ".csv", ".c3d", ".mcap"})
 MIN_RECORDING_FRAMES = 2
 # The rate scoring works at (scoring.features.SCORING_FPS), for the benchmark's wording.
 SCORING_RATE_FPS = 30.0
-# The live scorer's budget per update (the shared scoring API's figure).
+# The live scorer's budget per update, and a 5,400-frame session's (issue figures).
 LIVE_UPDATE_TARGET_US = 100.0
+SESSION_TARGET_MS = 100.0
 
 
 @dataclass(frozen=True)
@@ -55,10 +56,10 @@ def add_score_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         help="score a student's performance against an expert's, limb by limb",
         description="Compare two performances: each is a motion file (BVH, Kinect v2 CSV, "
         "PRECOG CSV), a library clip (file, id or name) or a fused recording from "
-        "'dojo reconstruct'. Prints the overall and per-limb similarity (the paper's eq. "
-        "10 on five limb vectors, after one facing alignment, the student's constant lag "
-        "and a banded time warp), the timing offset and score, and the worst moments. "
-        "See docs/scoring.md.",
+        "'dojo reconstruct'. Prints the overall and per-limb score (0-100; with the default "
+        "pose scorer, how far each limb was from the expert's on the student's scale; with "
+        "--method paper, the paper's eq. 10), the timing offset and score, and the worst "
+        "moments. See docs/scoring.md.",
     )
     score.add_argument("expert", help="the expert: motion file, library clip id or name, or .mcap")
     score.add_argument("student", help="the student: same kinds as EXPERT")
@@ -80,11 +81,13 @@ def add_score_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         metavar="D",
         help="the library folder, for clip ids and names (default: as 'dojo expert')",
     )
+    add_scorer_argument(score)
     score.set_defaults(func=run_score)
 
 
 def add_eval_scoring(eval_sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Register ``dojo eval scoring``."""
+    from scoring.scorers import DEFAULT_SCORER, SCORERS
     from trainer.eval_scoring import run_eval_scoring
 
     ev = eval_sub.add_parser(
@@ -102,6 +105,13 @@ def add_eval_scoring(eval_sub: argparse._SubParsersAction[argparse.ArgumentParse
         "--quick",
         action="store_true",
         help="a short version (fewer pairs, shorter clips, the four-sensor studio)",
+    )
+    ev.add_argument(
+        "--method",
+        choices=("both", *SCORERS),
+        default="both",
+        help="which scorer to evaluate: both side by side (default; the verdict is the "
+        f"default scorer's, {DEFAULT_SCORER}), or one",
     )
     ev.set_defaults(func=run_eval_scoring)
 
@@ -250,6 +260,7 @@ def score_text(expert: ScoreInput, student: ScoreInput, result: Any, mirror: boo
         f"student: {student.source} ({student.kind}, {student.clip.duration_s:.1f} s at "
         f"{student.clip.fps:g} fps){'  [mirrored]' if mirror else ''}",
         "",
+        f"scorer: {result.scorer} v{result.scorer_version}",
         f"overall similarity: {result.overall_pct:5.1f} %",
         "per limb:",
     ]
@@ -272,12 +283,13 @@ def score_text(expert: ScoreInput, student: ScoreInput, result: Any, mirror: boo
 
 
 def run_score(args: argparse.Namespace) -> int:
-    from scoring.session import score_session
+    from scoring.scorers import scorer_named
 
+    scorer = scorer_named(args.method)
     expert = load_score_input(args.expert, args.fps_expert, args, "expert")
     student = load_score_input(args.student, args.fps_student, args, "student")
     try:
-        result = score_session(expert.clip, student.clip, mirror=args.mirror)
+        result = scorer.score(expert.clip, student.clip, args.mirror)
     except ValueError as exc:  # the scoring core's refusals (no overlap, no tracked limb)
         raise UserError(f"cannot score {args.student} against {args.expert}: {exc}") from exc
     if args.json:
@@ -296,59 +308,33 @@ def run_score(args: argparse.Namespace) -> int:
 # --- dojo bench scoring -------------------------------------------------------------------
 
 
-def _time_scoring() -> Any:
-    """The core's benchmark function, from whichever module holds it."""
-    for name in ("scoring.bench", "scoring.session"):
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError:
-            continue
-        fn = getattr(module, "time_scoring", None)
-        if fn is not None:
-            return fn
-    raise UserError("the scoring benchmark (scoring.time_scoring) is not available")
-
-
-def bench_text(result: Any, repeats: int) -> str:
-    """The benchmark's figures as text (the core returns a dict of named figures)."""
-    if not isinstance(result, dict):
-        return str(result).rstrip("\n")
-    known = {
-        "score_session_median_ms",
-        "score_session_best_ms",
-        "live_update_median_us",
-        "live_update_p99_us",
-        "session_frames",
-    }
-    if known <= result.keys():
-        frames = int(result["session_frames"])
-        minutes = frames / SCORING_RATE_FPS / 60.0
-        session = f"score_session, {frames} frames ({minutes:.0f} min at {SCORING_RATE_FPS:g} fps):"
-        live = "LiveScorer.update, one frame:"
-        width = max(len(session), len(live)) + 1
-        return "\n".join(
-            [
-                f"{session:{width}s}{result['score_session_median_ms']:8.1f} ms"
-                f"   (best {result['score_session_best_ms']:.1f} ms)",
-                f"{live:{width}s}{result['live_update_median_us']:8.1f} us"
-                f"   (99th percentile {result['live_update_p99_us']:.1f} us; target "
-                f"{LIVE_UPDATE_TARGET_US:g} us)",
-                f"(session: median of {repeats} runs; live: median of 1,000 updates)",
-            ]
-        )
+def bench_text(results: dict[str, dict[str, float]], repeats: int) -> str:
+    """The benchmark's figures, one row per scorer and figure."""
+    frames = int(next(iter(results.values()))["session_frames"])
+    minutes = frames / SCORING_RATE_FPS / 60.0
     rows = []
-    for key, value in result.items():
-        shown = f"{value:.1f}" if isinstance(value, float) else str(value)
-        rows.append(f"{key:40s}{shown:>12s}")
+    for name, r in results.items():
+        rows += [
+            f"{name + ': session, ' + str(frames) + ' frames (' + f'{minutes:.0f}' + ' min)':44s}"
+            f"{r['score_session_median_ms']:8.1f} ms   (best {r['score_session_best_ms']:.1f} ms)",
+            f"{name + ': live update, one frame':44s}{r['live_update_median_us']:8.1f} us"
+            f"   (99th percentile {r['live_update_p99_us']:.1f} us)",
+        ]
+    rows.append(
+        f"(targets: a session <= {SESSION_TARGET_MS:g} ms, an update <= "
+        f"{LIVE_UPDATE_TARGET_US:g} us; session: median of {repeats} runs, live: median of "
+        "1,000 updates; all scorers in one run)"
+    )
     return "\n".join(rows)
 
 
 def run_bench_scoring(args: argparse.Namespace) -> int:
     if args.repeats < 1:
         raise UserError(f"--repeats must be at least 1, got {args.repeats}")
-    time_scoring = _time_scoring()
+    from scoring.bench import time_scorers
+
     print(f"benchmarking scoring ({args.repeats} runs per figure) ...", file=sys.stderr)
-    text = bench_text(time_scoring(repeats=args.repeats), args.repeats)
+    text = bench_text(time_scorers(repeats=args.repeats), args.repeats)
     print(text)
     if not args.no_doc:
         write_bench_section(Path(args.doc), "scoring", "Scoring", text)

@@ -27,7 +27,8 @@ from capture.frames import SkeletonFrame
 from content.loader import BUNDLED_CONTENT, load_folders
 from expert_db.private_paths import make_private_folder
 from scoring.features import FEATURE_NAMES
-from trainer.arg_types import non_negative_int
+from scoring.scorers import DEFAULT_SCORER, SCORERS, scorer_named
+from trainer.arg_types import add_scorer_argument, non_negative_int
 from trainer.commands_content import data_dir_from
 from trainer.errors import UserError
 from trainer.progress_store import (
@@ -169,6 +170,7 @@ def add_train_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         help="which simulated installation (sensor placement) to use, 0 or more (default 0)",
     )
     _data_dir_arg(train)
+    add_scorer_argument(train, "live meter and the session's score")
     train.set_defaults(func=run_train)
 
     replay = sub.add_parser(
@@ -183,6 +185,12 @@ def add_train_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     replay.add_argument("--fast", action="store_true", help="as fast as possible")
     replay.add_argument("--frames-dir", help="save the screen as PNG here")
     replay.add_argument("--json", action="store_true", help="print the comparison as JSON")
+    replay.add_argument(
+        "--method",
+        choices=tuple(SCORERS),
+        help="score with this scorer instead of the one that scored the recording (a "
+        "recording from before scorers had names was scored by 'paper')",
+    )
     replay.set_defaults(func=run_replay)
 
 
@@ -256,6 +264,7 @@ def session_entry(
         tempo_ratio=None if score is None else float(score.tempo_ratio),
         mirror=mirror,
         practice_tempo=plan.timeline.practice_tempo,
+        scorer=scorer_named(plan.method).label,
         recording=None if recording is None else str(recording),
         worst_moments=tuple(
             WorstMomentRecord(
@@ -428,6 +437,7 @@ def train_once(
     window: Any = None,
     log: Any = _log,
     imu: str | None = None,
+    method: str = DEFAULT_SCORER,
 ) -> TrainResult:
     """One whole session in the simulated studio (see :func:`run_train`)."""
     if imu and fast:
@@ -466,6 +476,7 @@ def train_once(
             extra={"studio": layout_label, "student_source": capture.performer},
             log=log,
             imus=foot_imu_setup(imu, capture, seed),
+            method=method,
         )
     finally:
         if own_window:
@@ -487,11 +498,13 @@ def _run_and_store(
     extra: dict[str, str],
     log: Any,
     imus: FootImuSetup | None = None,
+    method: str = DEFAULT_SCORER,
 ) -> TrainResult:
     screen.draw(cal.snapshot())
     if frames_dir is not None:
         screen.save_png(frames_dir / CALIBRATION_PNG)
-    plan = SessionPlan(name, timeline, mirror)
+    plan = SessionPlan(name, timeline, mirror, method=method)
+    scorer = scorer_named(method)
     started = datetime.now(UTC)
     path = session_path(data_dir, name, timeline.routine_id, started) if record else None
     writer = None
@@ -503,6 +516,8 @@ def _run_and_store(
             "mirror": mirror,
             "practice_tempo": timeline.practice_tempo,
             "method": "robust",
+            "scorer": scorer.name,
+            "scorer_version": scorer.version,
             "started_at": started.isoformat(),
             "tpose_s": plan.tpose_s,
             "countdown_s": plan.countdown_s,
@@ -534,9 +549,11 @@ def _run_and_store(
     with ProgressStore.open(data_dir) as progress:
         for warning in progress.warnings:
             log(f"dojo: warning: {warning}")
-        earlier = progress.sessions(student=name, routine_id=timeline.routine_id)
+        earlier = progress.sessions(
+            student=name, routine_id=timeline.routine_id, scorer=scorer.label
+        )
         session_id = progress.add_session(session_entry(name, plan, outcome, engine.mirror, path))
-        days = progress.best_per_day(name, timeline.routine_id)
+        days = progress.best_per_day(name, timeline.routine_id, scorer=scorer.label)
     snapshot = results_snapshot(plan, outcome, earlier)
     screen.draw(snapshot)
     png = None
@@ -586,6 +603,7 @@ def run_train(args: argparse.Namespace) -> int:
                 studio_seed=args.studio_seed,
                 window=window,
                 imu=args.imu,
+                method=args.method,
             )
             again = result.stats.restart
             if again is None and not window.headless:
@@ -690,6 +708,7 @@ def train_networked_once(
     on_listening: Any = None,
     log: Any = _log,
     imu: str | None = None,
+    method: str = DEFAULT_SCORER,
 ) -> TrainResult:
     """One session with a studio of capture nodes (``dojo node``) sending over the network.
 
@@ -730,6 +749,7 @@ def train_networked_once(
             extra={"studio": f"network:{studio_file.name}", "student_source": "live"},
             log=log,
             imus=foot_imu_setup(imu, capture, 0),
+            method=method,
         )
 
 
@@ -758,6 +778,7 @@ def run_train_networked(args: argparse.Namespace, data_dir: Path) -> int:
             frames_dir=Path(args.frames_dir) if args.frames_dir else None,
             record=args.record,
             imu=args.imu,
+            method=args.method,
         )
         if not window.headless:
             _results_then_progress(window, result)
@@ -767,6 +788,18 @@ def run_train_networked(args: argparse.Namespace, data_dir: Path) -> int:
 
 
 # ----------------------------------------------------------------------------- replay
+
+
+def recorded_scorer(info: dict[str, Any]) -> str:
+    """The scorer a session recording was scored by: its ``scorer`` (recordings from before
+    there were two scorers hold none and were scored by the paper's)."""
+    name = str(info.get("scorer", "paper"))
+    if name not in SCORERS:
+        raise UserError(
+            f"the recording was scored by {name!r}, which this program does not know "
+            f"(known: {', '.join(SCORERS)}); give --method"
+        )
+    return name
 
 
 def run_replay(args: argparse.Namespace) -> int:
@@ -802,6 +835,7 @@ def run_replay(args: argparse.Namespace) -> int:
         bool(info.get("mirror", False)),
         float(info.get("tpose_s", 2.0)),
         float(info.get("countdown_s", 3.0)),
+        method=args.method or recorded_scorer(info),
     )
     engine = SessionEngine(plan, live_capture(calibration))
     screen = _window(args.headless)
@@ -820,6 +854,8 @@ def run_replay(args: argparse.Namespace) -> int:
     report = {
         "session": str(args.session),
         "recorded_complete": (session.result or {}).get("complete"),
+        "recorded_scorer": recorded_scorer(info),
+        "replayed_scorer": plan.method,
         "recorded_overall_pct": recorded.get("overall_pct"),
         "replayed_overall_pct": new.get("overall_pct"),
         "recorded_per_limb_pct": recorded.get("per_limb_pct"),
@@ -833,6 +869,12 @@ def run_replay(args: argparse.Namespace) -> int:
         rec_pct = report["recorded_overall_pct"]
         new_pct = report["replayed_overall_pct"]
         print(f"replayed {args.session}: {stats.frames} sensor frames, {stats.fused} fused")
-        print(f"  recorded score: {'-' if rec_pct is None else f'{rec_pct:.1f} %'}")
-        print(f"  replayed score: {'-' if new_pct is None else f'{new_pct:.1f} %'}")
+        print(
+            f"  recorded score: {'-' if rec_pct is None else f'{rec_pct:.1f} %'} "
+            f"({report['recorded_scorer']})"
+        )
+        print(
+            f"  replayed score: {'-' if new_pct is None else f'{new_pct:.1f} %'} "
+            f"({report['replayed_scorer']})"
+        )
     return 0

@@ -26,6 +26,7 @@ import json
 import math
 import numbers
 import os
+import re
 import sqlite3
 import stat
 import unicodedata
@@ -43,8 +44,11 @@ from scoring.features import FEATURE_NAMES
 from trainer.errors import UserError
 
 DB_NAME = "progress.sqlite"
-# Layout version of the database (PRAGMA user_version).
-STORE_VERSION = 1
+# Layout version of the database (PRAGMA user_version). Version 2 added each session's
+# scorer; a version 1 store is moved forward on opening (its sessions were scored by the
+# paper's scorer, the only one there was).
+STORE_VERSION = 2
+SCORER_BEFORE_VERSION_2 = "paper v1"
 # Waiting for another process's write transaction (a session is one small row).
 LOCK_TIMEOUT_S = 30.0
 MAX_NAME_CHARS = 80
@@ -86,6 +90,13 @@ class WorstMomentRecord:
     student_joints: list[list[float]]
 
 
+class Trend(NamedTuple):
+    """What a trend follows: one routine, scored by one scorer (``SessionEntry.scorer``)."""
+
+    routine_id: str
+    scorer: str
+
+
 @dataclass(frozen=True)
 class SessionEntry:
     """One training session as stored (percentages 0-100; None where not measured).
@@ -111,7 +122,13 @@ class SessionEntry:
     recording: str | None
     worst_moments: tuple[WorstMomentRecord, ...] = ()
     timeline: tuple[tuple[float, float], ...] = ()
+    scorer: str = SCORER_BEFORE_VERSION_2  # which scorer and version: "pose v1", "paper v1"
     session_id: int | None = None
+
+    @property
+    def trend(self) -> Trend:
+        """The trend this session belongs to: scores of two scorers are never one trend."""
+        return Trend(self.routine_id, self.scorer)
 
     @property
     def duration_s(self) -> float:
@@ -122,10 +139,10 @@ class SessionEntry:
 
 
 class DayBest(NamedTuple):
-    """The best complete session of one routine on one day."""
+    """The best complete session of one trend (routine and scorer) on one day."""
 
     day: date
-    routine_id: str
+    trend: Trend
     best: SessionEntry
 
 
@@ -180,6 +197,18 @@ def _number(where: str, value: Any) -> float:
     if math.isinf(number):
         raise InvalidSessionError(f"{where} must be finite, got {number}")
     return number
+
+
+# A scorer label: a name and its version, as ``scoring.scorers.Scorer.label`` writes it.
+_SCORER_LABEL = re.compile(r"[a-z][a-z0-9_-]* v[0-9]+")
+
+
+def _scorer_label(label: object) -> str:
+    if not isinstance(label, str) or not _SCORER_LABEL.fullmatch(label):
+        raise InvalidSessionError(
+            f"scorer must be a scorer's name and version such as 'pose v1', got {label!r}"
+        )
+    return label
 
 
 def _finite_or_none(where: str, value: float | None) -> float | None:
@@ -302,6 +331,7 @@ def _row_values(entry: SessionEntry) -> dict[str, Any]:
             [_moment_json(i, m) for i, m in enumerate(entry.worst_moments)], allow_nan=False
         ),
         "timeline": json.dumps(_timeline_json(entry.timeline), allow_nan=False),
+        "scorer": _scorer_label(entry.scorer),
     }
     for limb in LIMBS:
         values[f"{limb}_pct"] = _pct_or_none(f"per_limb_pct[{limb}]", entry.per_limb_pct.get(limb))
@@ -327,6 +357,7 @@ _SESSION_COLUMNS = (
     "recording",
     "worst_moments",
     "timeline",
+    "scorer",
 )
 _KEPT = "RAISE(ABORT, 'a stored session is never changed or deleted')"
 _SCHEMA: tuple[str, ...] = (
@@ -354,7 +385,8 @@ _SCHEMA: tuple[str, ...] = (
     recording TEXT,
     worst_moments TEXT NOT NULL,
     timeline TEXT NOT NULL,
-    stored_at TEXT NOT NULL
+    stored_at TEXT NOT NULL,
+    scorer TEXT NOT NULL
 )""",
     "CREATE INDEX sessions_by_student ON sessions (student_id, routine_id, started_at)",
     f"CREATE TRIGGER sessions_kept_update BEFORE UPDATE ON sessions BEGIN SELECT {_KEPT}; END",
@@ -405,6 +437,7 @@ def _row_to_entry(row: sqlite3.Row) -> SessionEntry:
         recording=v["recording"],
         worst_moments=moments,
         timeline=timeline,
+        scorer=v["scorer"],
         session_id=int(v["id"]),
     )
 
@@ -420,20 +453,21 @@ def _scored(entry: SessionEntry) -> bool:
 
 
 def best_by_day(entries: Sequence[SessionEntry], tz: tzinfo = UTC) -> list[DayBest]:
-    """Per day (of the start, in ``tz``) and routine, the best complete scored session.
+    """Per day (of the start, in ``tz``) and trend (routine and scorer), the best complete
+    scored session.
 
-    The best has the highest overall similarity (the earlier session on a tie); the result
-    is in (day, routine id) order. Incomplete or unscored sessions are left out.
+    The best has the highest overall score (the earlier session on a tie); the result is
+    in (day, routine id, scorer) order. Incomplete or unscored sessions are left out.
     """
-    best: dict[tuple[date, str], SessionEntry] = {}
+    best: dict[tuple[date, Trend], SessionEntry] = {}
     for entry in entries:
         if not _scored(entry):
             continue
-        key = (entry.started_at.astimezone(tz).date(), entry.routine_id)
+        key = (entry.started_at.astimezone(tz).date(), entry.trend)
         held = best.get(key)
         if held is None or _rank(entry) < _rank(held):
             best[key] = entry
-    return [DayBest(day, rid, best[(day, rid)]) for day, rid in sorted(best)]
+    return [DayBest(day, trend, best[(day, trend)]) for day, trend in sorted(best)]
 
 
 # ----------------------------------------------------------------------------- files
@@ -533,6 +567,14 @@ class ProgressStore:
             version = int(self._db.execute("PRAGMA user_version").fetchone()[0])
             if version == STORE_VERSION:
                 return
+            if version == 1:
+                # ADD COLUMN changes no row, so the kept-sessions triggers do not fire.
+                self._db.execute(
+                    "ALTER TABLE sessions ADD COLUMN scorer TEXT NOT NULL "
+                    f"DEFAULT '{SCORER_BEFORE_VERSION_2}'"
+                )
+                self._db.execute(f"PRAGMA user_version = {STORE_VERSION}")
+                return
             if version != 0:
                 raise ProgressError(
                     f"{self.path}: progress store version {version}; this program reads "
@@ -602,8 +644,10 @@ class ProgressStore:
         routine_id: str | None = None,
         since: datetime | None = None,
         until: datetime | None = None,
+        scorer: str | None = None,
     ) -> list[SessionEntry]:
-        """Sessions in start order; ``since`` inclusive, ``until`` exclusive (on the start).
+        """Sessions in start order; ``since`` inclusive, ``until`` exclusive (on the start);
+        ``scorer`` (a ``SessionEntry.scorer`` label) keeps only that scorer's.
 
         An unknown student has no sessions (see :meth:`student_name` to tell them apart).
         """
@@ -615,6 +659,9 @@ class ProgressStore:
         if routine_id is not None:
             where.append("sessions.routine_id = ?")
             params.append(routine_id)
+        if scorer is not None:
+            where.append("sessions.scorer = ?")
+            params.append(scorer)
         if since is not None:
             where.append("sessions.started_at >= ?")
             params.append(_iso(_utc("since", since)))
@@ -643,20 +690,30 @@ class ProgressStore:
         return str(row[0])
 
     def best_per_day(
-        self, student: str, routine_id: str | None = None, tz: tzinfo = UTC
+        self,
+        student: str,
+        routine_id: str | None = None,
+        tz: tzinfo = UTC,
+        scorer: str | None = None,
     ) -> list[DayBest]:
-        """Per day (of the start, in ``tz``) and routine, the best complete session.
+        """Per day (of the start, in ``tz``) and trend, the best complete session.
 
-        In (day, routine id) order. Days with only incomplete or unscored sessions are left
-        out: a trend shows what a student finished.
+        In (day, routine id, scorer) order. Days with only incomplete or unscored sessions
+        are left out: a trend shows what a student finished.
         """
-        return best_by_day(self.sessions(student=student, routine_id=routine_id), tz)
+        found = self.sessions(student=student, routine_id=routine_id, scorer=scorer)
+        return best_by_day(found, tz)
 
-    def previous_best(self, student: str, routine_id: str, before: datetime) -> SessionEntry | None:
-        """The best complete session of this routine started before ``before``, if any."""
+    def previous_best(
+        self, student: str, routine_id: str, before: datetime, scorer: str | None = None
+    ) -> SessionEntry | None:
+        """The best complete session of this routine (by ``scorer``, when given) started
+        before ``before``, if any."""
         earlier = [
             e
-            for e in self.sessions(student=student, routine_id=routine_id, until=before)
+            for e in self.sessions(
+                student=student, routine_id=routine_id, until=before, scorer=scorer
+            )
             if _scored(e)
         ]
         return min(earlier, key=_rank) if earlier else None

@@ -92,11 +92,12 @@ def dashboard_page(store: ProgressStore, monday: date, folder: Path) -> str:
         weeks[name] = week
         routines = [
             routine_week(
-                rid,
-                [e for e in week if e.routine_id == rid],
-                store.sessions(name, rid, until=start),
+                trend.routine_id,
+                [e for e in week if e.trend == trend],
+                store.sessions(name, trend.routine_id, until=start, scorer=trend.scorer),
+                title,
             )
-            for rid in routine_titles(week)
+            for trend, title in routine_titles(week).items()
         ]
         table_rows += _student_rows(name, week, routines)
     total = sum(len(w) for w in weeks.values())
@@ -134,7 +135,7 @@ def dashboard_page(store: ProgressStore, monday: date, folder: Path) -> str:
         if not bests:
             continue
         titles = routine_titles(weeks[name])
-        series = {titles[rid]: pts for rid, pts in series_by_routine(bests).items()}
+        series = {titles[trend]: pts for trend, pts in series_by_routine(bests).items()}
         file_name = f"student-{i}.png"
         charts.daily_best(folder / file_name, series, monday, sunday, f"{name}: best of each day")
         body.append(f"<h3>{esc(name)}</h3>")

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from trainer import report_charts as charts
 from trainer.errors import UserError
-from trainer.progress_store import LIMBS, ProgressStore, SessionEntry, best_by_day
+from trainer.progress_store import LIMBS, ProgressStore, SessionEntry, Trend, best_by_day
 from trainer.report_files import report_folder, slug, write_page
 from trainer.report_html import (
     change_text,
@@ -61,10 +61,10 @@ def _summary(name: str, entries: list[SessionEntry], first: date, last: date) ->
     return parts
 
 
-def _routine_table(entries: list[SessionEntry], titles: dict[str, str]) -> list[str]:
+def _routine_table(entries: list[SessionEntry], titles: dict[Trend, str]) -> list[str]:
     rows = []
-    for rid, title in titles.items():
-        mine = [e for e in entries if e.routine_id == rid]
+    for trend, title in titles.items():
+        mine = [e for e in entries if e.trend == trend]
         bests = best_by_day(mine)
         first_pct = bests[0].best.overall_pct if bests else None
         last_pct = bests[-1].best.overall_pct if bests else None
@@ -115,7 +115,7 @@ def progress_page(store: ProgressStore, student: str, weeks: int, folder: Path, 
     if not bests:
         body.append(note("No complete session in these weeks: nothing to show yet."))
     else:
-        labelled = {titles[rid]: pts for rid, pts in series.items()}
+        labelled = {titles[trend]: pts for trend, pts in series.items()}
         charts.daily_best(folder / "best-per-day.png", labelled, first, last, "best of each day")
         alt = "; ".join(f"{t}: {len(p)} days" for t, p in labelled.items())
         body.append(figure("best-per-day.png", f"best similarity of each day per routine: {alt}"))
@@ -125,14 +125,14 @@ def progress_page(store: ProgressStore, student: str, weeks: int, folder: Path, 
     body.append("<h2>Each limb</h2>")
     if not bests:
         body.append(note("No complete session: no limb trends yet."))
-    for i, (rid, points) in enumerate(series.items(), start=1):
+    for i, (trend, points) in enumerate(series.items(), start=1):
         days = [d for d, _ in points]
-        day_bests = [b.best for b in bests if b.routine_id == rid]
+        day_bests = [b.best for b in bests if b.trend == trend]
         per_limb = {k: [e.per_limb_pct.get(k) for e in day_bests] for k in LIMBS}
         file_name = f"limbs-{i}.png"
-        charts.limb_trends(folder / file_name, days, per_limb, first, last, titles[rid])
-        body.append(f"<h3>{esc(titles[rid])}</h3>")
-        body.append(figure(file_name, f"{titles[rid]}: each limb on {len(days)} days"))
+        charts.limb_trends(folder / file_name, days, per_limb, first, last, titles[trend])
+        body.append(f"<h3>{esc(titles[trend])}</h3>")
+        body.append(figure(file_name, f"{titles[trend]}: each limb on {len(days)} days"))
         if len(days) == 1:
             body.append(note("One day so far: each limb is a single point."))
 

@@ -137,7 +137,9 @@ def _history(store: ProgressStore, entry: SessionEntry, folder: Path) -> list[st
     parts = ["<h2>Compared with your earlier sessions</h2>"]
     earlier = [
         e
-        for e in store.sessions(entry.student, entry.routine_id, until=entry.started_at)
+        for e in store.sessions(
+            entry.student, entry.routine_id, until=entry.started_at, scorer=entry.scorer
+        )
         if e.session_id != entry.session_id
     ]
     done = [e for e in earlier if scored(e)]

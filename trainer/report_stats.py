@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from datetime import UTC, date, datetime, time, timedelta
 
 from trainer.errors import UserError
-from trainer.progress_store import LIMBS, DayBest, SessionEntry
+from trainer.progress_store import LIMBS, DayBest, SessionEntry, Trend
 
 _WEEK = re.compile(r"(\d{4})-W(\d{2})")
 
@@ -113,11 +113,15 @@ class RoutineWeek:
 
 
 def routine_week(
-    routine_id: str, this_week: Sequence[SessionEntry], before: Sequence[SessionEntry]
+    routine_id: str,
+    this_week: Sequence[SessionEntry],
+    before: Sequence[SessionEntry],
+    title: str | None = None,
 ) -> RoutineWeek:
     """The week's sessions of one routine and its best, beside the latest earlier week's best.
 
-    ``before`` holds the routine's sessions that started before the week.
+    ``before`` holds the routine's sessions (of the same scorer) that started before the
+    week; ``title`` is shown for it (default: the week's latest title of the routine).
     """
     earlier = [e for e in before if scored(e)]
     earlier_week: str | None = None
@@ -130,7 +134,8 @@ def routine_week(
         ]
         best_then = best_of(same)
         earlier_pct = None if best_then is None else best_then.overall_pct
-    title = this_week[-1].routine_title if this_week else routine_id
+    if title is None:
+        title = this_week[-1].routine_title if this_week else routine_id
     return RoutineWeek(
         routine_id=routine_id,
         title=title or routine_id,
@@ -142,18 +147,22 @@ def routine_week(
     )
 
 
-def routine_titles(entries: Sequence[SessionEntry]) -> dict[str, str]:
-    """Routine id -> its latest title (the id when a title is empty), in first-seen order."""
-    titles: dict[str, str] = {}
+def routine_titles(entries: Sequence[SessionEntry]) -> dict[Trend, str]:
+    """Trend (routine and scorer) -> the routine's latest title (the id when a title is
+    empty), in first-seen order; with the scorer after it where the entries hold scores of
+    more than one scorer, so two trends of one routine read apart."""
+    titles: dict[Trend, str] = {}
     for entry in entries:
-        titles[entry.routine_id] = entry.routine_title or entry.routine_id
+        titles[entry.trend] = entry.routine_title or entry.routine_id
+    if len({trend.scorer for trend in titles}) > 1:
+        titles = {trend: f"{title} ({trend.scorer})" for trend, title in titles.items()}
     return titles
 
 
-def series_by_routine(bests: Sequence[DayBest]) -> dict[str, list[tuple[date, float]]]:
-    """Routine id -> (day, best overall %) in day order."""
-    out: dict[str, list[tuple[date, float]]] = {}
+def series_by_routine(bests: Sequence[DayBest]) -> dict[Trend, list[tuple[date, float]]]:
+    """Trend -> (day, best overall %) in day order."""
+    out: dict[Trend, list[tuple[date, float]]] = {}
     for b in bests:
         assert b.best.overall_pct is not None  # best_by_day keeps scored sessions only
-        out.setdefault(b.routine_id, []).append((b.day, b.best.overall_pct))
+        out.setdefault(b.trend, []).append((b.day, b.best.overall_pct))
     return out

@@ -6,9 +6,9 @@ Phases, by the session's own clock (the first synced instant is 0):
    lengths) is measured from it at the end;
 2. ``countdown``: ``countdown_s`` in the ready stance, the fused skeleton already shown;
 3. ``practice``: the expert's motion plays for the routine's length plus ``TAIL_S``; each
-   fused frame is scored live (:class:`scoring.live.LiveScorer`) and kept;
-4. ``done``: the kept frames become the student's clip, scored against the expert with
-   :func:`scoring.session.score_session`.
+   fused frame is scored live by the plan's scorer (``scoring.scorers``) and kept;
+4. ``done``: the kept frames become the student's clip, scored against the expert by the
+   same scorer's session form.
 
 The engine does no I/O of its own: frames are pushed in (:meth:`SessionEngine.feed`),
 snapshots for the screen are pulled out (:meth:`SessionEngine.snapshot`), and a
@@ -32,8 +32,8 @@ from capture.live import LiveCapture, WorldInstant
 from capture.reconstruct import ReconstructionError
 from capture.skeleton import BONES, JOINT_COUNT, Joint
 from scoring.features import FEATURE_NAMES, SCORING_FPS, ScoringError
-from scoring.live import LiveScorer
-from scoring.session import SessionScore, score_session
+from scoring.scorers import DEFAULT_SCORER, scorer_named
+from scoring.session import SessionScore
 from trainer.errors import UserError
 from trainer.routine_timeline import Timeline
 from trainer.session_file import SessionWriter
@@ -79,6 +79,7 @@ class SessionPlan:
     mirror: bool = False
     tpose_s: float = TPOSE_S
     countdown_s: float = COUNTDOWN_S
+    method: str = DEFAULT_SCORER  # the scorer (scoring.scorers), live and at the end
 
     @property
     def practice_s(self) -> float:
@@ -141,7 +142,8 @@ class SessionEngine:
         self._tpose: list[WorldInstant] = []
         self._last_joints: Array | None = None
         self._last_time_s = 0.0
-        self._scorer = LiveScorer(plan.timeline.clip, LIVE_WINDOW_S, mirror=self.mirror)
+        self.scorer = scorer_named(plan.method)
+        self._meter = self.scorer.live(plan.timeline.clip, LIVE_WINDOW_S, self.mirror)
         self._live: dict[str, Any] = {}
         self._kept_t: list[float] = []
         self._kept: list[Array] = []
@@ -215,7 +217,7 @@ class SessionEngine:
             if pt > self.plan.practice_s:
                 self.phase = "done"
                 return 1
-            live = self._scorer.update(frame.joints, pt)
+            live = self._meter.update(frame.joints, pt)
             self._live = {
                 "time_s": pt,
                 "similarity_pct": live.similarity_pct,
@@ -259,7 +261,7 @@ class SessionEngine:
         """Switch mirror mode; the live meter starts afresh (the comparison changed)."""
         if mirror != self.mirror:
             self.mirror = mirror
-            self._scorer = LiveScorer(self.plan.timeline.clip, LIVE_WINDOW_S, mirror=mirror)
+            self._meter = self.scorer.live(self.plan.timeline.clip, LIVE_WINDOW_S, mirror)
 
     @property
     def done(self) -> bool:
@@ -331,7 +333,7 @@ class SessionEngine:
             MIN_SCORED_FRAMES
         ):
             try:
-                score = score_session(self.plan.timeline.clip, clip, mirror=self.mirror)
+                score = self.scorer.score(self.plan.timeline.clip, clip, self.mirror)
             except ScoringError:
                 score = None
         if score is not None and clip is not None:
