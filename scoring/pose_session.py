@@ -29,7 +29,7 @@ from scoring.features import FEATURE_NAMES, SCORING_FPS, ScoringError
 from scoring.pose import body_size_m, limb_distances, motion_spread, pose_points
 from scoring.scale import score_of
 from scoring.session import SessionScore, align_start, timing_of
-from scoring.similarity import MIN_WINDOW_COVERAGE, WORST_WINDOW_S, worst_moments
+from scoring.similarity import MIN_WINDOW_COVERAGE, WORST_WINDOW_S, WindowSeries, window_sums
 
 Array = npt.NDArray[np.float64]
 
@@ -99,22 +99,26 @@ class PoseReference:
 MOVE_S = WORST_WINDOW_S
 
 
-def move_scores(relative: Array, fps: float = SCORING_FPS) -> Array:
-    """``(n, K)`` relative distances per frame -> ``(K,)`` the mean over every stretch of
-    ``MOVE_S`` (one per start frame; the whole clip when shorter) of the stretch's score
-    on the student's scale. A stretch with under ``MIN_WINDOW_COVERAGE`` of its frames
-    known is left out; NaN for a column with no stretch left."""
+def move_windows(
+    relative: Array, overall: Array, start_frame: int, fps: float = SCORING_FPS
+) -> WindowSeries:
+    """Every stretch of ``MOVE_S`` (one per start frame; the whole clip when shorter) on the
+    student's scale: the score of its mean overall distance (``overall``: ``(n,)``) and of
+    each limb's (``relative``: ``(n, 5)``). A stretch with under ``MIN_WINDOW_COVERAGE`` of
+    its frames known is NaN."""
     n = relative.shape[0]
     width = max(1, min(n, round(MOVE_S * fps)))
-    known = np.isfinite(relative)
-    zero = np.zeros((1, relative.shape[1]))
-    csum = np.concatenate([zero, np.cumsum(np.where(known, relative, 0.0), axis=0)])
-    ccount = np.concatenate([zero, np.cumsum(known, axis=0, dtype=np.float64)])
-    sums = csum[width:] - csum[:-width]
-    counts = ccount[width:] - ccount[:-width]
+    sums, counts = window_sums(np.column_stack([overall, relative]), width)
+    enough = counts >= MIN_WINDOW_COVERAGE * width
     with np.errstate(invalid="ignore", divide="ignore"):
-        scores = np.where(counts >= MIN_WINDOW_COVERAGE * width, score_of(sums / counts), np.nan)
-    return _mean_over_frames(scores)
+        scores = np.where(enough, score_of(sums / counts), np.nan)
+    return WindowSeries(start_frame, width, scores[:, 0], scores[:, 1:])
+
+
+def move_scores(windows: WindowSeries) -> tuple[float, Array]:
+    """The session's score and each limb's: the means over the stretches."""
+    overall = _mean_over_frames(windows.overall[:, None])[0]
+    return float(overall), _mean_over_frames(windows.per_limb)
 
 
 def _mean_over_frames(values: Array) -> Array:
@@ -183,17 +187,18 @@ def score_pose_session(
     """
     c = compare_poses(expert, student, mirror)
     scored = np.isfinite(c.relative).any(axis=1)
-    overall = move_scores(c.reference.overall(c.relative)[:, None])[0]
-    limbs = move_scores(c.relative)
+    windows = move_windows(c.relative, c.reference.overall(c.relative), c.expert_start)
+    overall, limbs = move_scores(windows)
     lag_ms, timing_pct = timing_of(c.lag_frames, c.deviation_frames[scored])
     return SessionScore(
-        overall_pct=float(overall),
+        overall_pct=overall,
         per_limb_pct={name: float(limbs[k]) for k, name in enumerate(FEATURE_NAMES)},
         lag_ms=lag_ms,
         timing_score_pct=timing_pct,
         aligned_frames=int(scored.sum()),
-        worst_moments=worst_moments(score_of(c.relative), SCORING_FPS, start_frame=c.expert_start),
+        worst_moments=windows.worst_moments(SCORING_FPS),
         tempo_ratio=c.tempo_ratio,
+        timeline_pct=windows.timeline(SCORING_FPS),
         scorer=POSE_SCORER,
         scorer_version=POSE_SCORER_VERSION,
     )

@@ -28,9 +28,9 @@ from scoring.features import (
 from scoring.mirror import mirrored
 from scoring.similarity import (
     WorstMoment,
+    eq10_windows,
     limb_similarities,
     session_similarity,
-    worst_moments,
 )
 
 __all__ = ["ScoringError", "SessionScore", "WorstMoment", "score_session"]
@@ -69,6 +69,9 @@ class SessionScore:
     tempo_ratio: float = 1.0
     scorer: str = "paper"  # which scorer (``scoring.scorers.SCORERS``) and which version of it
     scorer_version: int = 1
+    # About one (expert time s, score) a second: each second's 1 s window, the series the
+    # worst moments are the lowest of.
+    timeline_pct: tuple[tuple[float, float], ...] = ()
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready: plain floats, ints, strings and lists (None for an unknown limb)."""
@@ -81,6 +84,7 @@ class SessionScore:
             "tempo_ratio": float(self.tempo_ratio),
             "scorer": self.scorer,
             "scorer_version": int(self.scorer_version),
+            "timeline_pct": [[float(t), _finite_or_none(p)] for t, p in self.timeline_pct],
             "worst_moments": [
                 {
                     "start_s": float(m.start_s),
@@ -177,14 +181,16 @@ def score_session(expert: MotionClip, student: MotionClip, mirror: bool = False)
     if not scored.any():
         raise ScoringError("no frame where expert and student show the same limb")
     lag_ms, timing_pct = timing_of(start.lag_frames, aligned.deviation_frames[scored])
+    windows = eq10_windows(per_frame, SCORING_FPS, start_frame=aligned.expert_start)
     return SessionScore(
         overall_pct=session_similarity(per_frame),
         per_limb_pct=limb_similarities(per_frame),
         lag_ms=lag_ms,
         timing_score_pct=timing_pct,
         aligned_frames=int(scored.sum()),
-        worst_moments=worst_moments(per_frame, SCORING_FPS, start_frame=aligned.expert_start),
+        worst_moments=windows.worst_moments(SCORING_FPS),
         tempo_ratio=aligned.tempo_ratio,
+        timeline_pct=windows.timeline(SCORING_FPS),
         scorer=PAPER_SCORER,
         scorer_version=PAPER_SCORER_VERSION,
     )

@@ -63,6 +63,82 @@ def limb_similarities(per_frame: Array) -> dict[str, float]:
     return {name: float(means[k]) for k, name in enumerate(FEATURE_NAMES)}
 
 
+def window_sums(values: Array, width: int) -> tuple[Array, Array]:
+    """Sums and counts of the known values of ``(T, K)`` over every window of ``width``
+    frames (one per start frame): two ``(T - width + 1, K)`` arrays."""
+    finite = np.isfinite(values)
+    zero = np.zeros((1, values.shape[1]))
+    csum = np.concatenate([zero, np.cumsum(np.where(finite, values, 0.0), axis=0)])
+    ccount = np.concatenate([zero, np.cumsum(finite, axis=0, dtype=np.float64)])
+    return csum[width:] - csum[:-width], ccount[width:] - ccount[:-width]
+
+
+@dataclass(frozen=True)
+class WindowSeries:
+    """A score for every window of ``width`` frames of the expert's time (one per start
+    frame from ``start_frame``): overall ``(W,)`` and per limb ``(W, 5)``, NaN where a
+    window has too little known (``MIN_WINDOW_COVERAGE``)."""
+
+    start_frame: int
+    width: int
+    overall: Array
+    per_limb: Array
+
+    def worst_moments(self, fps: float, count: int = WORST_MOMENT_COUNT) -> list[WorstMoment]:
+        """The ``count`` non-overlapping windows with the lowest overall score, worst first;
+        each names the limb with the lowest score there."""
+        out: list[WorstMoment] = []
+        taken = np.zeros(self.overall.size, dtype=bool)
+        for _ in range(count):
+            candidates = np.where(taken | ~np.isfinite(self.overall), np.inf, self.overall)
+            if candidates.size == 0:
+                break
+            start = int(np.argmin(candidates))
+            if not np.isfinite(candidates[start]):
+                break
+            # No later window may overlap this one.
+            taken[max(0, start - self.width + 1) : start + self.width] = True
+            limbs = np.where(np.isfinite(self.per_limb[start]), self.per_limb[start], np.inf)
+            first = self.start_frame + start
+            out.append(
+                WorstMoment(
+                    start_s=first / fps,
+                    end_s=(first + self.width) / fps,
+                    limb=FEATURE_NAMES[int(np.argmin(limbs))],
+                    similarity_pct=float(self.overall[start]),
+                )
+            )
+        return out
+
+    def timeline(self, fps: float, step_s: float = 1.0) -> tuple[tuple[float, float], ...]:
+        """About one ``(time_s, score)`` a ``step_s``: the window starting there, placed at
+        its middle, so the curve dips where the worst moments are."""
+        step = max(1, round(step_s * fps))
+        return tuple(
+            ((self.start_frame + k + 0.5 * self.width) / fps, float(self.overall[k]))
+            for k in range(0, self.overall.size, step)
+        )
+
+
+def eq10_windows(
+    per_frame: Array, fps: float, window_s: float = WORST_WINDOW_S, start_frame: int = 0
+) -> WindowSeries:
+    """Eq. 10 means (``(T, 5)`` percent per expert frame from ``start_frame``) over every
+    window of ``window_s``: overall the mean over its known frames and features."""
+    frames = per_frame.shape[0]
+    width = max(1, min(frames, round(window_s * fps)))
+    if frames == 0:
+        empty = np.empty(0)
+        return WindowSeries(start_frame, width, empty, np.empty((0, per_frame.shape[1])))
+    win_sum, win_count = window_sums(per_frame, width)
+    total_count = win_count.sum(axis=1)
+    enough = total_count >= MIN_WINDOW_COVERAGE * width * per_frame.shape[1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        overall = np.where(enough, win_sum.sum(axis=1) / total_count, np.nan)
+        per_limb = np.where(win_count > 0, win_sum / np.maximum(win_count, 1), np.nan)
+    return WindowSeries(start_frame, width, np.asarray(overall), np.asarray(per_limb))
+
+
 def worst_moments(
     per_frame: Array,
     fps: float,
@@ -77,41 +153,4 @@ def worst_moments(
     mean over its known features and frames, and its limb is the feature with the lowest
     mean there. Worst first; times are the expert's, from ``start_frame / fps``.
     """
-    frames = per_frame.shape[0]
-    if frames == 0:
-        return []
-    width = max(1, min(frames, round(window_s * fps)))
-    finite = np.isfinite(per_frame)
-    values = np.where(finite, per_frame, 0.0)
-    # Running sums per feature: window sums for every start in one subtraction.
-    zero = np.zeros((1, per_frame.shape[1]))
-    csum = np.concatenate([zero, np.cumsum(values, axis=0)])
-    ccount = np.concatenate([zero, np.cumsum(finite, axis=0, dtype=np.float64)])
-    win_sum = csum[width:] - csum[:-width]
-    win_count = ccount[width:] - ccount[:-width]
-    total_count = win_count.sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        overall = win_sum.sum(axis=1) / total_count
-        per_limb = np.where(win_count > 0, win_sum / np.maximum(win_count, 1), np.inf)
-    enough = total_count >= MIN_WINDOW_COVERAGE * width * per_frame.shape[1]
-    overall = np.where(enough & np.isfinite(overall), overall, np.inf)
-    out: list[WorstMoment] = []
-    taken = np.zeros(overall.size, dtype=bool)
-    for _ in range(count):
-        candidates = np.where(taken, np.inf, overall)
-        start = int(np.argmin(candidates))
-        if not np.isfinite(candidates[start]):
-            break
-        # No later window may overlap this one.
-        taken[max(0, start - width + 1) : start + width] = True
-        limb = FEATURE_NAMES[int(np.argmin(per_limb[start]))]
-        first = start_frame + start
-        out.append(
-            WorstMoment(
-                start_s=first / fps,
-                end_s=(first + width) / fps,
-                limb=limb,
-                similarity_pct=float(overall[start]),
-            )
-        )
-    return out
+    return eq10_windows(per_frame, fps, window_s, start_frame).worst_moments(fps, count)

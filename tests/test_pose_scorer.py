@@ -11,7 +11,7 @@ from capture.skeleton import Joint as J
 from scoring.features import FEATURE_NAMES, ScoringError
 from scoring.pose import POINT_COUNT, frame_pose_points, pose_points
 from scoring.pose_live import PoseLiveScorer
-from scoring.pose_session import compare_poses, move_scores, score_pose_session
+from scoring.pose_session import compare_poses, move_scores, move_windows, score_pose_session
 from scoring.scale import SCALE_R50, distance_of, fit_scale, score_of
 from scoring.scorers import DEFAULT_SCORER, SCORERS, scorer_named
 
@@ -68,13 +68,20 @@ def test_a_wrong_arm_costs_that_arm_most(precog_kicks: MotionClip) -> None:
 
 
 def test_a_session_is_the_mean_of_its_moves() -> None:
-    right = np.full((300, 1), 0.4)  # ten seconds of right moves
+    right = np.full((300, 5), 0.4)  # ten seconds of right moves
     one_wrong = right.copy()
     one_wrong[120:150] = 1.4  # one second wrong
-    assert move_scores(right)[0] == pytest.approx(float(score_of(0.4)))
+    overall, limbs = move_scores(move_windows(right, right[:, 0], 0))
+    assert overall == pytest.approx(float(score_of(0.4))) and limbs.shape == (5,)
     # The wrong second costs about a tenth of the session, not what its share of the mean
     # distance would (the score of the mean distance 0.5 is above 99).
-    assert 85.0 < move_scores(one_wrong)[0] < 93.0 < float(score_of(one_wrong.mean()))
+    windows = move_windows(one_wrong, one_wrong[:, 0], 0)
+    assert 85.0 < move_scores(windows)[0] < 93.0 < float(score_of(one_wrong.mean()))
+    # The worst moment is that second, and the timeline dips there.
+    worst = windows.worst_moments(30.0)[0]
+    assert (worst.start_s, worst.end_s) == pytest.approx((4.0, 5.0))
+    low = min(windows.timeline(30.0), key=lambda tp: tp[1])
+    assert worst.start_s <= low[0] <= worst.end_s and low[1] == worst.similarity_pct
 
 
 def test_the_scale_reads_as_documented() -> None:

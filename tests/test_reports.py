@@ -28,10 +28,11 @@ from trainer.progress_store import (
 )
 from trainer.report_dashboard import write_dashboard
 from trainer.report_files import PAGE_NAME, claim_folder, slug
-from trainer.report_html import esc, level_of
+from trainer.report_html import esc
 from trainer.report_progress import write_progress_report
 from trainer.report_session import write_session_report
 from trainer.report_stats import parse_week, weakest_limb, week_label
+from trainer.score_levels import UNKNOWN, level_of, shown_pct
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 NASTY = '<b>Kim & "Lee"</b>'
@@ -196,11 +197,11 @@ def test_session_report_has_everything(store: ProgressStore, built, tmp_path: Pa
     text = " ".join(parsed.text)
     entry = store.session(ids["kim-4"])
     assert "Taegeuk Il Jang" in text and "Kim" in text
-    assert f"{entry.overall_pct:.1f} %" in text
+    assert shown_pct(entry.overall_pct) in text
     for limb in FEATURE_NAMES:
-        assert f"{entry.per_limb_pct[limb]:.1f} %" in text
+        assert shown_pct(entry.per_limb_pct[limb]) in text
     assert f"{abs(entry.lag_ms):.0f} ms late" in text  # type: ignore[arg-type]
-    assert f"{entry.timing_score_pct:.1f} %" in text
+    assert shown_pct(entry.timing_score_pct) in text
     assert sorted(parsed.images) == sorted(
         ["limbs.png", "timeline.png", "moment-1.png", "moment-2.png", "moment-3.png", "history.png"]
     )
@@ -209,7 +210,7 @@ def test_session_report_has_everything(store: ProgressStore, built, tmp_path: Pa
     earlier = [e for e in store.sessions("Kim", "taegeuk-1") if e.started_at < entry.started_at]
     assert f"{len(earlier)} (" in text
     best_before = max(e.overall_pct for e in earlier if e.complete)  # type: ignore[type-var]
-    assert f"{best_before:.1f} %" in text
+    assert shown_pct(best_before) in text
     assert f"{entry.overall_pct - best_before:+.1f} points" in text  # type: ignore[operator]
     assert stat.S_IMODE(page_path.parent.stat().st_mode) == 0o700
 
@@ -235,7 +236,7 @@ def test_session_report_draws_what_is_there_only(tmp_path: Path) -> None:
     parsed = parse(page_path)
     text = " ".join(parsed.text)
     assert parsed.images == []
-    assert "No limb could be scored" in text and "No similarity was recorded" in text
+    assert "No limb could be scored" in text and "No score was recorded" in text
     assert "No worst moments" in text and "not measured" in text
 
 
@@ -298,13 +299,13 @@ def test_names_are_escaped_everywhere(store: ProgressStore, built, tmp_path: Pat
 def test_slug_and_levels() -> None:
     assert slug("Ånne-Marie O'Neil") == "anne-marie-o-neil"
     assert slug("金") == "student"
-    assert [level_of(v).name for v in (95.0, 90.0, 85.0, 79.9)] == [  # type: ignore[union-attr]
+    assert [level_of(v).word for v in (95.0, 90.0, 85.0, 49.9)] == [
         "good",
         "good",
         "fair",
         "work on it",
     ]
-    assert level_of(None) is None and level_of(math.nan) is None
+    assert level_of(None) is UNKNOWN and level_of(math.nan) is UNKNOWN
 
 
 # ----------------------------------------------------------------------------- progress
@@ -327,8 +328,8 @@ def test_progress_page(store: ProgressStore, tmp_path: Path) -> None:
     # Taegeuk on 12 days: the first and latest day's best are in the routine table.
     bests = store.best_per_day("Kim", "taegeuk-1")
     assert len(bests) == 12
-    assert f"{bests[0].best.overall_pct:.1f} %" in text
-    assert f"{bests[-1].best.overall_pct:.1f} %" in text
+    assert shown_pct(bests[0].best.overall_pct) in text
+    assert shown_pct(bests[-1].best.overall_pct) in text
     assert "left arm" in text  # the weakest limb by construction
 
 
@@ -376,7 +377,7 @@ def test_dashboard_of_a_week(store: ProgressStore, tmp_path: Path) -> None:
     assert "first week" in text  # the awkward name's salsa
     weak = weakest_limb(week)
     assert weak is not None and weak.limb == "left_arm"
-    assert f"{weak.mean_pct:.1f} %" in text
+    assert shown_pct(weak.mean_pct) in text
     assert "no sessions" in text  # Lee, idle this week
 
 

@@ -166,7 +166,7 @@ def test_levels_follow_the_numbers() -> None:
     """The same bone changes colour as its limb's number crosses the thresholds."""
     rect = practice_layout(SIZE).student_panel
     seen = []
-    for value in (97.0, 82.0, 50.0):
+    for value in (97.0, 82.0, 40.0):
         snap = _practice(limb_pct={**dict.fromkeys(LIMBS, 95.0), "right_arm": value})
         surface = _surface()
         screens.draw(surface, snap)
@@ -227,7 +227,7 @@ def test_meter_fill_grows_with_the_similarity() -> None:
 
 def test_meter_colour_is_the_level() -> None:
     meter = practice_layout(SIZE).meter
-    for pct, colour in ((95.0, theme.GOOD), (80.0, theme.FAIR), (50.0, theme.WARNING)):
+    for pct, colour in ((95.0, theme.GOOD), (80.0, theme.FAIR), (40.0, theme.WARNING)):
         surface = _surface()
         screens.draw(surface, _practice(similarity_pct=pct))
         assert _colour_at(surface, (meter.left + 3, meter.centery)) == colour
@@ -348,7 +348,7 @@ def test_unknown_snapshot_type_is_refused() -> None:
 
 
 def test_results_limb_bars_are_in_level_colours() -> None:
-    pct = {"left_arm": 60.0, "right_arm": 80.0, "left_leg": 95.0, "right_leg": 95.0}
+    pct = {"left_arm": 40.0, "right_arm": 80.0, "left_leg": 95.0, "right_leg": 95.0}
     snap = ResultsSnapshot("r", True, 85.0, pct, 100.0, 70.0, (), (80.0,), 80.0)
     surface = _surface()
     screens.draw(surface, snap)

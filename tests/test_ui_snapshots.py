@@ -13,6 +13,8 @@ from capture.poses import standing_pose, t_pose_joints
 from scoring.features import FEATURE_NAMES
 from trainer.ui.keys import help_line, key_help
 from trainer.ui.snapshots import (
+    FAIR_PCT,
+    GOOD_PCT,
     LIMBS,
     Command,
     MenuSnapshot,
@@ -53,8 +55,8 @@ def test_limbs_are_the_scoring_features() -> None:
         (100.0, "good"),
         (90.0, "good"),
         (89.99, "fair"),
-        (75.0, "fair"),
-        (74.99, "warning"),
+        (50.0, "fair"),
+        (49.99, "warning"),
         (0.0, "warning"),
         (math.nan, "unknown"),
         (None, "unknown"),
@@ -65,15 +67,13 @@ def test_limb_level_thresholds(pct: float | None, level: str) -> None:
     assert limb_level(pct) == level
 
 
-def test_limb_levels_in_angles_on_eq10() -> None:
-    """Eq. 10 as an angle: 23 degrees off is good, 61 degrees off a warning."""
+def test_limb_levels_are_the_one_scales() -> None:
+    """The window's levels are trainer.score_levels': good is nine to one a right move on
+    the student's scale, fair more likely right than wrong."""
+    from trainer.score_levels import FAIR, GOOD
 
-    def eq10(deg: float) -> float:
-        return 50.0 * (math.cos(math.radians(deg)) + 1.0)
-
-    assert limb_level(eq10(23.0)) == "good"
-    assert limb_level(eq10(45.0)) == "fair"
-    assert limb_level(eq10(61.0)) == "warning"
+    assert (GOOD_PCT, FAIR_PCT) == (GOOD.min_pct, FAIR.min_pct) == (90.0, 50.0)
+    assert limb_level(89.9) == "fair" and limb_level(49.9) == "warning"
 
 
 def test_joints_are_copied_read_only() -> None:

@@ -23,6 +23,7 @@ import numpy as np
 from capture.skeleton import BONES, PARENTS, SCORING_SEGMENTS
 from capture.skeleton import Joint as J
 from trainer.report_html import UNKNOWN_COLOUR, level_colour, limb_label
+from trainer.score_levels import GOOD, WORK, picture_x_sign
 
 DPI = 100
 FONT_SIZE = 13
@@ -49,7 +50,7 @@ LIMB_COLOURS = dict(
 WORST_SPAN_COLOUR = "#f4c7c3"
 EXPERT_COLOUR = "#1f4e8c"
 STUDENT_COLOUR = "#333333"
-HIGHLIGHT_COLOUR = "#b3261e"
+HIGHLIGHT_COLOUR = WORK.page_hex  # the limb that matched least: the "work on it" colour
 MAX_LABEL_CHARS = 40
 
 Point = tuple[date, float]
@@ -129,8 +130,8 @@ def limb_bars(path: Path, per_limb: Mapping[str, float | None]) -> Path:
         ax.set_yticks(ys, [limb_label(k) for k in limbs])
         ax.set_xlim(0, 112)
         if known:
-            ax.axvline(90.0, color="#999", linestyle=":", linewidth=1)
-        ax.set_xlabel("similarity % (dotted: 90, the 'good' level)")
+            ax.axvline(GOOD.min_pct, color="#999", linestyle=":", linewidth=1)
+        ax.set_xlabel(f"score % (dotted: {GOOD.min_pct:g}, where 'good' begins)")
         ax.set_title("similarity per limb")
     return path
 
@@ -168,14 +169,17 @@ def _limb_bones(limb: str) -> set[tuple[int, int]]:
     return set()
 
 
-def _draw_skeleton(ax: Any, joints: Any, colour: str, highlight: set[tuple[int, int]]) -> bool:
-    """Front view (x right, y up), centred on the pelvis; False when no joint is seen."""
+def _draw_skeleton(
+    ax: Any, joints: Any, colour: str, highlight: set[tuple[int, int]], reflect: bool = False
+) -> bool:
+    """Front view, centred on the pelvis, drawn the way the window draws a body
+    (``trainer.score_levels.picture_x_sign``); False when no joint is seen."""
     pos = np.asarray(joints, dtype=np.float64)
     seen = np.all(np.isfinite(pos), axis=1)
     if not seen.any():
         return False
     centre_x = pos[J.SpineBase, 0] if seen[J.SpineBase] else float(np.nanmean(pos[seen, 0]))
-    xs = pos[:, 0] - centre_x
+    xs = picture_x_sign(reflect) * (pos[:, 0] - centre_x)
     ys = pos[:, 1]
     for a, b in BONES:
         if seen[a] and seen[b]:
@@ -191,12 +195,14 @@ def _draw_skeleton(ax: Any, joints: Any, colour: str, highlight: set[tuple[int, 
     return True
 
 
-def skeleton_pair(path: Path, expert: Any, student: Any, limb: str) -> Path:
+def skeleton_pair(
+    path: Path, expert: Any, student: Any, limb: str, mirror: bool = False
+) -> Path:
     """Expert and student side by side, seen from the front; the limb in the warning colour.
 
-    The viewer stands in front of the performer (the world's +z, looking back at the
-    origin), so the performer's left is on the right of the picture, as in a mirror's
-    reflection seen by the expert. Joints not seen are left out.
+    Drawn as the training window draws them: as the student sees themself in a mirror
+    (their left on the left of the picture), the expert reflected in a mirror-mode
+    session. Joints not seen are left out.
     """
     hot = _limb_bones(limb)
     both = [np.asarray(a, dtype=np.float64) for a in (expert, student)]
@@ -209,7 +215,7 @@ def skeleton_pair(path: Path, expert: Any, student: Any, limb: str) -> Path:
             zip(both, (EXPERT_COLOUR, STUDENT_COLOUR), ("expert", "you"), strict=True)
         ):
             ax = fig.add_subplot(1, 2, i + 1)
-            if not _draw_skeleton(ax, joints, colour, hot):
+            if not _draw_skeleton(ax, joints, colour, hot, reflect=mirror and i == 0):
                 ax.text(0.5, 0.5, "not seen", ha="center", va="center", transform=ax.transAxes)
             ax.set_xlim(-1.0, 1.0)
             ax.set_ylim(bottom, top)

@@ -17,30 +17,16 @@ import hashlib
 import html
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 from datetime import datetime
 
 from scoring.features import FEATURE_NAMES
+from trainer.score_levels import LEVELS, UNKNOWN, level_of, shown_pct
 
-
-@dataclass(frozen=True)
-class Level:
-    """A band of similarity: its word and its colour (always shown with the word)."""
-
-    name: str
-    min_pct: float
-    colour: str
-
-
-# Eq. 10 on five vectors sits high (docs/scoring.md: a 23 degree difference still scores
-# 96 %, two performers of one strike average 91 %, different strikes 86 %), so the bands
-# sit high too: 90 and above is a good match, below 80 a clear difference.
-LEVELS: tuple[Level, ...] = (
-    Level("good", 90.0, "#1a7a36"),
-    Level("fair", 80.0, "#9a5800"),
-    Level("work on it", 0.0, "#b3261e"),
+# Level colours are the one scale's (trainer/score_levels.py), written into the CSS once.
+_LEVEL_CSS = " ".join(
+    f".{level.key} {{ color: {level.page_hex}; }}" for level in (*LEVELS, UNKNOWN)
 )
-UNKNOWN_COLOUR = "#5f6368"
+UNKNOWN_COLOUR = UNKNOWN.page_hex
 
 _CSS = """
 body { font-family: "DejaVu Sans", Verdana, sans-serif; font-size: 20px; line-height: 1.45;
@@ -53,8 +39,7 @@ p.sub { color: #333; margin-top: 0; }
 p.note { color: #333; font-style: italic; }
 .big { font-size: 2.6em; font-weight: bold; }
 .level { font-weight: bold; }
-.good { color: #1a7a36; } .fair { color: #9a5800; } .work { color: #b3261e; }
-.unknown { color: #5f6368; }
+LEVEL_CSS
 .badge { display: inline-block; padding: 2px 10px; border-radius: 6px; font-weight: bold;
   border: 2px solid currentColor; }
 table { border-collapse: collapse; margin: 0.5em 0 1em; }
@@ -69,7 +54,7 @@ figure { margin: 0.6em 0 1.4em; }
 .moments img { margin: 0 0 0.3em; }
 figcaption { color: #333; }
 footer { margin-top: 3em; color: #444; font-size: 0.85em; }
-"""
+""".replace("LEVEL_CSS", _LEVEL_CSS)
 
 _SCRIPT = """
 window.addEventListener("load", function () {
@@ -117,36 +102,23 @@ def page(title: str, body: Iterable[str], footer: str = "") -> str:
 # ----------------------------------------------------------------------------- pieces
 
 
-def level_of(pct: float | None) -> Level | None:
-    if pct is None or not math.isfinite(pct):
-        return None
-    for level in LEVELS:
-        if pct >= level.min_pct:
-            return level
-    return LEVELS[-1]
-
-
 def level_colour(pct: float | None) -> str:
-    level = level_of(pct)
-    return UNKNOWN_COLOUR if level is None else level.colour
-
-
-def _level_class(level: Level | None) -> str:
-    return "unknown" if level is None else level.name.split()[0]
+    """A score's level colour on a white page."""
+    return level_of(pct).page_hex
 
 
 def pct_text(pct: float | None) -> str:
-    return "not measured" if pct is None or not math.isfinite(pct) else f"{pct:.1f} %"
+    return "not measured" if pct is None or not math.isfinite(pct) else shown_pct(pct)
 
 
 def pct_html(pct: float | None) -> str:
     """A score with its level word, coloured (the word carries it without colour too)."""
     level = level_of(pct)
-    if level is None:
+    if level is UNKNOWN:
         return '<span class="unknown">not measured</span>'
     return (
-        f'<span class="{_level_class(level)}">{pct:.1f} % '
-        f'<span class="level">({esc(level.name)})</span></span>'
+        f'<span class="{level.key}">{shown_pct(pct)} '
+        f'<span class="level">({esc(level.word)})</span></span>'
     )
 
 

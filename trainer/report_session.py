@@ -32,6 +32,7 @@ from trainer.report_html import (
     when_text,
 )
 from trainer.report_stats import best_of, scored
+from trainer.score_levels import shown_pct
 
 
 def _finite(value: float | None) -> bool:
@@ -96,13 +97,13 @@ def _timeline(entry: SessionEntry, folder: Path) -> list[str]:
     parts = ["<h2>Through the session</h2>"]
     points = [(t, p) for t, p in entry.timeline if math.isfinite(p)]
     if not points:
-        return [*parts, note("No similarity was recorded during this session.")]
+        return [*parts, note("No score was recorded during this session.")]
     spans = [(m.start_s, m.end_s) for m in entry.worst_moments]
     charts.timeline(folder / "timeline.png", points, spans)
     low = min(points, key=lambda tp: tp[1])
     alt = (
-        f"similarity through the session: {len(points)} points, lowest "
-        f"{low[1]:.1f} % at {low[0]:.0f} s"
+        f"score through the session: {len(points)} points, lowest "
+        f"{shown_pct(low[1])} at {low[0]:.0f} s"
     )
     parts.append(figure("timeline.png", alt))
     if len(points) == 1:
@@ -116,13 +117,16 @@ def _moments(entry: SessionEntry, folder: Path) -> list[str]:
         return [*parts, note("No worst moments were found (the session was too short).")]
     parts.append(
         "<p>Where you matched the expert least, in the expert's time. The limb that matched "
-        "least is drawn in red: the expert on the left, you on the right, both seen from "
-        "the front (your left side is on the right of the picture).</p>"
+        "least is drawn highlighted: the expert on the left, you on the right, both as you "
+        "see yourself in a mirror (your left side on the left of the picture), as the "
+        "training window shows them.</p>"
     )
     parts.append('<div class="moments">')
     for i, m in enumerate(entry.worst_moments, start=1):
         name = f"moment-{i}.png"
-        charts.skeleton_pair(folder / name, m.expert_joints, m.student_joints, m.limb)
+        charts.skeleton_pair(
+            folder / name, m.expert_joints, m.student_joints, m.limb, mirror=entry.mirror
+        )
         text = (
             f"{i}. {m.start_s:.1f} to {m.end_s:.1f} s: {pct_text(m.similarity_pct)}, "
             f"weakest limb {limb_label(m.limb)}"

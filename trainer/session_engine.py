@@ -346,7 +346,11 @@ class SessionEngine:
             score,
             clip,
             worst,
-            _coarse(self._kept_pct),
+            # The final score's own curve where there is one, so the report's timeline dips
+            # where its worst moments are; else what the live meter showed.
+            score.timeline_pct
+            if score is not None and score.timeline_pct
+            else _coarse(self._kept_pct),
         )
 
     def ended_at(self) -> datetime:

@@ -20,6 +20,7 @@ import numpy.typing as npt
 from capture.poses import t_pose_joints
 from capture.skeleton import BONES, JOINT_COUNT, PARENTS, SCORING_SEGMENTS
 from capture.skeleton import Joint as J
+from trainer.score_levels import picture_x_sign
 from trainer.ui._pygame import pygame
 from trainer.ui.snapshots import LIMBS
 from trainer.ui.theme import Colour
@@ -160,7 +161,7 @@ def project(
 
 def _project_fitted(pos: Array, fitted: tuple[float, float, float, float], reflect: bool) -> Array:
     scale, cu, root_x, floor_v = fitted
-    side = 1.0 if reflect else -1.0
+    side = picture_x_sign(reflect)
     out = np.empty((JOINT_COUNT, 2))
     out[:, 0] = cu + side * (pos[:, 0] - root_x) * scale
     out[:, 1] = floor_v - pos[:, 1] * scale

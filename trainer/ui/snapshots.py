@@ -11,18 +11,17 @@ change under the screen that draws it.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 from enum import Enum
-from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
 
 from capture.skeleton import JOINT_COUNT, SCORING_SEGMENTS
+from trainer.score_levels import FAIR, GOOD, LevelKey, level_of
 
 Joints = npt.NDArray[np.float64]
-Level = Literal["good", "fair", "warning", "unknown"]
+Level = LevelKey
 
 # The five scoring limbs, in scoring.features.FEATURE_NAMES order (same source).
 LIMBS: tuple[str, ...] = tuple(name for name, _, _ in SCORING_SEGMENTS)
@@ -34,25 +33,14 @@ LIMB_LABELS: dict[str, str] = {
     "torso": "Torso",
 }
 
-# Limb levels on the paper's eq. 10, s = (cos(angle) + 1) / 2: the angle between the
-# student's and the expert's limb direction is arccos(2 s - 1). 96 % is 23 degrees,
-# 90 % is 37 degrees: the spread two trained performers show doing the same move, so
-# "good" means "as close as another expert would be". 75 % is 60 degrees: the limb points
-# clearly elsewhere (two thirds of the way to perpendicular), which a student sees at once
-# when told; below that it is a warning.
-GOOD_PCT = 90.0
-FAIR_PCT = 75.0
+# The levels are the one scale's (trainer/score_levels.py).
+GOOD_PCT = GOOD.min_pct
+FAIR_PCT = FAIR.min_pct
 
 
 def limb_level(pct: float | None) -> Level:
-    """The feedback level of a similarity percentage (NaN or None: nothing to compare)."""
-    if pct is None or not math.isfinite(pct):
-        return "unknown"
-    if pct >= GOOD_PCT:
-        return "good"
-    if pct >= FAIR_PCT:
-        return "fair"
-    return "warning"
+    """The feedback level of a score (NaN or None: nothing to compare)."""
+    return level_of(pct).key
 
 
 class Command(Enum):

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 
+from trainer import score_levels as levels
 from trainer.ui._pygame import pygame
 from trainer.ui.snapshots import Level, limb_level
 
@@ -26,10 +27,12 @@ GRID: Colour = (60, 64, 80)
 TEXT: Colour = (240, 240, 240)
 DIM_TEXT: Colour = (172, 176, 188)
 
-GOOD: Colour = (86, 180, 233)  # Okabe-Ito sky blue
-FAIR: Colour = (240, 228, 66)  # Okabe-Ito yellow
-WARNING: Colour = (235, 85, 25)  # Okabe-Ito vermilion, a little brighter for the dark ground
-UNKNOWN: Colour = (105, 105, 112)  # no comparison: a grey darker than the expert
+# The level colours are the one scale's (trainer/score_levels.py): Okabe-Ito sky blue,
+# yellow and vermilion (a little brighter for the dark ground), and a receding grey.
+GOOD: Colour = levels.GOOD.screen_rgb
+FAIR: Colour = levels.FAIR.screen_rgb
+WARNING: Colour = levels.WORK.screen_rgb
+UNKNOWN: Colour = levels.UNKNOWN.screen_rgb  # no comparison: a grey darker than the expert
 EXPERT: Colour = (175, 175, 185)  # the expert: neutral, never a level colour
 HIGHLIGHT: Colour = GOOD  # the selected menu item
 BANNER: Colour = WARNING  # the missing-sensor banner, with BACKGROUND text

@@ -6,6 +6,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from trainer.score_levels import shown_pct
 from trainer.ui._pygame import pygame
 from trainer.ui.snapshots import LIMB_LABELS, LIMBS
 from trainer.ui.theme import (
@@ -51,16 +52,9 @@ def frame_rects(size: tuple[int, int]) -> Frame:
 
 
 def fmt_pct(pct: float | None, digits: int = 0) -> str:
-    """``"87 %"``; ``"--"`` where nothing is known.
-
-    Rounded down, so the number never reads as a level the colour beside it does not
-    show (74.6 is a warning, and reads 74, not 75).
-    """
-    if pct is None or not math.isfinite(pct):
-        return "--"
-    scale = 10**digits
-    shown = math.floor(pct * scale + 1e-9) / scale
-    return f"{shown:.{digits}f} %"
+    """``"87 %"``; ``"--"`` where nothing is known (the one scale's rounding, down:
+    ``trainer.score_levels.shown_pct``)."""
+    return shown_pct(pct, digits)
 
 
 def fmt_lag(lag_ms: float) -> str:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+from trainer.score_levels import shown_pct
 from trainer.ui._pygame import pygame
 from trainer.ui.snapshots import FAIR_PCT, GOOD_PCT, ProgressSnapshot
 from trainer.ui.theme import DIM_TEXT, PANEL, TEXT, Theme, level_colour
@@ -23,7 +24,7 @@ def summary_line(days: tuple[tuple[str, float], ...]) -> str:
     sign = "+" if change >= 0 else "-"
     noun = "day" if len(days) == 1 else "days"
     return (
-        f"{len(days)} {noun}   best {best:.1f} % on {best_day}   "
+        f"{len(days)} {noun}   best {shown_pct(best)} on {best_day}   "
         f"{sign}{abs(change):.1f} points since the first day"
     )
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from trainer.score_levels import shown_pct
 from trainer.ui._pygame import pygame
 from trainer.ui.skeleton_view import draw_skeleton
 from trainer.ui.snapshots import LIMB_LABELS, LIMBS, MomentView, ResultsSnapshot
@@ -86,11 +87,11 @@ def comparison_lines(overall_pct: float, previous_best_pct: float | None) -> tup
     if previous_best_pct is None:
         return ("First session", "of this routine")
     if not math.isfinite(overall_pct):
-        return (f"Best before: {previous_best_pct:.1f} %",)
+        return (f"Best before: {shown_pct(previous_best_pct)}",)
     diff = overall_pct - previous_best_pct
     if diff > 0:
-        return ("New best!", f"+{diff:.1f} points", f"(best was {previous_best_pct:.1f} %)")
-    return (f"Best: {previous_best_pct:.1f} %", f"{-diff:.1f} points below it")
+        return ("New best!", f"+{diff:.1f} points", f"(best was {shown_pct(previous_best_pct)})")
+    return (f"Best: {shown_pct(previous_best_pct)}", f"{-diff:.1f} points below it")
 
 
 def draw(surface: pygame.Surface, snap: ResultsSnapshot, theme: Theme) -> None:
