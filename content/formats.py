@@ -15,6 +15,8 @@ A routine file::
     repetitions = 3              # default 1
     tempo = 0.5                  # 0.5..1.0, default 1.0
     mirror = false               # default false
+    move = "front kick, right"   # optional: each repetition is one move of this name,
+                                 # with a verdict of its own (default: the clip's labels)
 
 A program file has the same five top-level fields, then one ``[[day]]`` table per day with
 ``day`` (1..7, increasing), ``sessions`` (how many a day) and ``routines`` (routine ids, in
@@ -31,6 +33,7 @@ from content.fields import NAME_RULE, Table, check_name, parse_toml, read_toml, 
 from content.model import (
     DAYS_PER_WEEK,
     LEVELS,
+    MAX_MOVE_NAME_LENGTH,
     MAX_REPETITIONS,
     MAX_SESSIONS_PER_DAY,
     STYLES,
@@ -44,7 +47,7 @@ from content.model import (
 from content.toml_text import Value, toml_document
 
 _HEADER_FIELDS = ("id", "title", "style", "level", "description")
-_SEGMENT_FIELDS = ("clip", "start_s", "end_s", "repetitions", "tempo", "mirror")
+_SEGMENT_FIELDS = ("clip", "start_s", "end_s", "repetitions", "tempo", "mirror", "move")
 _DAY_FIELDS = ("day", "sessions", "routines")
 
 
@@ -81,7 +84,18 @@ def _segment(source: str, index: int, data: object) -> Segment:
         repetitions=t.integer("repetitions", low=1, high=MAX_REPETITIONS, default=1),
         tempo=t.number("tempo", low=TEMPO_MIN, high=TEMPO_MAX, default=1.0),
         mirror=t.boolean("mirror", default=False),
+        move=_move_name(t),
     )
+
+
+def _move_name(t: Table) -> str:
+    """The optional ``move``: a short printable name, or empty."""
+    name = t.string("move", default="", nonempty=False).strip()
+    if len(name) > MAX_MOVE_NAME_LENGTH:
+        raise t.fail("move", f"expected at most {MAX_MOVE_NAME_LENGTH} characters, got {len(name)}")
+    if any(not ch.isprintable() for ch in name):
+        raise t.fail("move", f"expected printable text, got {shown(name)}")
+    return name
 
 
 def program_from_data(data: dict[str, Any], source: str) -> Program:
@@ -160,6 +174,7 @@ def routine_to_toml(routine: Routine) -> str:
             "repetitions": s.repetitions,
             "tempo": s.tempo,
             "mirror": s.mirror,
+            **({"move": s.move} if s.move else {}),
         }
         for s in routine.segments
     ]

@@ -30,6 +30,8 @@ DAYS_PER_WEEK = 7
 # single hyphens ("precog-front-kick-p3"), so they are safe in file names, URLs and shells.
 NAME_PATTERN = re.compile(r"^[a-z0-9]+(?:-[a-z0-9]+)*$")
 MAX_NAME_LENGTH = 64
+# A move's name is shown on screen as the move ends: a few words.
+MAX_MOVE_NAME_LENGTH = 48
 
 # Segment times are written to the millisecond; a segment ending within half a millisecond
 # past a clip's end is taken to end at the clip's end.
@@ -46,6 +48,9 @@ class Segment:
     repetitions: int = 1
     tempo: float = 1.0  # playback speed factor, TEMPO_MIN..TEMPO_MAX
     mirror: bool = False  # left and right swapped (practise the other side)
+    # The move each repetition is, for its own verdict ("front kick, right leg"); empty:
+    # the clip's own labels say, if it has any.
+    move: str = ""
 
     @property
     def length_s(self) -> float:

@@ -12,12 +12,15 @@ later in the routine still costs.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
 from capture.clip import MotionClip, resample
 from capture.geometry import facing_direction, yaw_of, yaw_rotation
 from capture.skeleton import SCORING_SEGMENTS
+from capture.skeleton import Joint as J
 
 Array = npt.NDArray[np.float64]
 
@@ -55,6 +58,23 @@ def feature_vectors(positions: npt.ArrayLike) -> Array:
     with np.errstate(invalid="ignore", divide="ignore"):
         out = np.where(norm > MIN_SEGMENT_M, seg / norm, np.nan)
     return np.asarray(out)
+
+
+def frame_facing(joints: Array) -> tuple[float, float] | None:
+    """The horizontal direction ``(x, z)`` one ``(25, 3)`` frame faces, not normalised, with
+    scalar arithmetic (the live scorers' per-frame path; ``capture.geometry.facing_direction``
+    is the batch form): left minus right, shoulders plus hips, crossed with up. None where
+    neither pair is seen or they coincide."""
+    lx = lz = 0.0
+    for a, b in ((J.ShoulderLeft, J.ShoulderRight), (J.HipLeft, J.HipRight)):
+        dx = joints[a, 0] - joints[b, 0]
+        dz = joints[a, 2] - joints[b, 2]
+        if math.isfinite(dx) and math.isfinite(dz):
+            lx += dx
+            lz += dz
+    if math.hypot(lx, lz) < MIN_SEGMENT_M:
+        return None
+    return -lz, lx
 
 
 def start_facing_yaw(positions: npt.ArrayLike, fps: float, start: int = 0) -> float | None:

@@ -23,7 +23,6 @@ import numpy.typing as npt
 
 from capture.clip import MotionClip
 from capture.skeleton import SCORING_SEGMENTS
-from capture.skeleton import Joint as J
 from scoring.features import (
     FACING_WINDOW_S,
     FEATURE_COUNT,
@@ -32,6 +31,7 @@ from scoring.features import (
     SCORING_FPS,
     at_scoring_rate,
     feature_vectors,
+    frame_facing,
     start_facing_yaw,
 )
 from scoring.mirror import mirrored
@@ -111,18 +111,11 @@ class LiveWindow:
 
     def _update_facing(self, pos: Array, time_s: float) -> None:
         """Refine the student's start facing while inside the first ``FACING_WINDOW_S``."""
-        # Left minus right (shoulders and hips), crossed with up: (-l_z, 0, l_x).
-        lx = lz = 0.0
-        for a, b in ((J.ShoulderLeft, J.ShoulderRight), (J.HipLeft, J.HipRight)):
-            dx = pos[a, 0] - pos[b, 0]
-            dz = pos[a, 2] - pos[b, 2]
-            if math.isfinite(dx) and math.isfinite(dz):
-                lx += dx
-                lz += dz
-        fx, fz = -lz, lx
-        norm = math.hypot(fx, fz)
-        if norm < MIN_SEGMENT_M:
+        facing = frame_facing(pos)
+        if facing is None:
             return
+        fx, fz = facing
+        norm = math.hypot(fx, fz)
         if self._start_time is None:
             self._start_time = time_s
         self._facing[0] += fx / norm

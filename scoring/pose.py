@@ -28,7 +28,7 @@ import numpy.typing as npt
 
 from capture.geometry import facing_direction
 from capture.skeleton import Joint as J
-from scoring.features import FEATURE_NAMES, MIN_SEGMENT_M
+from scoring.features import FEATURE_NAMES, MIN_SEGMENT_M, frame_facing
 
 Array = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -124,19 +124,9 @@ def frame_pose_points(joints: Array, size_m: float, start_yaw: float | None) -> 
     """:func:`pose_points` of one ``(25, 3)`` frame -> ``(POINT_COUNT, 3)``, the same
     numbers with scalar arithmetic for the facing (the live scorer's per-frame path: a
     tenth of the batch form's cost on a single frame)."""
-    lx = lz = 0.0
-    seen = False
-    for a, b in ((J.ShoulderLeft, J.ShoulderRight), (J.HipLeft, J.HipRight)):
-        dx = joints[a, 0] - joints[b, 0]
-        dz = joints[a, 2] - joints[b, 2]
-        if math.isfinite(dx) and math.isfinite(dz):
-            lx += dx
-            lz += dz
-            seen = True
-    # Left (shoulders plus hips) crossed with up points forward: (-l_z, 0, l_x).
-    facing_known = seen and math.hypot(lx, lz) > MIN_SEGMENT_M
-    yaw = math.atan2(-lz, lx) if facing_known else math.nan
-    turn = -yaw if facing_known else 0.0
+    forward = frame_facing(joints)
+    yaw = math.nan if forward is None else math.atan2(forward[0], forward[1])
+    turn = 0.0 if forward is None else -yaw
     c, s = math.cos(turn) / size_m, math.sin(turn) / size_m
     # Row vectors times the transpose of the turn about y, scaled: x' = c x + s z, z' = c z - s x.
     turn_t = np.array([[c, 0.0, -s], [0.0, 1.0 / size_m, 0.0], [s, 0.0, c]])

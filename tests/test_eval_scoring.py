@@ -20,6 +20,7 @@ from trainer.commands_score import add_score_commands, clip_from_fused_recording
 from trainer.errors import UserError
 from trainer.eval_accuracy import Studio
 from trainer.motion_input import load_motion
+from trainer.moves import MIN_MOVE_FRAMES
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
 SEQ1_1 = ASSETS / "clips" / "Seq1_1.csv"
@@ -184,7 +185,7 @@ def test_precog_segments_are_strikes() -> None:
     strikes = ev.performer_strikes(3)
     assert sorted(strikes) == list(range(1, 9))  # every strike, from Seq1 to Seq6
     for segment in strikes.values():
-        assert ev.MIN_STRIKE_FRAMES <= segment.frame_count <= 60
+        assert MIN_MOVE_FRAMES <= segment.frame_count <= 60
         assert segment.metadata.labels is not None
 
 

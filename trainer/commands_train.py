@@ -10,6 +10,7 @@ real recording of someone other than the expert as the student.
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import sys
 import time
@@ -31,14 +32,22 @@ from scoring.scorers import DEFAULT_SCORER, SCORERS, scorer_named
 from trainer.arg_types import add_scorer_argument, non_negative_int
 from trainer.commands_content import data_dir_from
 from trainer.errors import UserError
+from trainer.moves import Move
 from trainer.progress_store import (
+    MoveRecord,
     ProgressStore,
     SessionEntry,
     WorstMomentRecord,
     clean_student_name,
 )
 from trainer.routine_timeline import PRACTICE_TEMPO_MAX, PRACTICE_TEMPO_MIN
-from trainer.session_engine import SessionEngine, SessionOutcome, SessionPlan, live_capture
+from trainer.session_engine import (
+    SessionEngine,
+    SessionOutcome,
+    SessionPlan,
+    live_capture,
+    move_result,
+)
 from trainer.session_file import SessionFileError, SessionWriter, read_session
 from trainer.session_run import SENSORS_LOST_S, RunOptions, RunStats, run_session
 from trainer.session_setup import (
@@ -265,6 +274,17 @@ def session_entry(
         mirror=mirror,
         practice_tempo=plan.timeline.practice_tempo,
         scorer=scorer_named(plan.method).label,
+        moves=tuple(
+            MoveRecord(
+                v.name,
+                v.start_s,
+                v.end_s,
+                v.overall_pct if np.isfinite(v.overall_pct) else None,
+                {k: (p if np.isfinite(p) else None) for k, p in v.per_limb_pct.items()},
+                v.weakest_limb,
+            )
+            for v in outcome.moves
+        ),
         recording=None if recording is None else str(recording),
         worst_moments=tuple(
             WorstMomentRecord(
@@ -294,7 +314,10 @@ def results_snapshot(
         per_limb_pct=dict.fromkeys(FEATURE_NAMES, nan) if score is None else score.per_limb_pct,
         lag_ms=0.0 if score is None else score.lag_ms,
         timing_score_pct=nan if score is None else score.timing_score_pct,
-        worst=tuple(
+        # Where the routine has moves the cards show the weakest of them, else the worst
+        # stretches.
+        worst=outcome.move_moments
+        or tuple(
             MomentView(
                 m.start_s, m.end_s, m.limb, m.similarity_pct, m.expert_joints, m.student_joints
             )
@@ -302,6 +325,7 @@ def results_snapshot(
         ),
         earlier_pct=tuple(float(v) for v in scored),
         previous_best_pct=max(scored) if scored else None,
+        moves=tuple(move_result(v) for v in outcome.moves),
     )
 
 
@@ -518,6 +542,8 @@ def _run_and_store(
             "method": "robust",
             "scorer": scorer.name,
             "scorer_version": scorer.version,
+            # The routine's moves, so a replay judges the same moves.
+            "moves": json.dumps([[m.name, m.start_s, m.end_s] for m in timeline.moves]),
             "started_at": started.isoformat(),
             "tpose_s": plan.tpose_s,
             "countdown_s": plan.countdown_s,
@@ -790,6 +816,17 @@ def run_train_networked(args: argparse.Namespace, data_dir: Path) -> int:
 # ----------------------------------------------------------------------------- replay
 
 
+def recorded_moves(info: dict[str, Any], session: str) -> tuple[Move, ...]:
+    """The routine's moves a session recording names (none in older recordings)."""
+    text = info.get("moves")
+    if text is None:
+        return ()
+    try:
+        return tuple(Move(str(n), float(a), float(b)) for n, a, b in json.loads(str(text)))
+    except (ValueError, TypeError) as exc:
+        raise UserError(f"{session}: its 'moves' are not a list of [name, start, end]") from exc
+
+
 def recorded_scorer(info: dict[str, Any]) -> str:
     """The scorer a session recording was scored by: its ``scorer`` (recordings from before
     there were two scorers hold none and were scored by the paper's)."""
@@ -828,6 +865,7 @@ def run_replay(args: argparse.Namespace) -> int:
         session.expert,
         (),
         float(info.get("practice_tempo", 1.0)),
+        recorded_moves(info, args.session),
     )
     plan = SessionPlan(
         str(info.get("student", "")),
@@ -860,6 +898,8 @@ def run_replay(args: argparse.Namespace) -> int:
         "replayed_overall_pct": new.get("overall_pct"),
         "recorded_per_limb_pct": recorded.get("per_limb_pct"),
         "replayed_per_limb_pct": new.get("per_limb_pct"),
+        "recorded_moves": (session.result or {}).get("moves", []),
+        "replayed_moves": [m.to_dict() for m in outcome.moves],
         "frames": stats.frames,
         "fused": stats.fused,
     }

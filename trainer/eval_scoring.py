@@ -44,6 +44,7 @@ from expert_db.errors import ClipReadWarning
 from trainer.errors import UserError
 from trainer.eval_accuracy import TPOSE_SECONDS, Studio, calibrated_studio
 from trainer.motion_input import load_motion
+from trainer.moves import label_runs
 
 if TYPE_CHECKING:
     from scoring.scorers import Scorer
@@ -114,13 +115,6 @@ CASE_SALSA_TAKE = "60_01"
 PRECOG_SEQUENCES = (1, 2, 3, 4, 5, 6)
 PRECOG_PERFORMERS = (1, 2, 3, 4, 5, 6, 7, 8, 10)
 PRECOG_PERFORMERS_QUICK = (1, 3, 5)
-# Labels flicker: a run of one strike may be broken by one or two frames of another label
-# (often 0); such runs are one strike.
-STRAY_FRAMES = 2
-# A strike lasts 33-40 frames; a run shorter than this is a stray label, not a strike (the
-# shortest real first occurrence here is 12 frames, the longest stray run 1 frame).
-MIN_STRIKE_FRAMES = 10
-
 # --- salsa --------------------------------------------------------------------------------
 SALSA_SECONDS = 20.0
 SALSA_SECONDS_QUICK = 8.0
@@ -238,37 +232,6 @@ def self_checks(
 
 
 # --- PRECOG strikes -----------------------------------------------------------------------
-
-
-def label_runs(labels: Sequence[int]) -> list[tuple[int, int, int]]:
-    """``(label, start, stop)`` runs of the same non-zero label, joined across strays.
-
-    Two runs of one label with at most :data:`STRAY_FRAMES` frames of anything between them
-    are one run; runs shorter than :data:`MIN_STRIKE_FRAMES` are then dropped.
-    """
-    raw: list[tuple[int, int, int]] = []
-    start = 0
-    for i in range(1, len(labels) + 1):
-        if i == len(labels) or labels[i] != labels[start]:
-            if labels[start] != 0:
-                raw.append((int(labels[start]), start, i))
-            start = i
-    joined: list[tuple[int, int, int]] = []
-    for label, s, e in raw:
-        # The latest run of this label, if only strays (at most STRAY_FRAMES) lie between.
-        match = None
-        for k in range(len(joined) - 1, -1, -1):
-            if s - joined[k][2] > STRAY_FRAMES:
-                break
-            if joined[k][0] == label:
-                match = k
-                break
-        if match is None:
-            joined.append((label, s, e))
-        else:
-            # The stray runs between belong to this strike.
-            joined[match:] = [(label, joined[match][1], e)]
-    return [(lab, s, e) for lab, s, e in joined if e - s >= MIN_STRIKE_FRAMES]
 
 
 def strike_segments(clip: MotionClip) -> dict[int, MotionClip]:

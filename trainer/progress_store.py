@@ -45,8 +45,8 @@ from trainer.errors import UserError
 
 DB_NAME = "progress.sqlite"
 # Layout version of the database (PRAGMA user_version). Version 2 added each session's
-# scorer; a version 1 store is moved forward on opening (its sessions were scored by the
-# paper's scorer, the only one there was).
+# scorer and its moves' verdicts; a version 1 store is moved forward on opening (its
+# sessions were scored by the paper's scorer, the only one there was, and have no moves).
 STORE_VERSION = 2
 SCORER_BEFORE_VERSION_2 = "paper v1"
 # Waiting for another process's write transaction (a session is one small row).
@@ -72,6 +72,19 @@ class UnknownStudentError(ProgressError):
 
 class InvalidSessionError(ProgressError, ValueError):
     """A session entry with a field out of range or of the wrong kind."""
+
+
+@dataclass(frozen=True)
+class MoveRecord:
+    """One move's verdict as stored: its name, when (the routine's seconds), its score and
+    each limb's (0-100, None where not seen), and the weakest limb."""
+
+    name: str
+    start_s: float
+    end_s: float
+    overall_pct: float | None
+    per_limb_pct: dict[str, float | None]
+    weakest_limb: str | None
 
 
 @dataclass(frozen=True)
@@ -123,6 +136,7 @@ class SessionEntry:
     worst_moments: tuple[WorstMomentRecord, ...] = ()
     timeline: tuple[tuple[float, float], ...] = ()
     scorer: str = SCORER_BEFORE_VERSION_2  # which scorer and version: "pose v1", "paper v1"
+    moves: tuple[MoveRecord, ...] = ()  # each move's verdict, where the routine has moves
     session_id: int | None = None
 
     @property
@@ -267,6 +281,31 @@ def _moment_json(index: int, m: WorstMomentRecord) -> dict[str, Any]:
     }
 
 
+def _move_json(index: int, m: MoveRecord) -> dict[str, Any]:
+    where = f"moves[{index}]"
+    if not isinstance(m, MoveRecord):
+        raise InvalidSessionError(f"{where} must be a MoveRecord, got {m!r}")
+    if not isinstance(m.name, str) or not m.name.strip():
+        raise InvalidSessionError(f"{where}.name must be a non-empty string, got {m.name!r}")
+    start = _number(f"{where}.start_s", m.start_s)
+    end = _number(f"{where}.end_s", m.end_s)
+    if math.isnan(start) or math.isnan(end) or end < start:
+        raise InvalidSessionError(f"{where}: needs start_s <= end_s, got {start:g}, {end:g}")
+    if m.weakest_limb is not None and m.weakest_limb not in LIMBS:
+        raise InvalidSessionError(f"{where}.weakest_limb {m.weakest_limb!r} is not a limb")
+    return {
+        "name": m.name,
+        "start_s": start,
+        "end_s": end,
+        "overall_pct": _pct_or_none(f"{where}.overall_pct", m.overall_pct),
+        "per_limb_pct": {
+            limb: _pct_or_none(f"{where}.per_limb_pct[{limb}]", m.per_limb_pct.get(limb))
+            for limb in LIMBS
+        },
+        "weakest_limb": m.weakest_limb,
+    }
+
+
 def _timeline_json(points: Sequence[tuple[float, float]]) -> list[list[float | None]]:
     out: list[list[float | None]] = []
     last = -math.inf
@@ -332,6 +371,7 @@ def _row_values(entry: SessionEntry) -> dict[str, Any]:
         ),
         "timeline": json.dumps(_timeline_json(entry.timeline), allow_nan=False),
         "scorer": _scorer_label(entry.scorer),
+        "moves": json.dumps([_move_json(i, m) for i, m in enumerate(entry.moves)], allow_nan=False),
     }
     for limb in LIMBS:
         values[f"{limb}_pct"] = _pct_or_none(f"per_limb_pct[{limb}]", entry.per_limb_pct.get(limb))
@@ -358,6 +398,7 @@ _SESSION_COLUMNS = (
     "worst_moments",
     "timeline",
     "scorer",
+    "moves",
 )
 _KEPT = "RAISE(ABORT, 'a stored session is never changed or deleted')"
 _SCHEMA: tuple[str, ...] = (
@@ -386,7 +427,8 @@ _SCHEMA: tuple[str, ...] = (
     worst_moments TEXT NOT NULL,
     timeline TEXT NOT NULL,
     stored_at TEXT NOT NULL,
-    scorer TEXT NOT NULL
+    scorer TEXT NOT NULL,
+    moves TEXT NOT NULL
 )""",
     "CREATE INDEX sessions_by_student ON sessions (student_id, routine_id, started_at)",
     f"CREATE TRIGGER sessions_kept_update BEFORE UPDATE ON sessions BEGIN SELECT {_KEPT}; END",
@@ -438,6 +480,17 @@ def _row_to_entry(row: sqlite3.Row) -> SessionEntry:
         worst_moments=moments,
         timeline=timeline,
         scorer=v["scorer"],
+        moves=tuple(
+            MoveRecord(
+                m["name"],
+                m["start_s"],
+                m["end_s"],
+                m["overall_pct"],
+                dict(m["per_limb_pct"]),
+                m["weakest_limb"],
+            )
+            for m in json.loads(v["moves"])
+        ),
         session_id=int(v["id"]),
     )
 
@@ -573,6 +626,7 @@ class ProgressStore:
                     "ALTER TABLE sessions ADD COLUMN scorer TEXT NOT NULL "
                     f"DEFAULT '{SCORER_BEFORE_VERSION_2}'"
                 )
+                self._db.execute("ALTER TABLE sessions ADD COLUMN moves TEXT NOT NULL DEFAULT '[]'")
                 self._db.execute(f"PRAGMA user_version = {STORE_VERSION}")
                 return
             if version != 0:

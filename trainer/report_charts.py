@@ -82,7 +82,7 @@ def _pct_axis(ax: Any, values: Sequence[float]) -> None:
     low = min(finite) if finite else 80.0
     bottom = max(0.0, min(80.0, math.floor((low - 3.0) / 10.0) * 10.0))
     ax.set_ylim(bottom, 100.5)
-    ax.set_ylabel(f"similarity % (axis from {bottom:.0f})")
+    ax.set_ylabel(f"score % (axis from {bottom:.0f})")
     ax.grid(True, axis="y", alpha=0.35)
 
 
@@ -132,7 +132,7 @@ def limb_bars(path: Path, per_limb: Mapping[str, float | None]) -> Path:
         if known:
             ax.axvline(GOOD.min_pct, color="#999", linestyle=":", linewidth=1)
         ax.set_xlabel(f"score % (dotted: {GOOD.min_pct:g}, where 'good' begins)")
-        ax.set_title("similarity per limb")
+        ax.set_title("score per limb")
     return path
 
 
@@ -149,7 +149,7 @@ def timeline(
         ax.plot(ts, ps, marker="o" if len(points) < 3 else None, color="#1f4e8c", linewidth=2)
         _pct_axis(ax, list(ps))
         ax.set_xlabel("time in the routine (s); shaded: the worst moments")
-        ax.set_title("similarity through the session")
+        ax.set_title("score through the session")
         if len(ts):
             lo, hi = float(np.min(ts)), float(np.max(ts))
             ax.set_xlim(lo - 0.5, hi + 0.5)
@@ -195,9 +195,7 @@ def _draw_skeleton(
     return True
 
 
-def skeleton_pair(
-    path: Path, expert: Any, student: Any, limb: str, mirror: bool = False
-) -> Path:
+def skeleton_pair(path: Path, expert: Any, student: Any, limb: str, mirror: bool = False) -> Path:
     """Expert and student side by side, seen from the front; the limb in the warning colour.
 
     Drawn as the training window draws them: as the student sees themself in a mirror

@@ -118,7 +118,7 @@ def progress_page(store: ProgressStore, student: str, weeks: int, folder: Path, 
         labelled = {titles[trend]: pts for trend, pts in series.items()}
         charts.daily_best(folder / "best-per-day.png", labelled, first, last, "best of each day")
         alt = "; ".join(f"{t}: {len(p)} days" for t, p in labelled.items())
-        body.append(figure("best-per-day.png", f"best similarity of each day per routine: {alt}"))
+        body.append(figure("best-per-day.png", f"best score of each day per routine: {alt}"))
         if len({b.day for b in bests}) == 1:
             body.append(note("Only one day with a complete session so far: not yet a trend."))
 

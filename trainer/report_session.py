@@ -62,7 +62,7 @@ def _heading(entry: SessionEntry) -> list[str]:
             "toward the best of the day.</p>"
         )
     parts.append(f'<p class="big">{pct_html(entry.overall_pct)}</p>')
-    parts.append("<p>overall similarity to the expert</p>")
+    parts.append("<p>overall score against the expert</p>")
     return parts
 
 
@@ -72,10 +72,10 @@ def _limbs(entry: SessionEntry, folder: Path) -> list[str]:
     if not any(_finite(v) for v in per_limb.values()):
         return [*parts, note("No limb could be scored in this session.")]
     rows = [[esc(limb_label(k)), pct_html(v)] for k, v in per_limb.items()]
-    parts.append(table(["limb", "similarity"], rows))
+    parts.append(table(["limb", "score"], rows))
     charts.limb_bars(folder / "limbs.png", per_limb)
     alt = "; ".join(f"{limb_label(k)} {pct_text(v)}" for k, v in per_limb.items())
-    parts.append(figure("limbs.png", f"similarity per limb: {alt}"))
+    parts.append(figure("limbs.png", f"score per limb: {alt}"))
     return parts
 
 
@@ -195,6 +195,27 @@ def _history(store: ProgressStore, entry: SessionEntry, folder: Path) -> list[st
     return parts
 
 
+def _moves(entry: SessionEntry) -> list[str]:
+    """Each move's verdict, where the routine has moves (else the worst moments do)."""
+    if not entry.moves:
+        return []
+    rows = [
+        [
+            esc(m.name),
+            esc(f"{m.start_s:.1f} to {m.end_s:.1f} s"),
+            pct_html(m.overall_pct),
+            esc(limb_label(m.weakest_limb)) if m.weakest_limb else "-",
+        ]
+        for m in entry.moves
+    ]
+    return [
+        "<h2>Each move</h2>",
+        "<p>How each move of the routine went, on the same scale as the session, and the "
+        "limb that was furthest from the expert's in it.</p>",
+        table(["move", "when", "score", "weakest limb"], rows),
+    ]
+
+
 def session_page(store: ProgressStore, entry: SessionEntry, folder: Path) -> str:
     """The page's HTML; its charts are written into ``folder``."""
     title = entry.routine_title or entry.routine_id
@@ -203,6 +224,7 @@ def session_page(store: ProgressStore, entry: SessionEntry, folder: Path) -> str
         *_limbs(entry, folder),
         *_timing(entry),
         *_timeline(entry, folder),
+        *_moves(entry),
         *_moments(entry, folder),
         *_history(store, entry, folder),
     ]

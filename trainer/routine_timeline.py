@@ -20,6 +20,7 @@ from capture.clip import MotionClip, clip_from_positions
 from content.model import Routine, Segment
 from scoring.features import SCORING_FPS
 from scoring.mirror import mirrored
+from trainer.moves import Move, segment_moves
 
 Array = npt.NDArray[np.float64]
 
@@ -58,6 +59,7 @@ class Timeline:
     clip: MotionClip
     parts: tuple[TimelinePart, ...]
     practice_tempo: float
+    moves: tuple[Move, ...] = ()  # each with a verdict of its own (trainer.moves)
 
     @property
     def duration_s(self) -> float:
@@ -121,6 +123,7 @@ def build_timeline(
     get = clips if callable(clips) else _lookup(clips)
     pieces: list[Array] = []
     parts: list[TimelinePart] = []
+    moves: list[Move] = []
     frames = 0
     for index, segment in enumerate(routine.segments):
         clip = get(segment.clip)
@@ -144,11 +147,17 @@ def build_timeline(
                     segment.mirror,
                 )
             )
+            moves += segment_moves(segment, clip, frames / fps, tempo)
             pieces.append(one)
             frames += one.shape[0]
     positions = np.concatenate(pieces)
     return Timeline(
-        routine.id, routine.title, clip_from_positions(positions, fps), tuple(parts), practice_tempo
+        routine.id,
+        routine.title,
+        clip_from_positions(positions, fps),
+        tuple(parts),
+        practice_tempo,
+        tuple(moves),
     )
 
 

@@ -17,8 +17,9 @@ snapshots for the screen are pulled out (:meth:`SessionEngine.snapshot`), and a
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
@@ -35,11 +36,13 @@ from scoring.features import FEATURE_NAMES, SCORING_FPS, ScoringError
 from scoring.scorers import DEFAULT_SCORER, scorer_named
 from scoring.session import SessionScore
 from trainer.errors import UserError
+from trainer.moves import MOVE_MARGIN_S, MoveVerdict, move_verdict
 from trainer.routine_timeline import Timeline
 from trainer.session_file import SessionWriter
 from trainer.ui.snapshots import (
     CountdownSnapshot,
     MomentView,
+    MoveResult,
     PracticeSnapshot,
     TPoseSnapshot,
 )
@@ -61,6 +64,11 @@ LIVE_WINDOW_S = 2.0
 # `dojo bench live` (BENCHMARKS.md) it costs about 0.4 points of session score against the
 # sync's full 200 ms wait.
 SYNC_WAIT_S = 0.03
+# How long a move's verdict stays on screen after the move: long enough to read two words
+# between strikes (PRECOG's strikes come about 1.5 s apart).
+MOVE_SHOWN_S = 2.0
+# The results screen's three cards show the weakest moves where the routine has moves.
+WEAKEST_MOVES_SHOWN = 3
 
 
 def live_capture(calibration: Calibration, method: str = "robust") -> LiveCapture:
@@ -102,6 +110,8 @@ class SessionOutcome:
     student_clip: MotionClip | None
     worst: tuple[MomentView, ...]
     timeline_pct: tuple[tuple[float, float], ...]
+    moves: tuple[MoveVerdict, ...] = ()  # each move's verdict on the final clip
+    move_moments: tuple[MomentView, ...] = ()  # the weakest moves, as the results show them
 
     def result_dict(self) -> dict[str, Any]:
         return {
@@ -111,6 +121,7 @@ class SessionOutcome:
             "ended_at": self.ended_at.isoformat(),
             "score": None if self.score is None else self.score.to_dict(),
             "timeline_pct": [list(p) for p in self.timeline_pct],
+            "moves": [m.to_dict() for m in self.moves],
         }
 
 
@@ -150,6 +161,10 @@ class SessionEngine:
         self._kept_pct: list[tuple[float, float]] = []
         self.bone_lengths: dict[str, float] | None = None
         self.fused_count = 0
+        # Each move's verdict as it ends (trainer.moves), and the latest, shown a while.
+        self.live_moves: list[MoveVerdict] = []
+        self._next_move = 0
+        self._shown_move: tuple[MoveVerdict, float] | None = None
         # Foot IMUs (``trainer.commands_imu.FootImus``), when the session has them: every
         # instant goes to them on the host's monotonic clock (``host_offset_s`` is set by
         # the loop from the first frame it releases), and the final score uses their
@@ -229,9 +244,30 @@ class SessionEngine:
             self._imu_kept.append(len(self._imu_frames) - 1)
             if np.isfinite(live.similarity_pct):
                 self._kept_pct.append((pt, float(live.similarity_pct)))
+            self._judge_ended_moves(pt, live.lag_ms)
             if self.writer is not None:
                 self.writer.write_live(instant.time_ns, self._live)
         return 1
+
+    def _judge_ended_moves(self, pt: float, lag_ms: float) -> None:
+        """The verdict of each move the student has finished (its end, moved by the live
+        lag, plus the margin the verdict reads past it)."""
+        moves = self.plan.timeline.moves
+        lag_s = lag_ms / 1000.0 if math.isfinite(lag_ms) else 0.0
+        while self._next_move < len(moves):
+            move = moves[self._next_move]
+            if pt < move.end_s + max(0.0, lag_s) + MOVE_MARGIN_S:
+                return
+            self._next_move += 1
+            clip = self.student_clip()
+            if clip is None:
+                continue
+            verdict = move_verdict(
+                self.scorer, self.plan.timeline.clip, clip, move, lag_s, self.mirror
+            )
+            if verdict is not None:
+                self.live_moves.append(verdict)
+                self._shown_move = (verdict, pt + MOVE_SHOWN_S)
 
     def _to_imus(self, instant: WorldInstant, joints: Array) -> None:
         if self.foot_imus is None or self.host_offset_s is None:
@@ -308,7 +344,13 @@ class SessionEngine:
             mirror=self.mirror,
             tempo=self.plan.timeline.practice_tempo,
             missing_sensors=self.capture.missing_sensors(),
+            last_move=self._move_on_screen(pt),
         )
+
+    def _move_on_screen(self, pt: float) -> MoveResult | None:
+        if self._shown_move is None or pt > self._shown_move[1]:
+            return None
+        return move_result(self._shown_move[0])
 
     def student_clip(self) -> MotionClip | None:
         """The practice's fused frames on a regular grid at ``SCORING_FPS`` (a slot no
@@ -336,8 +378,24 @@ class SessionEngine:
                 score = self.scorer.score(self.plan.timeline.clip, clip, self.mirror)
             except ScoringError:
                 score = None
+        moves: tuple[MoveVerdict, ...] = ()
+        move_moments: tuple[MomentView, ...] = ()
         if score is not None and clip is not None:
-            worst = tuple(self._moment(m, clip, score.lag_ms) for m in score.worst_moments)
+            worst = tuple(
+                self._moment(m.start_s, m.end_s, m.limb, m.similarity_pct, clip, score.lag_ms)
+                for m in score.worst_moments
+            )
+            lag_s = score.lag_ms / 1000.0
+            judged = (
+                move_verdict(self.scorer, self.plan.timeline.clip, clip, m, lag_s, self.mirror)
+                for m in self.plan.timeline.moves
+            )
+            moves = tuple(v for v in judged if v is not None)
+            weakest = sorted(moves, key=lambda v: v.overall_pct)[:WEAKEST_MOVES_SHOWN]
+            move_moments = tuple(
+                self._move_moment(v, clip, score.lag_ms)
+                for v in sorted(weakest, key=lambda v: v.start_s)
+            )
         return SessionOutcome(
             complete,
             reason,
@@ -351,6 +409,8 @@ class SessionEngine:
             score.timeline_pct
             if score is not None and score.timeline_pct
             else _coarse(self._kept_pct),
+            moves,
+            move_moments,
         )
 
     def ended_at(self) -> datetime:
@@ -361,18 +421,40 @@ class SessionEngine:
             return self._now()
         return self.started_at + timedelta(seconds=self._last_time_s)
 
-    def _moment(self, moment: Any, clip: MotionClip, lag_ms: float) -> MomentView:
-        mid = 0.5 * (moment.start_s + moment.end_s)
+    def _move_moment(self, verdict: MoveVerdict, clip: MotionClip, lag_ms: float) -> MomentView:
+        """A move's card: its middle, its score, its weakest limb, each limb's level."""
+        view = self._moment(
+            verdict.start_s,
+            verdict.end_s,
+            verdict.weakest_limb or FEATURE_NAMES[0],
+            verdict.overall_pct,
+            clip,
+            lag_ms,
+        )
+        return replace(view, limb_pct=dict(verdict.per_limb_pct), name=verdict.name)
+
+    def _moment(
+        self, start_s: float, end_s: float, limb: str, pct: float, clip: MotionClip, lag_ms: float
+    ) -> MomentView:
+        """The expert and the student in the middle of a stretch of the expert's time."""
+        mid = 0.5 * (start_s + end_s)
         j = int(np.clip(round((mid + lag_ms / 1000.0) * clip.fps), 0, clip.frame_count - 1))
         student = clip.positions_m[j]
         return MomentView(
-            start_s=moment.start_s,
-            end_s=moment.end_s,
-            limb=moment.limb,
-            similarity_pct=moment.similarity_pct,
+            start_s=start_s,
+            end_s=end_s,
+            limb=limb,
+            similarity_pct=pct,
             expert_joints=self.expert_at(mid),
             student_joints=student if np.isfinite(student).any() else None,
         )
+
+
+def move_result(verdict: MoveVerdict) -> MoveResult:
+    """A move's verdict as the screens show it."""
+    return MoveResult(
+        verdict.name, verdict.start_s, verdict.end_s, verdict.overall_pct, verdict.weakest_limb
+    )
 
 
 def _coarse(

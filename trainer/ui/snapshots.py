@@ -144,6 +144,18 @@ class PracticeSnapshot(_FreezesJoints):
     tempo: float  # 1.0 full speed, 0.75 slow practice
     missing_sensors: tuple[str, ...] = ()
     layout: str = "beside"  # or "overlay"
+    last_move: MoveResult | None = None  # the verdict of the move that just ended
+
+
+@dataclass(frozen=True)
+class MoveResult:
+    """One move's verdict as the screens show it (``trainer.moves.MoveVerdict``)."""
+
+    name: str
+    start_s: float
+    end_s: float
+    overall_pct: float
+    weakest_limb: str | None
 
 
 @dataclass(frozen=True, eq=False)
@@ -157,6 +169,7 @@ class MomentView(_FreezesJoints):
     # Per-limb similarity of the stretch, when known: colours the small render by level;
     # without it only the weakest limb is marked (in the warning colour).
     limb_pct: dict[str, float] | None = None
+    name: str = ""  # the move's name, where the card shows a move rather than a stretch
 
 
 @dataclass(frozen=True)
@@ -170,6 +183,7 @@ class ResultsSnapshot:
     worst: tuple[MomentView, ...]
     earlier_pct: tuple[float, ...]  # the student's earlier sessions of this routine, oldest first
     previous_best_pct: float | None
+    moves: tuple[MoveResult, ...] = ()  # each move's verdict, where the routine has moves
 
 
 @dataclass(frozen=True)

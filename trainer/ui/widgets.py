@@ -6,9 +6,9 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from trainer.score_levels import shown_pct
+from trainer.score_levels import level_of, shown_pct
 from trainer.ui._pygame import pygame
-from trainer.ui.snapshots import LIMB_LABELS, LIMBS
+from trainer.ui.snapshots import LIMB_LABELS, LIMBS, MoveResult
 from trainer.ui.theme import (
     BACKGROUND,
     DIM_TEXT,
@@ -49,6 +49,15 @@ def frame_rects(size: tuple[int, int]) -> Frame:
         help=pygame.Rect(0, h - help_h, w, help_h),
         margin=m,
     )
+
+
+def move_line(move: MoveResult) -> str:
+    """A move's verdict in words: ``"Front right kick: 84 % fair, right leg weakest"``."""
+    level = level_of(move.overall_pct)
+    text = f"{move.name[:1].upper()}{move.name[1:]}: {shown_pct(move.overall_pct, 0)} {level.word}"
+    if level.key != "good" and move.weakest_limb is not None:
+        text += f", {LIMB_LABELS.get(move.weakest_limb, move.weakest_limb).lower()} weakest"
+    return text
 
 
 def fmt_pct(pct: float | None, digits: int = 0) -> str:

@@ -28,6 +28,7 @@ from trainer.ui.widgets import (
     fmt_pct,
     frame_rects,
     limb_rows,
+    move_line,
     panel,
     panel_inner,
 )
@@ -166,7 +167,7 @@ def draw(surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme) -> None:
 
     # The meter and the numbers.
     colour = level_colour(snap.similarity_pct)
-    theme.text(surface, "Similarity", "body", TEXT, topleft=lay.meter_label.topleft)
+    theme.text(surface, "Score", "body", TEXT, topleft=lay.meter_label.topleft)
     theme.text(
         surface,
         fmt_pct(snap.similarity_pct),
@@ -177,11 +178,14 @@ def draw(surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme) -> None:
     bar(surface, lay.meter, snap.similarity_pct / 100.0, colour)
     _threshold_ticks(surface, lay.meter, theme)
     draw_limb_rows(surface, theme, lay.limbs, snap.limb_pct)
+    # The move that just ended, in its level's colour, for a while; else the timing.
+    move = snap.last_move
     theme.text(
         surface,
-        f"Timing: {fmt_lag(snap.lag_ms)}",
+        f"Timing: {fmt_lag(snap.lag_ms)}" if move is None else move_line(move),
         "small",
-        DIM_TEXT,
+        DIM_TEXT if move is None else level_colour(move.overall_pct),
+        max_width=lay.lag.width,
         midleft=(lay.lag.left, lay.lag.top + lay.lag.height // 2),
     )
 

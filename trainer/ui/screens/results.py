@@ -5,10 +5,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from trainer.score_levels import shown_pct
+from trainer.score_levels import LEVELS, level_of, shown_pct
 from trainer.ui._pygame import pygame
 from trainer.ui.skeleton_view import draw_skeleton
-from trainer.ui.snapshots import LIMB_LABELS, LIMBS, MomentView, ResultsSnapshot
+from trainer.ui.snapshots import LIMB_LABELS, LIMBS, MomentView, MoveResult, ResultsSnapshot
 from trainer.ui.theme import (
     DIM_TEXT,
     EXPERT,
@@ -110,7 +110,7 @@ def draw(surface: pygame.Surface, snap: ResultsSnapshot, theme: Theme) -> None:
         )
 
     r = lay.overall_label
-    theme.text(surface, "Similarity", "body", TEXT, topleft=r.topleft)
+    theme.text(surface, "Score", "body", TEXT, topleft=r.topleft)
     theme.text(
         surface,
         fmt_pct(snap.overall_pct, 1),
@@ -131,6 +131,15 @@ def draw(surface: pygame.Surface, snap: ResultsSnapshot, theme: Theme) -> None:
         TEXT,
         topleft=(t.left, t.top + m + line_h),
     )
+    if snap.moves:
+        theme.text(
+            surface,
+            moves_summary(snap.moves),
+            "small",
+            TEXT,
+            max_width=t.width,
+            topleft=(t.left, t.top + m + 2 * line_h),
+        )
 
     for rect, moment in zip(lay.moments, snap.worst[:MAX_MOMENTS], strict=False):
         _draw_moment(surface, theme, rect, moment)
@@ -151,6 +160,17 @@ def draw(surface: pygame.Surface, snap: ResultsSnapshot, theme: Theme) -> None:
         y += line_h
 
 
+def moves_summary(moves: tuple[MoveResult, ...]) -> str:
+    """``"Moves: 4 good, 1 fair, 1 to work on"`` (the weakest are the cards below)."""
+    counts = {level.key: 0 for level in LEVELS}
+    for move in moves:
+        key = level_of(move.overall_pct).key
+        if key in counts:
+            counts[key] += 1
+    words = {"good": "good", "fair": "fair", "warning": "to work on"}
+    return "Moves: " + ", ".join(f"{counts[k]} {words[k]}" for k in counts)
+
+
 def _moment_colours(moment: MomentView) -> tuple[dict[str, Colour], frozenset[str]]:
     if moment.limb_pct is not None:
         colours = {limb: level_colour(moment.limb_pct.get(limb, math.nan)) for limb in LIMBS}
@@ -168,9 +188,10 @@ def _draw_moment(
     pygame.draw.rect(surface, PANEL, rect)
     pad = theme.px(0.01)
     line_h = theme.font("small").get_linesize()
+    when = moment.name or f"{moment.start_s:.1f}-{moment.end_s:.1f} s"
     theme.text(
         surface,
-        f"{moment.start_s:.1f}-{moment.end_s:.1f} s   {fmt_pct(moment.similarity_pct)}",
+        f"{when}   {fmt_pct(moment.similarity_pct)}",
         "small",
         TEXT,
         max_width=rect.width - 2 * pad,
