@@ -78,10 +78,12 @@ class PoseLiveScorer(LiveWindow):
         if most <= 0.5:
             return unknown_live_score()
         known = counts > 0.5
-        limb = self._sum / np.maximum(counts, 1.0)  # (candidates, 5); 0 where unknown
-        w = known * self._reference.weights
-        total = w.sum(axis=1)
-        overall = (limb * w).sum(axis=1) / np.maximum(total, 1e-12)
+        # Each candidate's limb means (0 where a limb has nothing: its sum is 0 too) and
+        # their weighted mean over the limbs it has, as two small matrix products.
+        limb = self._sum / np.maximum(counts, 1.0)
+        weights = self._reference.weights
+        total = known @ weights
+        overall = (limb @ weights) / np.maximum(total, 1e-12)
         ok = (pairs >= MIN_CANDIDATE_COVERAGE * most) & (total > 0.0)
         best, lag = self._best(np.where(ok, -overall, -np.inf))
         scores = score_of(np.append(limb[best], overall[best]))
