@@ -18,6 +18,7 @@ Steps (docs/scoring.md, "The pose scorer"):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,7 +29,7 @@ from scoring.alignment import warp_path
 from scoring.features import FEATURE_NAMES, SCORING_FPS, ScoringError
 from scoring.pose import body_size_m, limb_distances, motion_spread, pose_points
 from scoring.scale import score_of
-from scoring.session import SessionScore, align_start, timing_of
+from scoring.session import SessionScore, SpanScore, align_start, span_frames, timing_of
 from scoring.similarity import MIN_WINDOW_COVERAGE, WORST_WINDOW_S, WindowSeries, window_sums
 
 Array = npt.NDArray[np.float64]
@@ -177,11 +178,28 @@ def compare_poses(expert: MotionClip, student: MotionClip, mirror: bool = False)
     )
 
 
+def _span_score(c: PoseComparison, start_s: float, end_s: float) -> SpanScore:
+    part = c.relative[span_frames(start_s, end_s, c.expert_start, len(c.relative))]
+    limbs = score_of(_mean_over_frames(part)) if len(part) else np.full(len(FEATURE_NAMES), np.nan)
+    overall = _mean_over_frames(c.reference.overall(part)[:, None])[0] if len(part) else np.nan
+    return SpanScore(
+        start_s,
+        end_s,
+        float(score_of(overall)),
+        {name: float(limbs[k]) for k, name in enumerate(FEATURE_NAMES)},
+    )
+
+
 def score_pose_session(
-    expert: MotionClip, student: MotionClip, mirror: bool = False
+    expert: MotionClip,
+    student: MotionClip,
+    mirror: bool = False,
+    spans: Sequence[tuple[float, float]] = (),
 ) -> SessionScore:
     """Score ``student`` against ``expert`` with the pose scorer (``mirror``: against the
-    expert's mirror image, the limbs being the student's own).
+    expert's mirror image, the limbs being the student's own). ``spans``: stretches of the
+    expert's time (seconds, a routine's moves) each scored on its own from the same
+    comparison, as a move of the scale: the score of its mean distance.
 
     Raises :class:`ScoringError` when the clips share no limb seen at the same time.
     """
@@ -199,6 +217,7 @@ def score_pose_session(
         worst_moments=windows.worst_moments(SCORING_FPS),
         tempo_ratio=c.tempo_ratio,
         timeline_pct=windows.timeline(SCORING_FPS),
+        spans=tuple(_span_score(c, a, b) for a, b in spans),
         scorer=POSE_SCORER,
         scorer_version=POSE_SCORER_VERSION,
     )

@@ -12,7 +12,7 @@ and every score says which scorer and which version of it made it.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -24,6 +24,19 @@ from scoring.live import LiveScore, LiveScorer
 from scoring.pose_live import PoseLiveScorer
 from scoring.pose_session import POSE_SCORER, POSE_SCORER_VERSION, score_pose_session
 from scoring.session import PAPER_SCORER, PAPER_SCORER_VERSION, SessionScore, score_session
+
+
+class SessionScorer(Protocol):
+    """A scorer's session form: the student against the expert, and the ``spans`` of the
+    expert's time (seconds) to score on their own."""
+
+    def __call__(
+        self,
+        expert: MotionClip,
+        student: MotionClip,
+        mirror: bool = False,
+        spans: Sequence[tuple[float, float]] = (),
+    ) -> SessionScore: ...
 
 
 class LiveMeter(Protocol):
@@ -39,7 +52,7 @@ class Scorer:
     name: str
     version: int
     summary: str
-    score: Callable[[MotionClip, MotionClip, bool], SessionScore]
+    score: SessionScorer
     live: Callable[[MotionClip, float, bool], LiveMeter]
 
     @property

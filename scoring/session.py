@@ -9,6 +9,7 @@ score, the tempo ratio and the three worst moments.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,6 +47,27 @@ def _finite_or_none(value: float) -> float | None:
 
 
 @dataclass(frozen=True)
+class SpanScore:
+    """The score of one stretch of the expert's time (a move), from the session's own
+    comparison: overall and per limb, 0-100 (NaN where nothing there was seen)."""
+
+    start_s: float
+    end_s: float
+    overall_pct: float
+    per_limb_pct: dict[str, float]
+
+
+def span_frames(
+    start_s: float, end_s: float, first_frame: int, frames: int, fps: float = SCORING_FPS
+) -> slice:
+    """The rows of a per-frame series (expert frames from ``first_frame``, ``frames`` long)
+    that fall in ``[start_s, end_s]`` of the expert's time."""
+    lo = max(0, round(start_s * fps) - first_frame)
+    hi = min(frames, round(end_s * fps) - first_frame + 1)
+    return slice(lo, max(lo, hi))
+
+
+@dataclass(frozen=True)
 class SessionScore:
     """A session's scores (0-100), from either scorer (``scoring.scorers``).
 
@@ -72,6 +94,7 @@ class SessionScore:
     # About one (expert time s, score) a second: each second's 1 s window, the series the
     # worst moments are the lowest of.
     timeline_pct: tuple[tuple[float, float], ...] = ()
+    spans: tuple[SpanScore, ...] = ()  # the stretches asked for (the routine's moves)
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready: plain floats, ints, strings and lists (None for an unknown limb)."""
@@ -166,13 +189,19 @@ def timing_of(lag_frames: float, deviation_frames: npt.NDArray[np.float64]) -> t
     return lag_ms, timing_score(lag_ms, deviation_ms)
 
 
-def score_session(expert: MotionClip, student: MotionClip, mirror: bool = False) -> SessionScore:
+def score_session(
+    expert: MotionClip,
+    student: MotionClip,
+    mirror: bool = False,
+    spans: Sequence[tuple[float, float]] = (),
+) -> SessionScore:
     """Score ``student`` against ``expert`` the paper's way (``mirror``: against the
     expert's mirror image).
 
     With ``mirror`` the limbs are the student's own (their left arm against the expert's
-    right). Raises :class:`ScoringError` (a ``ValueError``) when the clips share no limb
-    seen at the same time.
+    right). ``spans``: stretches of the expert's time (seconds) to score on their own, from
+    the same comparison. Raises :class:`ScoringError` (a ``ValueError``) when the clips
+    share no limb seen at the same time.
     """
     start = align_start(expert, student, mirror)
     aligned = warp(start.expert_vectors, start.student_vectors, SCORING_FPS, start.lag_frames)
@@ -191,6 +220,16 @@ def score_session(expert: MotionClip, student: MotionClip, mirror: bool = False)
         worst_moments=windows.worst_moments(SCORING_FPS),
         tempo_ratio=aligned.tempo_ratio,
         timeline_pct=windows.timeline(SCORING_FPS),
+        spans=tuple(
+            SpanScore(
+                a,
+                b,
+                session_similarity(part),
+                limb_similarities(part),
+            )
+            for a, b in spans
+            for part in [per_frame[span_frames(a, b, aligned.expert_start, len(per_frame))]]
+        ),
         scorer=PAPER_SCORER,
         scorer_version=PAPER_SCORER_VERSION,
     )

@@ -19,7 +19,14 @@ from content.model import Segment
 from scoring.scorers import SCORERS
 from trainer.cli import main
 from trainer.commands_train import train_once
-from trainer.moves import Move, label_runs, mirrored_name, move_verdict, segment_moves
+from trainer.moves import (
+    Move,
+    label_runs,
+    live_verdict,
+    mirrored_name,
+    segment_moves,
+    session_verdicts,
+)
 from trainer.progress_store import ProgressStore
 from trainer.report_session import write_session_report
 from trainer.ui.screens.results import moves_summary
@@ -81,20 +88,37 @@ def test_a_routine_files_move_names_are_checked_and_kept() -> None:
         parse_routine(ROUTINE.replace('"side kick, right leg"', "3"), "r.toml")
 
 
-def test_a_verdict_is_the_scorer_on_the_move_alone(precog_kicks: MotionClip) -> None:
+def test_a_verdict_is_its_stretch_of_the_sessions_comparison(precog_kicks: MotionClip) -> None:
     expert = precog_kicks
     move = Move("a stretch", 2.0, 3.0)
-    scorer = SCORERS["pose"]
-    same = move_verdict(scorer, expert, expert, move, 0.0)
-    assert same is not None and same.overall_pct == pytest.approx(100.0, abs=1e-3)
-    # The student 200 ms late, the move read where the lag puts it.
+    for name, scorer in SCORERS.items():
+        score = scorer.score(expert, expert, False, ((move.start_s, move.end_s),))
+        (verdict,) = session_verdicts(score, [move])
+        assert verdict.overall_pct == pytest.approx(100.0, abs=1e-6), name
+        assert verdict.weakest_limb is not None
+    # The student 200 ms late, the move read live where the lag puts it.
     late = clip_from_positions(
         np.concatenate([np.repeat(expert.positions_m[:1], 6, axis=0), expert.positions_m]), 30.0
     )
-    shifted = move_verdict(scorer, expert, late, move, 0.2)
-    assert shifted is not None and shifted.overall_pct > 99.0
+    live = live_verdict(SCORERS["pose"], expert, late, move, 0.2)
+    assert live is not None and live.overall_pct > 99.0
     nowhere = clip_from_positions(np.full((200, 25, 3), np.nan, np.float32), 30.0)
-    assert move_verdict(scorer, expert, nowhere, move, 0.0) is None
+    assert live_verdict(SCORERS["pose"], expert, nowhere, move, 0.0) is None
+
+
+def test_a_wrong_move_reads_low_where_the_session_reads_high(precog_kicks: MotionClip) -> None:
+    """One stretch done with the arm held up: the session as a whole is still the kicks,
+    the stretch's own verdict names the arm."""
+    expert = precog_kicks
+    pos = expert.positions_m.astype(np.float64).copy()
+    for k in range(60, 90):
+        for joint, up in ((6, 0.28), (7, 0.55), (8, 0.62)):
+            pos[k, joint - 1] = pos[k, 4] + np.array([0.0, up, 0.0])
+    wrong = expert.with_positions(pos.astype(np.float32))
+    score = SCORERS["pose"].score(expert, wrong, False, ((2.0, 3.0), (5.0, 6.0)))
+    bad, good = session_verdicts(score, [Move("bad", 2.0, 3.0), Move("good", 5.0, 6.0)])
+    assert bad.weakest_limb == "left_arm" and bad.per_limb_pct["left_arm"] < 50.0
+    assert good.per_limb_pct["left_arm"] > 99.0
 
 
 def test_move_words_on_screen() -> None:

@@ -9,11 +9,11 @@ Where a move comes from, for each repetition of each segment of a routine:
   where the segment is mirrored);
 - else none: the session shows its worst moments instead.
 
-A move's verdict is the session's scorer run on that move alone: the expert's stretch
-against the student's frames over the same stretch moved by the student's lag, with
-``MOVE_MARGIN_S`` to spare either side for the warp. The live screen shows it as the move
-ends; the results and the report list them all (recomputed on the final clip with the
-final lag, so they can differ from the live ones by what the lag estimate learnt).
+A move's verdict is the score of its stretch in the session's own comparison (the
+scorer's ``spans``), on the same scale as the session. Live, as a move ends, the same is
+done on the last ``LIVE_CONTEXT_S`` of the session so far; the results and the report list
+the verdicts of the whole session's comparison, so they can differ a little from the live
+ones.
 """
 
 from __future__ import annotations
@@ -29,14 +29,19 @@ from capture.clip import MotionClip
 from content.model import Segment
 from scoring.features import FEATURE_NAMES, ScoringError
 from scoring.scorers import Scorer
+from scoring.session import SessionScore, SpanScore
 
 # Labels flicker: a run of one label broken by at most this many frames of another (often
 # 0, "none") is one move; a run shorter than MIN_MOVE_FRAMES is a stray label, not a move
 # (a PRECOG strike lasts 33-40 frames, the shortest real one 12, the longest stray 1).
 STRAY_FRAMES = 2
 MIN_MOVE_FRAMES = 10
-# The student's frames taken either side of a move, so the warp can pair its start and end.
+# The student's frames taken past a move's end, so the warp can pair its last frames.
 MOVE_MARGIN_S = 0.3
+# Live, a move is judged within the last few seconds before its end (the whole session so
+# far would cost more with every move): long enough for the lag and the expert's motion to
+# be measured as the whole session's are.
+LIVE_CONTEXT_S = 4.0
 # A label of this value means "no move" (PRECOG's 0, "none").
 NO_MOVE_LABEL = 0
 
@@ -137,7 +142,25 @@ def segment_moves(segment: Segment, clip: MotionClip, start_s: float, tempo: flo
     return moves
 
 
-def move_verdict(
+def verdict_of(move: Move, span: SpanScore) -> MoveVerdict:
+    """A move's verdict from its stretch's score."""
+    limbs = {k: float(span.per_limb_pct.get(k, math.nan)) for k in FEATURE_NAMES}
+    seen = [k for k in FEATURE_NAMES if math.isfinite(limbs[k])]
+    weakest = min(seen, key=lambda k: limbs[k]) if seen else None
+    return MoveVerdict(move.name, move.start_s, move.end_s, float(span.overall_pct), limbs, weakest)
+
+
+def session_verdicts(score: SessionScore, moves: Sequence[Move]) -> tuple[MoveVerdict, ...]:
+    """Each move's verdict from a session score made with the moves as its ``spans``; a
+    move with nothing seen is left out."""
+    return tuple(
+        verdict_of(m, span)
+        for m, span in zip(moves, score.spans, strict=True)
+        if math.isfinite(span.overall_pct)
+    )
+
+
+def live_verdict(
     scorer: Scorer,
     expert: MotionClip,
     student: MotionClip,
@@ -145,25 +168,26 @@ def move_verdict(
     lag_s: float,
     mirror: bool = False,
 ) -> MoveVerdict | None:
-    """The scorer's verdict on one move (module docstring); None when the student's frames
-    there cannot be scored (not seen, or too few)."""
-    e0 = max(0, round(move.start_s * expert.fps))
+    """A move's verdict as it ends: the session's scorer on the last ``LIVE_CONTEXT_S``
+    up to the move's end (the student's frames moved by their live lag, with
+    ``MOVE_MARGIN_S`` past it), the move as its span. None when nothing can be scored."""
+    start_s = max(0.0, move.start_s - LIVE_CONTEXT_S)
+    e0 = round(start_s * expert.fps)
     e1 = min(expert.frame_count, round(move.end_s * expert.fps) + 1)
     lag = lag_s if math.isfinite(lag_s) else 0.0
-    s0 = max(0, round((move.start_s + lag - MOVE_MARGIN_S) * student.fps))
+    s0 = max(0, round((start_s + lag) * student.fps))
     s1 = min(student.frame_count, round((move.end_s + lag + MOVE_MARGIN_S) * student.fps) + 1)
     if e1 - e0 < 2 or s1 - s0 < 2:
         return None
     part = student.sliced(s0, s1)
     if not np.isfinite(part.positions_m).any():
         return None
+    span = (move.start_s - start_s, move.end_s - start_s)
     try:
-        score = scorer.score(expert.sliced(e0, e1), part, mirror)
+        score = scorer.score(expert.sliced(e0, e1), part, mirror, (span,))
     except ScoringError:
         return None
-    limbs = {k: float(score.per_limb_pct.get(k, math.nan)) for k in FEATURE_NAMES}
-    seen = [k for k in FEATURE_NAMES if math.isfinite(limbs[k])]
-    weakest = min(seen, key=lambda k: limbs[k]) if seen else None
-    return MoveVerdict(
-        move.name, move.start_s, move.end_s, float(score.overall_pct), limbs, weakest
-    )
+    found = score.spans[0]
+    if not math.isfinite(found.overall_pct):
+        return None
+    return verdict_of(move, found)

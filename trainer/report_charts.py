@@ -23,7 +23,7 @@ import numpy as np
 from capture.skeleton import BONES, PARENTS, SCORING_SEGMENTS
 from capture.skeleton import Joint as J
 from trainer.report_html import UNKNOWN_COLOUR, level_colour, limb_label
-from trainer.score_levels import GOOD, WORK, picture_x_sign
+from trainer.score_levels import GOOD, WORK, picture_x_sign, shown_pct
 
 DPI = 100
 FONT_SIZE = 13
@@ -126,7 +126,7 @@ def limb_bars(path: Path, per_limb: Mapping[str, float | None]) -> Path:
                 ax.text(1, y, "not measured", va="center", color=UNKNOWN_COLOUR)
                 continue
             ax.barh(y, value, color=level_colour(value), height=0.65)
-            ax.text(value + 0.8, y, f"{value:.1f} %", va="center")
+            ax.text(value + 0.8, y, shown_pct(value), va="center")
         ax.set_yticks(ys, [limb_label(k) for k in limbs])
         ax.set_xlim(0, 112)
         if known:

@@ -36,7 +36,7 @@ from scoring.features import FEATURE_NAMES, SCORING_FPS, ScoringError
 from scoring.scorers import DEFAULT_SCORER, scorer_named
 from scoring.session import SessionScore
 from trainer.errors import UserError
-from trainer.moves import MOVE_MARGIN_S, MoveVerdict, move_verdict
+from trainer.moves import MOVE_MARGIN_S, MoveVerdict, live_verdict, session_verdicts
 from trainer.routine_timeline import Timeline
 from trainer.session_file import SessionWriter
 from trainer.ui.snapshots import (
@@ -262,7 +262,7 @@ class SessionEngine:
             clip = self.student_clip()
             if clip is None:
                 continue
-            verdict = move_verdict(
+            verdict = live_verdict(
                 self.scorer, self.plan.timeline.clip, clip, move, lag_s, self.mirror
             )
             if verdict is not None:
@@ -375,7 +375,8 @@ class SessionEngine:
             MIN_SCORED_FRAMES
         ):
             try:
-                score = self.scorer.score(self.plan.timeline.clip, clip, self.mirror)
+                spans = tuple((m.start_s, m.end_s) for m in self.plan.timeline.moves)
+                score = self.scorer.score(self.plan.timeline.clip, clip, self.mirror, spans)
             except ScoringError:
                 score = None
         moves: tuple[MoveVerdict, ...] = ()
@@ -385,12 +386,7 @@ class SessionEngine:
                 self._moment(m.start_s, m.end_s, m.limb, m.similarity_pct, clip, score.lag_ms)
                 for m in score.worst_moments
             )
-            lag_s = score.lag_ms / 1000.0
-            judged = (
-                move_verdict(self.scorer, self.plan.timeline.clip, clip, m, lag_s, self.mirror)
-                for m in self.plan.timeline.moves
-            )
-            moves = tuple(v for v in judged if v is not None)
+            moves = session_verdicts(score, self.plan.timeline.moves)
             weakest = sorted(moves, key=lambda v: v.overall_pct)[:WEAKEST_MOVES_SHOWN]
             move_moments = tuple(
                 self._move_moment(v, clip, score.lag_ms)
