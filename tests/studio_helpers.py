@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Any
+
 from capture.calibration_file import Calibration, SensorCalibration
 from capture.sim.studio import SimulatedStudio
 
@@ -25,4 +28,26 @@ def true_pose_calibration(sim: SimulatedStudio) -> Calibration:
             )
             for sid, r in sim.runs.items()
         ),
+    )
+
+
+def simulated_session(
+    data_dir: Path, calibration: Path, routine_toml: str, routine_id: str, **kw: Any
+) -> Any:
+    """One fast, headless session of a routine given as TOML, in the four-sensor studio
+    calibrated by ``calibration``, stored in ``data_dir``: ``train_once``'s result."""
+    from trainer.commands_train import train_once
+
+    routines = data_dir / "content" / "routines"
+    routines.mkdir(parents=True, exist_ok=True)
+    (routines / f"{routine_id}.toml").write_text(routine_toml)
+    return train_once(
+        student="Kim",
+        routine_id=routine_id,
+        data_dir=data_dir,
+        layout_name="four",
+        calibration_file=calibration,
+        fast=True,
+        log=lambda _text: None,
+        **kw,
     )

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from studio_helpers import simulated_session
 from test_session import ScriptedScreen
 
 from capture.clip import ClipMetadata, MotionClip, clip_from_positions
@@ -18,7 +19,6 @@ from content.formats import parse_routine, routine_to_toml
 from content.model import Segment
 from scoring.scorers import SCORERS
 from trainer.cli import main
-from trainer.commands_train import train_once
 from trainer.moves import (
     Move,
     label_runs,
@@ -132,18 +132,9 @@ def test_move_words_on_screen() -> None:
 @pytest.fixture(scope="module")
 def session(four_calibration: Path, tmp_path_factory: pytest.TempPathFactory) -> Any:
     data_dir = tmp_path_factory.mktemp("moves") / "data"
-    (data_dir / "content" / "routines").mkdir(parents=True)
-    (data_dir / "content" / "routines" / "combination.toml").write_text(ROUTINE)
     screen = ScriptedScreen()
-    result = train_once(
-        student="Kim",
-        routine_id="test-combination",
-        data_dir=data_dir,
-        layout_name="four",
-        calibration_file=four_calibration,
-        fast=True,
-        window=screen,
-        log=lambda _text: None,
+    result = simulated_session(
+        data_dir, four_calibration, ROUTINE, "test-combination", window=screen
     )
     return data_dir, result, screen
 

@@ -12,11 +12,11 @@ from typing import Any
 
 import numpy as np
 import pytest
+from studio_helpers import simulated_session
 from test_session import SHORT_ROUTINE
 
 from capture.poses import t_pose_joints
 from capture.skeleton import Joint as J
-from trainer.commands_train import train_once
 from trainer.progress_store import ProgressStore
 from trainer.report_charts import _draw_skeleton
 from trainer.report_dashboard import write_dashboard
@@ -86,17 +86,7 @@ def _page_pcts(html: str) -> list[tuple[str, str]]:
 @pytest.fixture(scope="module")
 def session(four_calibration: Path, tmp_path_factory: pytest.TempPathFactory) -> Any:
     data_dir = tmp_path_factory.mktemp("levels") / "data"
-    (data_dir / "content" / "routines").mkdir(parents=True)
-    (data_dir / "content" / "routines" / "one_kick.toml").write_text(SHORT_ROUTINE)
-    result = train_once(
-        student="Kim",
-        routine_id="test-one-kick",
-        data_dir=data_dir,
-        layout_name="four",
-        calibration_file=four_calibration,
-        fast=True,
-        log=lambda _text: None,
-    )
+    result = simulated_session(data_dir, four_calibration, SHORT_ROUTINE, "test-one-kick")
     return data_dir, result
 
 
