@@ -60,15 +60,17 @@ def feature_vectors(positions: npt.ArrayLike) -> Array:
     return np.asarray(out)
 
 
+_LEFT_SIDE = [J.ShoulderLeft, J.HipLeft]
+_RIGHT_SIDE = [J.ShoulderRight, J.HipRight]
+
+
 def frame_facing(joints: Array) -> tuple[float, float] | None:
     """The horizontal direction ``(x, z)`` one ``(25, 3)`` frame faces, not normalised, with
     scalar arithmetic (the live scorers' per-frame path; ``capture.geometry.facing_direction``
     is the batch form): left minus right, shoulders plus hips, crossed with up. None where
     neither pair is seen or they coincide."""
     lx = lz = 0.0
-    for a, b in ((J.ShoulderLeft, J.ShoulderRight), (J.HipLeft, J.HipRight)):
-        dx = joints[a, 0] - joints[b, 0]
-        dz = joints[a, 2] - joints[b, 2]
+    for dx, _, dz in (joints[_LEFT_SIDE] - joints[_RIGHT_SIDE]).tolist():
         if math.isfinite(dx) and math.isfinite(dz):
             lx += dx
             lz += dz

@@ -131,8 +131,10 @@ def frame_pose_points(joints: Array, size_m: float, start_yaw: float | None) -> 
     # Row vectors times the transpose of the turn about y, scaled: x' = c x + s z, z' = c z - s x.
     turn_t = np.array([[c, 0.0, -s], [0.0, 1.0 / size_m, 0.0], [s, 0.0, c]])
     relative = yaw - (0.0 if start_yaw is None else start_yaw)
-    facing = (FACING_RADIUS * math.sin(relative), 0.0, FACING_RADIUS * math.cos(relative))
-    return np.vstack([(joints[_JOINTS] - joints[_ROOTS]) @ turn_t, facing])
+    out = np.empty((POINT_COUNT, 3))
+    np.matmul(joints[_JOINTS] - joints[_ROOTS], turn_t, out=out[:-1])
+    out[-1] = (FACING_RADIUS * math.sin(relative), 0.0, FACING_RADIUS * math.cos(relative))
+    return out
 
 
 def limb_distances(expert_points: Array, student_points: Array) -> Array:

@@ -21,7 +21,7 @@ from scoring.features import FEATURE_NAMES
 from scoring.live import MIN_CANDIDATE_COVERAGE, LiveScore, LiveWindow, unknown_live_score
 from scoring.pose import POINT_COUNT, body_size_m, frame_pose_points, per_limb_mean
 from scoring.pose_session import PoseReference
-from scoring.scale import score_of
+from scoring.scale import score_of_value
 
 Array = npt.NDArray[np.float64]
 
@@ -64,12 +64,21 @@ class PoseLiveScorer(LiveWindow):
         pos, t = self._begin(student_joints, time_s)
         size_m = self._student_size_m(pos)
         points = frame_pose_points(pos, size_m, self._student_yaw)
-        idx = self._expert_rows(t)
-        diff = self._expert_points[idx] - points
+        diff = self._candidate_rows(t) - points
         d = per_limb_mean(np.sqrt(np.einsum("cpk,cpk->cp", diff, diff)))
         known = np.isfinite(d)
         self._push(np.where(known, d, 0.0) / self._reference.denominator, known, t)
         return self._score()
+
+    def _candidate_rows(self, time_s: float) -> Array:
+        """The expert's points at every candidate lag, ``(candidates, P, 3)``: a reversed
+        view of consecutive frames inside the clip, a gather only near its ends."""
+        base = round(time_s * self._fps)
+        lo, hi = int(self._lags[0]), int(self._lags[-1])
+        if hi <= base and base - lo < self._frames:
+            rows: Array = self._expert_points[base - hi : base - lo + 1][::-1]
+            return rows
+        return np.asarray(self._expert_points[self._expert_rows(time_s)])
 
     def _score(self) -> LiveScore:
         counts = self._count
@@ -86,10 +95,13 @@ class PoseLiveScorer(LiveWindow):
         overall = (limb @ weights) / np.maximum(total, 1e-12)
         ok = (pairs >= MIN_CANDIDATE_COVERAGE * most) & (total > 0.0)
         best, lag = self._best(np.where(ok, -overall, -np.inf))
-        scores = score_of(np.append(limb[best], overall[best]))
-        per_limb = np.where(known[best], scores[:-1], np.nan)
+        seen = known[best].tolist()
+        per_limb = [
+            score_of_value(r) if k else math.nan
+            for r, k in zip(limb[best].tolist(), seen, strict=True)
+        ]
         return LiveScore(
-            similarity_pct=float(scores[-1]),
-            per_limb_pct=dict(zip(FEATURE_NAMES, per_limb.tolist(), strict=True)),
+            similarity_pct=score_of_value(float(overall[best])),
+            per_limb_pct=dict(zip(FEATURE_NAMES, per_limb, strict=True)),
             lag_ms=1000.0 * lag / self._fps,
         )

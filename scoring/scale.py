@@ -19,6 +19,8 @@ checked on performers 2, 4, 6 and 8 (docs/scoring.md, "The student's scale").
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
@@ -34,6 +36,14 @@ def score_of(relative_distance: npt.ArrayLike) -> Array:
     """Scores (0-100) of relative distances (NaN stays NaN; 0 gives 100)."""
     r = np.maximum(np.asarray(relative_distance, dtype=np.float64), 0.0)  # NaN stays NaN
     return np.asarray(100.0 / (1.0 + (r / SCALE_R50) ** SCALE_STEEPNESS))
+
+
+def score_of_value(relative_distance: float) -> float:
+    """:func:`score_of` of one number, in plain arithmetic (the live scorers' per-frame
+    path: a tenth of the array form's cost on a single value)."""
+    if math.isnan(relative_distance):
+        return math.nan
+    return 100.0 / (1.0 + math.pow(max(relative_distance, 0.0) / SCALE_R50, SCALE_STEEPNESS))
 
 
 def distance_of(score_pct: float) -> float:
