@@ -132,15 +132,12 @@ def estimate_lag(expert: Array, student: Array, fps: float, max_lag_s: float = M
     return lag
 
 
-def shifted(
-    student: Array, lag_frames: float, expert_frames: int, unit: bool = True
-) -> tuple[int, Array]:
-    """The student's series at expert frames ``i`` shifted by the lag: ``s(i + lag)``.
+def shifted(student: Array, lag_frames: float, expert_frames: int) -> tuple[int, Array]:
+    """The student's features at expert frames ``i`` shifted by the lag: ``s(i + lag)``.
 
-    Linear interpolation between the two nearest student frames (``(T, K, 3)``), each
-    vector renormalised to unit length when ``unit`` (directions; positions are not).
-    Returns the first expert frame of the overlap and ``(n, K, 3)`` for the overlap's
-    ``n`` frames (empty when there is none).
+    Linear interpolation between the two nearest student frames, renormalised to unit
+    length. Returns the first expert frame of the overlap and ``(n, 5, 3)`` for the
+    overlap's ``n`` frames (empty when there is none).
     """
     ts = student.shape[0]
     first = max(0, int(np.ceil(-lag_frames - 1e-9)))
@@ -156,8 +153,6 @@ def shifted(
     mixed = np.where(w > 1e-9, b, 0.0) * w + np.where(w < 1.0 - 1e-9, a, 0.0) * (1.0 - w)
     mixed = np.where((w > 1e-9) & ~np.isfinite(b), np.nan, mixed)
     mixed = np.where((w < 1.0 - 1e-9) & ~np.isfinite(a), np.nan, mixed)
-    if not unit:
-        return first, np.asarray(mixed)
     norm = np.linalg.norm(mixed, axis=-1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
         out = np.where(norm > 1e-9, mixed / norm, np.nan)
@@ -256,23 +251,23 @@ def warp_path(
     student: Array,
     fps: float,
     lag_frames: float,
-    unit: bool = True,
     step_penalty: float = DTW_STEP_PENALTY,
     whole: bool = False,
 ) -> WarpPath:
-    """Remove the lag from ``student`` and pair it with ``expert`` by DTW within
-    ``DTW_BAND_S``. ``unit``: the series are directions (see :func:`shifted`).
+    """Remove the lag from ``student`` (unit vectors, see :func:`shifted`) and pair it with
+    ``expert`` by DTW within ``DTW_BAND_S``.
 
-    ``whole``: instead of cutting both to the overlap the lag leaves, pair the whole
-    clips, the band widened by the lag: a short clip (one strike) keeps all its frames.
-    Raises :class:`ScoringError` when the lag leaves no overlap.
+    ``whole``: instead of shifting the student and cutting both to the overlap the lag
+    leaves, pair the whole clips (any series, directions or positions), the band widened
+    by the lag: a short clip (one strike) keeps all its frames. Raises
+    :class:`ScoringError` when the lag leaves no overlap.
     """
     band = round(DTW_BAND_S * fps)
     if whole:
         wide = band + int(np.ceil(abs(lag_frames)))
         path = warping_path(expert, student, wide, step_penalty)
         return WarpPath(lag_frames, 0, expert.shape[0], path, student, band, lag_frames)
-    start, moved = shifted(student, lag_frames, expert.shape[0], unit=unit)
+    start, moved = shifted(student, lag_frames, expert.shape[0])
     n = moved.shape[0]
     if n == 0:
         raise ScoringError("after the lag, the clips do not overlap")

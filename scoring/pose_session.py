@@ -6,14 +6,16 @@ Steps (docs/scoring.md, "The pose scorer"):
    lag found, as the paper's scorer does (``scoring.session.align_start``).
 2. Each frame as pose points (``scoring.pose``): limbs relative to their roots, turned
    to face +z, in body sizes, plus the facing relative to the start.
-3. DTW on the weighted points, in the same band as the paper's scorer, so each expert
-   frame is compared with the student frames that did the same thing.
+3. DTW on the weighted points of the whole clips, in the paper's scorer's band widened by
+   the lag, so each expert frame is compared with the student frames that did the same
+   thing.
 4. Per expert frame and limb, the mean point distance, divided by how much the expert
    moves (their limbs' spread, weighted, plus ``MOTION_FLOOR``): the relative distance.
 5. Overall: the limbs' weighted mean (``LIMB_WEIGHTS``, each raised by how much that limb
    moves in the expert's clip, so a kick is judged on the kicking leg more than on the
-   idle arm); a limb's and the session's distances are their means over the frames, and
-   each becomes a score on the student's scale (``scoring.scale``).
+   idle arm).
+6. Moves: every 1 s stretch gets the score of its mean distance on the student's scale
+   (``scoring.scale``); the session's and each limb's score are the means of those.
 """
 
 from __future__ import annotations
@@ -118,8 +120,12 @@ def move_windows(
 
 def move_scores(windows: WindowSeries) -> tuple[float, Array]:
     """The session's score and each limb's: the means over the stretches."""
-    overall = _mean_over_frames(windows.overall[:, None])[0]
-    return float(overall), _mean_over_frames(windows.per_limb)
+    return _mean_known(windows.overall), _mean_over_frames(windows.per_limb)
+
+
+def _mean_known(values: Array) -> float:
+    """The mean of a ``(n,)`` series over its known values (NaN when none is)."""
+    return float(_mean_over_frames(values[:, None])[0])
 
 
 def _mean_over_frames(values: Array) -> Array:
@@ -145,7 +151,7 @@ class PoseComparison:
     @property
     def overall_relative(self) -> float:
         """The session's relative distance: the frames' mean of the limbs' weighted mean."""
-        return float(_mean_over_frames(self.reference.overall(self.relative)[:, None])[0])
+        return _mean_known(self.reference.overall(self.relative))
 
 
 def compare_poses(expert: MotionClip, student: MotionClip, mirror: bool = False) -> PoseComparison:
@@ -159,7 +165,6 @@ def compare_poses(expert: MotionClip, student: MotionClip, mirror: bool = False)
         pose_points(stu, body_size_m(stu), start.student_yaw),
         SCORING_FPS,
         start.lag_frames,
-        unit=False,
         step_penalty=POSE_STEP_PENALTY,
         whole=True,
     )
@@ -181,7 +186,7 @@ def compare_poses(expert: MotionClip, student: MotionClip, mirror: bool = False)
 def _span_score(c: PoseComparison, start_s: float, end_s: float) -> SpanScore:
     part = c.relative[span_frames(start_s, end_s, c.expert_start, len(c.relative))]
     limbs = score_of(_mean_over_frames(part)) if len(part) else np.full(len(FEATURE_NAMES), np.nan)
-    overall = _mean_over_frames(c.reference.overall(part)[:, None])[0] if len(part) else np.nan
+    overall = _mean_known(c.reference.overall(part)) if len(part) else np.nan
     return SpanScore(
         start_s,
         end_s,

@@ -314,10 +314,12 @@ def bench_text(results: dict[str, dict[str, float]], repeats: int) -> str:
     minutes = frames / SCORING_RATE_FPS / 60.0
     rows = []
     for name, r in results.items():
+        session = f"{name}: session, {frames} frames ({minutes:.0f} min)"
+        live = f"{name}: live update, one frame"
         rows += [
-            f"{name + ': session, ' + str(frames) + ' frames (' + f'{minutes:.0f}' + ' min)':44s}"
-            f"{r['score_session_median_ms']:8.1f} ms   (best {r['score_session_best_ms']:.1f} ms)",
-            f"{name + ': live update, one frame':44s}{r['live_update_median_us']:8.1f} us"
+            f"{session:44s}{r['score_session_median_ms']:8.1f} ms"
+            f"   (best {r['score_session_best_ms']:.1f} ms)",
+            f"{live:44s}{r['live_update_median_us']:8.1f} us"
             f"   (99th percentile {r['live_update_p99_us']:.1f} us)",
         ]
     rows.append(
