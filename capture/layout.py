@@ -8,10 +8,11 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from assets import ASSETS_DIR
 from capture.frames import KINECT_V2_DEPTH, Intrinsics
 from capture.toml_file import TomlFileError, read_toml_file, unknown_key_message
 
-LAYOUTS_DIR = Path(__file__).resolve().parent.parent / "assets" / "studios"
+LAYOUTS_DIR = ASSETS_DIR / "studios"
 
 
 class LayoutError(ValueError):

@@ -4,7 +4,7 @@
 sync (:class:`capture.sync.LiveSync`, with the calibration's latency offsets), the mapping
 of every sensor to the world (the calibration's poses), the reference model measured from
 a T-pose, and a fuser (:func:`capture.reconstruct.make_fuser`). Both the training session
-(an explicit T-pose phase, :mod:`trainer.session_engine`) and the studio server (the
+(an explicit T-pose phase, :mod:`trainer.session.engine`) and the studio server (the
 T-pose found by itself, :class:`capture.net.live_fusion.LiveFusion`) run on it.
 
 Sensors come and go. A sensor silent for :data:`DROP_AFTER_S` of host time leaves the set
@@ -27,9 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from capture.calibration_file import Calibration
+from capture.calibration.file import Calibration
 from capture.frames import SkeletonFrame
-from capture.fusion import FusedFrame, ReferenceModel, SensorView
+from capture.fusion.model import FusedFrame, ReferenceModel, SensorView
 from capture.reconstruct import ReconstructionError, WorldSequence, make_fuser, reference_for
 from capture.skeleton import JOINT_COUNT
 from capture.sync import LIVE_BUFFER_FRAMES, LIVE_MAX_WAIT_S, LiveSync

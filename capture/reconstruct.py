@@ -13,10 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from capture.calibration_file import Calibration
-from capture.cross_sensor_bones import cross_sensor_bone_lengths
+from capture.calibration.file import Calibration
 from capture.frames import SkeletonFrame
-from capture.fusion import Fuser, MeanFuser, ReferenceModel, SensorView, SingleSensorFuser
+from capture.fusion.cross_sensor_bones import cross_sensor_bone_lengths
+from capture.fusion.model import Fuser, MeanFuser, ReferenceModel, SensorView, SingleSensorFuser
 from capture.poses import t_pose_joints, t_pose_with_bones
 from capture.skeleton import BONES, RECONSTRUCTION_JOINTS, TRACKED, bone_lengths
 from capture.skeleton import Joint as J
@@ -53,11 +53,11 @@ def make_fuser(method: str) -> Fuser:
     if method == "mean":
         return MeanFuser()
     if method == "paper":
-        from capture.fusion_paper import PaperFuser
+        from capture.fusion.paper import PaperFuser
 
         return PaperFuser()
     if method == "robust":
-        from capture.fusion_robust import RobustFuser
+        from capture.fusion.robust import RobustFuser
 
         return RobustFuser()
     raise ReconstructionError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
@@ -158,7 +158,7 @@ def reference_from_front(sequence: WorldSequence, all_sensors: bool = False) -> 
             lengths = np.where(np.isfinite(pooled), pooled, lengths)
         # Feet and hands are shorter than the trackers' error at each end, so every median
         # of measured lengths makes them 1.3-2.5 times too long; the sensors' cross
-        # products do not (capture.cross_sensor_bones).
+        # products do not (capture.fusion.cross_sensor_bones).
         crossed = cross_sensor_bone_lengths(views, sequence.tracking[window])
         short = _SHORT_BONES[np.isfinite(crossed[_SHORT_BONES])]
         lengths[short] = crossed[short]
@@ -203,7 +203,7 @@ def fuse_recording(
     """A whole recording at once: ``robust`` through its batch form (one frame of look-ahead,
     about 30 us a frame), the other methods frame by frame."""
     if method == "robust":
-        from capture.fusion_batch import fuse_robust_batch
+        from capture.fusion.batch import fuse_robust_batch
 
         return fuse_robust_batch(
             sequence.joints,

@@ -4,7 +4,7 @@ Sensors are free-running (30 fps each, their own phase), stamp frames with their
 device clocks, and reach the host after different latencies. Sync therefore:
 
 1. maps each sensor's device clock to the host clock with a robust line fit
-   (:func:`capture.wand_sync.fit_clock`: estimated from the frames, never assumed);
+   (:func:`capture.calibration.wand_sync.fit_clock`: estimated from the frames, never assumed);
 2. removes the sensor's latency relative to the reference, which no timestamp reveals but
    the wand calibration measured (``time_offset_ms`` of the calibration file);
 3. interpolates each sensor's joints at the common instants with cubic Hermite curves
@@ -28,9 +28,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from capture.calibration.wand_sync import ClockMap, fit_clock
 from capture.frames import SkeletonFrame
 from capture.skeleton import JOINT_COUNT, NOT_TRACKED
-from capture.wand_sync import ClockMap, fit_clock
 
 Array = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]

@@ -27,7 +27,7 @@ import numpy as np
 import numpy.typing as npt
 import rerun as rr
 
-from capture.calibration_file import Calibration
+from capture.calibration.file import Calibration
 from capture.frames import Intrinsics
 from capture.layout import StudioLayout
 from capture.net.live_fusion import LiveResult

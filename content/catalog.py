@@ -26,12 +26,12 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any
 
+from assets import ASSETS_DIR
 from content.errors import ContentError
 from content.fields import Table, parse_toml, read_toml
 from content.model import STYLES
 from content.toml_text import Value, toml_document
 
-ASSETS_DIR = Path(__file__).resolve().parent.parent / "assets"
 BUNDLED_CATALOG = ASSETS_DIR / "library" / "catalog.toml"
 
 # The highest frame rate a catalog may state: mocap systems record up to about 1 kHz; more

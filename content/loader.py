@@ -12,11 +12,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TypeVar
 
+from assets import ASSETS_DIR
 from content.errors import ContentError
 from content.formats import load_program, load_routine
 from content.model import Program, Routine
 
-BUNDLED_CONTENT = Path(__file__).resolve().parent.parent / "assets" / "content"
+BUNDLED_CONTENT = ASSETS_DIR / "content"
 ROUTINES_FOLDER = "routines"
 PROGRAMS_FOLDER = "programs"
 

@@ -1,6 +1,6 @@
 """The scoring benchmark: each scorer's whole session and one live update, side by side.
 
-``dojo bench scoring`` (``trainer.commands_score``) prints these figures and keeps them in
+``dojo bench scoring`` (``trainer.commands.score``) prints these figures and keeps them in
 BENCHMARKS.md.
 """
 

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import numpy.typing as npt
 
-from capture.fusion import Fuser, ReferenceModel, SensorView
+from capture.fusion.model import Fuser, ReferenceModel, SensorView
 from capture.poses import t_pose_with_bones
 from capture.skeleton import JOINT_COUNT, MIRROR, NOT_TRACKED, bone_lengths
 from capture.skeleton import Joint as J

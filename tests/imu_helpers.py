@@ -14,7 +14,7 @@ from capture.imu.sim import byte_stream, simulate_foot_imu
 from capture.layout import load_layout
 from capture.reconstruct import fuse_recording, reference_for, streams_from_frames, to_world
 from capture.sim.studio import SimulatedStudio, SimulationConfig
-from trainer.eval_imu import decoded_series, labelled_kicks
+from trainer.evals.imu import decoded_series, labelled_kicks
 
 
 def simulated_take(precog_kicks: MotionClip) -> dict[str, Any]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from capture.calibration_file import Calibration, SensorCalibration
+from capture.calibration.file import Calibration, SensorCalibration
 from capture.sim.studio import SimulatedStudio
 
 
@@ -36,7 +36,7 @@ def simulated_session(
 ) -> Any:
     """One fast, headless session of a routine given as TOML, in the four-sensor studio
     calibrated by ``calibration``, stored in ``data_dir``: ``train_once``'s result."""
-    from trainer.commands_train import train_once
+    from trainer.commands.train import train_once
 
     routines = data_dir / "content" / "routines"
     routines.mkdir(parents=True, exist_ok=True)

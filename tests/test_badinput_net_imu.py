@@ -17,7 +17,7 @@ import zmq.auth
 
 from capture.frames import KINECT_V2_DEPTH, SensorInfo
 from capture.net.studio_file import StudioFileError, load_studio_file
-from capture.recording import RecordingWriter
+from capture.recording.writer import RecordingWriter
 from trainer.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -351,8 +351,8 @@ def test_calibrate_studio_flags_and_no_node(
 def test_eval_imu_limit_must_be_positive(
     value: str, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import trainer.eval_imu
+    import trainer.evals.imu
 
-    monkeypatch.setattr(trainer.eval_imu, "calibrated_studios", lambda *a: [])  # no real run
+    monkeypatch.setattr(trainer.evals.imu, "calibrated_studios", lambda *a: [])  # no real run
     err = refused(["eval", "imu", "--limit", value], capsys)
     assert "argument --limit:" in err and "1 or more" in err

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from conftest import ASSETS
 
-from capture.calibration_file import (
+from capture.calibration.file import (
     Calibration,
     CalibrationFileError,
     SensorCalibration,
@@ -23,7 +23,10 @@ from capture.calibration_file import (
 )
 from capture.frames import KINECT_V2_DEPTH, SensorInfo
 from capture.layout import LayoutError, load_layout
-from capture.recording import Recording, RecordingError, RecordingWriter, check_output_path
+from capture.recording.format import RecordingError
+from capture.recording.paths import check_output_path
+from capture.recording.reader import Recording
+from capture.recording.writer import RecordingWriter
 from capture.sim.studio import SimulatedStudio, SimulationConfig, SimulationError
 from trainer.cli import build_parser, main
 from trainer.errors import UserError
@@ -174,7 +177,7 @@ def test_calibration_and_layout_that_are_not_utf8_or_are_folders(
 
 
 def test_train_reads_a_bad_calibration_as_a_user_error(tmp_path: Path) -> None:
-    from trainer.session_setup import file_calibration
+    from trainer.session.setup import file_calibration
 
     garbage = tmp_path / "garbage.toml"
     garbage.write_bytes(NOT_UTF8)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from capture.calibration_file import (
+from capture.calibration.file import (
     Calibration,
     SensorCalibration,
     load_calibration,
@@ -27,11 +27,11 @@ from expert_db import store as store_module
 from expert_db.bvh_export import IDENTITY_JOINT_MAP, write_bvh
 from expert_db.store import ClipStore, StoreError
 from trainer.cli import main
-from trainer.commands_expert import open_store
-from trainer.commands_imu import FootImus
-from trainer.commands_train import check_imu_ports, imu_end_line, train_once
+from trainer.commands.expert import open_store
+from trainer.commands.imu import FootImus
+from trainer.commands.train import check_imu_ports, imu_end_line, train_once
 from trainer.errors import UserError
-from trainer.session_setup import (
+from trainer.session.setup import (
     calibration_mismatch,
     check_output_folder,
     file_calibration,

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 from conftest import ASSETS
 
-from capture.calibration import verdict
-from capture.calibration_file import load_calibration
+from capture.calibration.file import load_calibration
+from capture.calibration.solve import verdict
 from trainer.cli import main
 
 CLIP = str(ASSETS / "clips" / "Seq1_1.csv")

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from capture.calibration_file import (
+from capture.calibration.file import (
     Calibration,
     CalibrationFileError,
     SensorCalibration,

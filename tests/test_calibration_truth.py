@@ -1,6 +1,6 @@
 import numpy as np
 
-from capture.calibration_truth import errors_against_truth
+from capture.calibration.truth import errors_against_truth
 from capture.geometry import yaw_rotation
 from capture.layout import load_layout
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from conftest import ASSETS, DATA
 
-from capture.recording import Recording
+from capture.recording.reader import Recording
 from trainer.cli import build_parser, main
 
 CLIP = str(ASSETS / "clips" / "Seq1_1.csv")

@@ -24,7 +24,7 @@ from expert_db.clip_report import (
     render_preview,
 )
 from expert_db.readers import read_clip
-from trainer.commands_expert_view import run_show
+from trainer.commands.expert_view import run_show
 from trainer.errors import UserError
 
 SALSA = DATA / "cmu_salsa"

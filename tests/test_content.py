@@ -39,7 +39,7 @@ from content import (
     routine_to_toml,
 )
 from content.model import TEMPO_MAX, TEMPO_MIN, TIME_TOLERANCE_S
-from trainer import commands_content
+from trainer.commands import content as commands_content
 from trainer.errors import UserError
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from studio_helpers import true_pose_calibration
 
-from capture.cross_sensor_bones import cross_sensor_bone_lengths
 from capture.frames import SkeletonFrame
+from capture.fusion.cross_sensor_bones import cross_sensor_bone_lengths
 from capture.layout import load_layout
 from capture.poses import t_pose_joints
 from capture.reconstruct import reference_for, streams_from_frames, to_world

@@ -10,17 +10,17 @@ from typing import Any
 import numpy as np
 import pytest
 
-from capture.calibration_file import load_calibration
+from capture.calibration.file import load_calibration
 from capture.frames import KINECT_V2_DEPTH, SensorInfo, SkeletonFrame
 from capture.layout import load_layout
-from capture.recording import RecordingWriter
+from capture.recording.writer import RecordingWriter
 from scoring.features import FEATURE_NAMES
-from trainer import eval_scoring as ev
-from trainer.commands_score import add_score_commands, clip_from_fused_recording
+from trainer.commands.score import add_score_commands, clip_from_fused_recording
 from trainer.errors import UserError
-from trainer.eval_accuracy import Studio
+from trainer.evals import scoring as ev
+from trainer.evals.accuracy import Studio
 from trainer.motion_input import load_motion
-from trainer.moves import MIN_MOVE_FRAMES
+from trainer.session.moves import MIN_MOVE_FRAMES
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
 SEQ1_1 = ASSETS / "clips" / "Seq1_1.csv"
@@ -155,7 +155,7 @@ def test_score_bad_inputs(
 
 
 def test_bench_scoring_writes_its_section(tmp_path: Path) -> None:
-    from trainer.commands_score import run_bench_scoring
+    from trainer.commands.score import run_bench_scoring
 
     doc = tmp_path / "BENCHMARKS.md"
     doc.write_text(

@@ -45,7 +45,7 @@ from expert_db.csv_export import (
 from expert_db.errors import UnknownSkeletonError
 from expert_db.kinect_world import world_from_camera
 from expert_db.readers import read_clip
-from trainer.commands_expert_view import run_export
+from trainer.commands.expert_view import run_export
 from trainer.errors import UserError
 
 # A bone counts as constant-length when it varies by less than this over the clip.
@@ -477,7 +477,7 @@ def test_export_command_with_the_real_library(tmp_path: Path) -> None:
 
 
 def _expert_parser() -> argparse.ArgumentParser:
-    from trainer.commands_expert_view import add_expert_show_export
+    from trainer.commands.expert_view import add_expert_show_export
 
     parser = argparse.ArgumentParser(prog="dojo expert")
     sub = parser.add_subparsers(dest="expert_command", required=True)

@@ -17,13 +17,13 @@ from fusion_helpers import (
     wrong_side,
 )
 
-from capture.bench_fusion import bench_fusion
+from capture.bench.fusion import bench_fusion
+from capture.bench.naive_fusion import NaiveRobustFuser
 from capture.clip import MotionClip
-from capture.fusion import MeanFuser, ReferenceModel, SensorView
-from capture.fusion_batch import fuse_robust_batch, weighted_median
-from capture.fusion_naive import NaiveRobustFuser
-from capture.fusion_paper import PaperFuser
-from capture.fusion_robust import LOST_S, RobustFuser, RobustFuserError
+from capture.fusion.batch import fuse_robust_batch, weighted_median
+from capture.fusion.model import MeanFuser, ReferenceModel, SensorView
+from capture.fusion.paper import PaperFuser
+from capture.fusion.robust import LOST_S, RobustFuser, RobustFuserError
 from capture.geometry import facing_direction
 from capture.layout import load_layout
 from capture.poses import standing_pose

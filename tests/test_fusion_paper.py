@@ -10,8 +10,8 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from capture.fusion import Fuser, MeanFuser, ReferenceModel, SensorView
-from capture.fusion_paper import (
+from capture.fusion.model import Fuser, MeanFuser, ReferenceModel, SensorView
+from capture.fusion.paper import (
     TORSO_INLIER_RADIUS_M,
     TRIANGLE_TOLERANCE,
     PaperFuser,

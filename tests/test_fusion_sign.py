@@ -8,7 +8,7 @@ from conftest import DATA
 from studio_helpers import true_pose_calibration
 
 from capture.frames import SkeletonFrame
-from capture.fusion_batch import SIGN_START_PRIOR_M_S, _sign_path
+from capture.fusion.batch import SIGN_START_PRIOR_M_S, _sign_path
 from capture.geometry import facing_direction
 from capture.layout import load_layout
 from capture.reconstruct import fuse_recording, reference_for, streams_from_frames, to_world

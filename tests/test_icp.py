@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from capture.geometry import invert_pose, transform_points
-from capture.icp import (
+from capture.calibration.icp import (
     IcpResult,
     _Neighbours,
     benchmark_clouds,
@@ -18,6 +17,7 @@ from capture.icp import (
     sample_body_surface,
     time_icp,
 )
+from capture.geometry import invert_pose, transform_points
 from capture.poses import t_pose_joints
 from capture.rigid import DegenerateGeometryError, pose_difference, random_pose
 

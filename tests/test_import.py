@@ -18,7 +18,7 @@ from capture.clip import MotionClip
 from capture.frames import KINECT_V2_DEPTH, SensorInfo, SkeletonFrame
 from capture.geometry import facing_direction
 from capture.placement import ANKLE_HEIGHT_M
-from capture.recording import RecordingWriter
+from capture.recording.writer import RecordingWriter
 from capture.skeleton import INFERRED, MIRROR, TRACKED, Joint
 from expert_db.c3d import (
     ANKLE_INSET_M,
@@ -40,7 +40,7 @@ from expert_db.importer import (
 )
 from expert_db.readers import read_clip
 from expert_db.store import ClipStore, StoreError, clip_resolver, derive_clip
-from trainer.commands_expert import add_expert_commands, ensure_builtin
+from trainer.commands.expert import add_expert_commands, ensure_builtin
 from trainer.errors import UserError
 
 J = Joint

@@ -17,7 +17,7 @@ from imu_helpers import simulated_take
 from capture.clip import MotionClip
 from capture.imu.protocol import DeviceInfo, ImuSample, encode_info, encode_sample
 from trainer.cli import main
-from trainer.commands_imu import FootImus, parse_imu_spec
+from trainer.commands.imu import FootImus, parse_imu_spec
 from trainer.errors import UserError
 
 ROOT = Path(__file__).resolve().parents[1]

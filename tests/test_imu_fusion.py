@@ -26,7 +26,7 @@ from capture.imu.orientation import StillStart, attitude, fit_shank_mount
 from capture.imu.series import ImuSeries
 from capture.imu.smoother import track_point
 from capture.skeleton import Joint as J
-from trainer.eval_imu import match_kicks
+from trainer.evals.imu import match_kicks
 
 
 def bump(t: np.ndarray, centre: float, width: float, height: float) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Per-move verdicts (``trainer.moves``): where moves come from, a verdict as each ends,
+"""Per-move verdicts (``trainer.session.moves``): where moves come from, a verdict as each ends,
 and the verdicts in the results, the progress store, the report and a replay."""
 
 from __future__ import annotations
@@ -19,7 +19,9 @@ from content.formats import parse_routine, routine_to_toml
 from content.model import Segment
 from scoring.scorers import SCORERS
 from trainer.cli import main
-from trainer.moves import (
+from trainer.progress.session_page import write_session_report
+from trainer.progress.store import ProgressStore
+from trainer.session.moves import (
     Move,
     label_runs,
     live_verdict,
@@ -27,8 +29,6 @@ from trainer.moves import (
     segment_moves,
     session_verdicts,
 )
-from trainer.progress_store import ProgressStore
-from trainer.report_session import write_session_report
 from trainer.ui.screens.results import moves_summary
 from trainer.ui.snapshots import MoveResult, PracticeSnapshot
 from trainer.ui.widgets import move_line

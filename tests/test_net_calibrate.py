@@ -8,9 +8,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from capture.calibration_file import load_calibration
-from capture.calibration_truth import errors_against_truth
-from capture.recording import Recording
+from capture.calibration.file import load_calibration
+from capture.calibration.truth import errors_against_truth
+from capture.recording.reader import Recording
 from trainer.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,7 +32,7 @@ def test_calibrate_from_the_studios_nodes(wand_recording: Path, tmp_path: Path) 
             [
                 sys.executable,
                 "-m",
-                "trainer.commands_node",
+                "trainer.commands.node",
                 "node",
                 "--driver",
                 f"replay:{wand_recording}",

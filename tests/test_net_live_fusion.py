@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from capture.calibration_file import Calibration
+from capture.calibration.file import Calibration
 from capture.clip import MotionClip
 from capture.frames import SkeletonFrame
 from capture.layout import load_layout

@@ -1,6 +1,6 @@
 """The studio network with real processes on loopback.
 
-Nodes are separate ``python -m trainer.commands_node node`` processes replaying sensors of
+Nodes are separate ``python -m trainer.commands.node node`` processes replaying sensors of
 one simulated recording (so every sensor keeps the studio's timing), the server is either
 ``dojo studio serve`` (a process of its own) or a :class:`NetworkStudio` in this process.
 Every process started here is stopped in a ``finally``.
@@ -24,7 +24,7 @@ import rerun.chunk as rc
 import zmq
 from source_contract import check_source_contract
 
-from capture.calibration_file import write_calibration
+from capture.calibration.file import write_calibration
 from capture.clip import MotionClip
 from capture.frames import SensorFrame, SensorInfo, SkeletonFrame
 from capture.layout import load_layout
@@ -34,12 +34,13 @@ from capture.net.live_fusion import LiveFusion, LiveResult
 from capture.net.server import NetworkStudio, Received
 from capture.net.studio_file import NodeEntry, ServerConfig, StudioFile
 from capture.net.wire import ENVELOPE, Heartbeat, Hello, Welcome, decode_message, encode_message
-from capture.recording import Recording, RecordingWriter
+from capture.recording.reader import Recording
+from capture.recording.writer import RecordingWriter
 from capture.sim.studio import SimulatedStudio, SimulationConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 EIGHT = load_layout("eight")
-NODE = [sys.executable, "-m", "trainer.commands_node", "node"]
+NODE = [sys.executable, "-m", "trainer.commands.node", "node"]
 
 
 @pytest.fixture(scope="module")

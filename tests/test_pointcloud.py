@@ -7,10 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from capture.frames import KINECT_V2_DEPTH
-from capture.geometry import invert_pose, transform_points
-from capture.layout import look_at_pose
-from capture.pointcloud import (
+from capture.calibration.pointcloud import (
     BACKGROUND_THRESHOLD_MM,
     EDGE_THRESHOLD_MM,
     FLOOR_MARGIN_M,
@@ -30,6 +27,9 @@ from capture.pointcloud import (
     voxel_downsample_size,
     voxel_size_for_count,
 )
+from capture.frames import KINECT_V2_DEPTH
+from capture.geometry import invert_pose, transform_points
+from capture.layout import look_at_pose
 from capture.poses import t_pose_joints
 from capture.rigid import DegenerateGeometryError
 from capture.sim.body import Capsules, body_capsules

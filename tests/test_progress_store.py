@@ -17,7 +17,7 @@ import pytest
 from capture.poses import t_pose_joints
 from capture.skeleton import Joint as J
 from scoring.features import FEATURE_NAMES
-from trainer.progress_store import (
+from trainer.progress.store import (
     DB_NAME,
     MAX_NAME_CHARS,
     STORE_VERSION,
@@ -492,7 +492,7 @@ def test_a_scorer_label_must_name_a_scorer_and_version(tmp_path: Path) -> None:
 
 
 def test_routine_titles_name_the_scorer_only_where_two_are_shown() -> None:
-    from trainer.report_stats import routine_titles
+    from trainer.progress.stats import routine_titles
 
     one = [entry(scorer="pose v1"), entry(routine="other", scorer="pose v1")]
     assert list(routine_titles(one).values()) == ["Routine taegeuk-1", "Routine other"]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import ASSETS
 
-from capture.calibration_file import load_calibration, write_calibration
+from capture.calibration.file import load_calibration, write_calibration
 from capture.frames import SkeletonFrame
 from capture.layout import load_layout
 from capture.reconstruct import (
@@ -19,10 +19,10 @@ from capture.reconstruct import (
     streams_from_frames,
     to_world,
 )
-from capture.recording import Recording
+from capture.recording.reader import Recording
 from capture.sim.studio import SimulatedStudio, SimulationConfig
 from trainer.cli import main
-from trainer.eval_accuracy import Studio, evaluate_clip
+from trainer.evals.accuracy import Studio, evaluate_clip
 from trainer.motion_input import load_motion
 
 CLIP = ASSETS / "clips" / "Seq3_1.csv"

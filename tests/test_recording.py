@@ -12,7 +12,7 @@ import pytest
 from mcap.writer import CompressionType, Writer
 from source_contract import check_source_contract
 
-from capture.bench_recording import measure_write_throughput
+from capture.bench.recording import measure_write_throughput
 from capture.frames import (
     KINECT_V2_DEPTH,
     DepthFrame,
@@ -22,7 +22,7 @@ from capture.frames import (
     SkeletonFrame,
     TruthFrame,
 )
-from capture.recording import (
+from capture.recording.format import (
     DEPTH_SCHEMA,
     MESSAGE_ENCODING,
     SCHEMA_ENCODING,
@@ -32,18 +32,18 @@ from capture.recording import (
     TRUTH_JOINTS_TOPIC,
     TRUTH_POSES_TOPIC,
     DepthCodec,
-    Recording,
     RecordingError,
     RecordingWarning,
-    RecordingWriter,
     decode_depth,
     encode_depth,
     encode_sensors,
     encode_skeleton,
-    partial_path_for,
 )
-from capture.recording_summary import inspect_recording
-from capture.replay import ReplaySource
+from capture.recording.paths import partial_path_for
+from capture.recording.reader import Recording
+from capture.recording.replay import ReplaySource
+from capture.recording.summary import inspect_recording
+from capture.recording.writer import RecordingWriter
 from capture.source import SensorSource
 
 PERIOD_NS = 33_333_333  # 30 fps

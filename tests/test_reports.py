@@ -19,19 +19,19 @@ from capture.skeleton import Joint as J
 from scoring.features import FEATURE_NAMES
 from trainer.cli import main
 from trainer.errors import UserError
-from trainer.progress_store import (
+from trainer.progress.dashboard import write_dashboard
+from trainer.progress.files import PAGE_NAME, claim_folder, slug
+from trainer.progress.html import esc
+from trainer.progress.progress_page import write_progress_report
+from trainer.progress.session_page import write_session_report
+from trainer.progress.stats import parse_week, weakest_limb, week_label
+from trainer.progress.store import (
     ProgressStore,
     SessionEntry,
     SessionNotFoundError,
     UnknownStudentError,
     WorstMomentRecord,
 )
-from trainer.report_dashboard import write_dashboard
-from trainer.report_files import PAGE_NAME, claim_folder, slug
-from trainer.report_html import esc
-from trainer.report_progress import write_progress_report
-from trainer.report_session import write_session_report
-from trainer.report_stats import parse_week, weakest_limb, week_label
 from trainer.score_levels import UNKNOWN, level_of, shown_pct
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -265,7 +265,7 @@ def test_reports_are_never_overwritten(store: ProgressStore, built, tmp_path: Pa
 
 
 def test_a_failed_report_leaves_no_folder(store: ProgressStore, built, tmp_path, monkeypatch):
-    import trainer.report_charts as charts
+    import trainer.progress.charts as charts
 
     def broken(*_a: object, **_k: object) -> None:
         raise RuntimeError("disk full")

@@ -15,10 +15,10 @@ from pathlib import Path
 import pytest
 from test_reports import TODAY, build_store, parse
 
-from trainer.progress_store import ProgressStore
-from trainer.report_dashboard import write_dashboard
-from trainer.report_progress import write_progress_report
-from trainer.report_session import write_session_report
+from trainer.progress.dashboard import write_dashboard
+from trainer.progress.progress_page import write_progress_report
+from trainer.progress.session_page import write_session_report
+from trainer.progress.store import ProgressStore
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 pytestmark = pytest.mark.skipif(

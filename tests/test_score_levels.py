@@ -17,11 +17,11 @@ from test_session import SHORT_ROUTINE
 
 from capture.poses import t_pose_joints
 from capture.skeleton import Joint as J
-from trainer.progress_store import ProgressStore
-from trainer.report_charts import _draw_skeleton
-from trainer.report_dashboard import write_dashboard
-from trainer.report_progress import write_progress_report
-from trainer.report_session import write_session_report
+from trainer.progress.charts import _draw_skeleton
+from trainer.progress.dashboard import write_dashboard
+from trainer.progress.progress_page import write_progress_report
+from trainer.progress.session_page import write_session_report
+from trainer.progress.store import ProgressStore
 from trainer.score_levels import FAIR, GOOD, LEVELS, UNKNOWN, WORK, level_of, shown_pct
 from trainer.ui import screens, theme
 from trainer.ui._pygame import pygame

@@ -11,25 +11,25 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from capture.calibration_file import SensorCalibration, load_calibration
+from capture.calibration.file import SensorCalibration, load_calibration
 from capture.clip import clip_from_positions
 from capture.frames import SkeletonFrame
 from capture.poses import standing_pose, t_pose_joints
 from content.model import Routine, Segment
 from trainer.cli import main
-from trainer.commands_train import session_path, train_once
-from trainer.progress_store import ProgressStore
-from trainer.routine_timeline import TRANSITION_S, TimelineError, build_timeline
-from trainer.session_engine import SessionEngine, SessionPlan, live_capture
-from trainer.session_file import read_session
-from trainer.session_run import RunOptions, run_session
-from trainer.session_setup import (
+from trainer.commands.train import session_path, train_once
+from trainer.progress.store import ProgressStore
+from trainer.session.engine import SessionEngine, SessionPlan, live_capture
+from trainer.session.file import read_session
+from trainer.session.run import RunOptions, run_session
+from trainer.session.setup import (
     load_routine,
     routine_clips,
     routine_timeline,
     simulated_student,
     studio_layout,
 )
+from trainer.session.timeline import TRANSITION_S, TimelineError, build_timeline
 from trainer.ui.snapshots import Command, PracticeSnapshot
 
 # A one-kick routine keeps a whole session (2 s T-pose, 3 s countdown, 1.6 s kick, 1 s
@@ -103,7 +103,7 @@ def data_dir(tmp_path: Path) -> Path:
 def _session_parts(data_dir: Path, calibration: Path):
     import argparse
 
-    from trainer.commands_expert import open_store
+    from trainer.commands.expert import open_store
 
     routine = load_routine("test-one-kick", data_dir)
     layout = studio_layout("four")
@@ -163,7 +163,7 @@ def test_window_closed_mid_session_is_saved_incomplete(
 ) -> None:
     timeline, capture, cal = _session_parts(data_dir, four_calibration)
     path = session_path(data_dir, "Kim", timeline.routine_id, __import__("datetime").datetime.now())
-    from trainer.session_file import SessionWriter
+    from trainer.session.file import SessionWriter
 
     writer = SessionWriter(path, capture.sensors(), {"student": "Kim"}, timeline.clip, 0)
     engine = SessionEngine(SessionPlan("Kim", timeline), live_capture(cal), writer)
@@ -294,7 +294,7 @@ class MenuWindow(ScriptedScreen):
 
 def test_menu_picks_a_routine_with_the_arrow_keys(data_dir: Path) -> None:
     from content.loader import BUNDLED_CONTENT, load_folders
-    from trainer.commands_train import _choose_routine
+    from trainer.commands.train import _choose_routine
     from trainer.ui.snapshots import MenuSnapshot
 
     window = MenuWindow([Command.DOWN, Command.DOWN, Command.UP, Command.CONFIRM])
@@ -316,7 +316,7 @@ def test_a_session_over_the_network_with_four_node_processes(
 
     from capture.layout import load_layout
     from capture.net.studio_file import NodeEntry, ServerConfig, StudioFile
-    from trainer.commands_train import train_networked_once
+    from trainer.commands.train import train_networked_once
 
     layout = load_layout("four")
     studio = StudioFile(
@@ -337,7 +337,7 @@ def test_a_session_over_the_network_with_four_node_processes(
                     [
                         sys.executable,
                         "-m",
-                        "trainer.commands_node",
+                        "trainer.commands.node",
                         "node",
                         "--driver",
                         f"sim:{k}",
@@ -388,8 +388,8 @@ def test_foot_imus_in_a_session_correct_the_kick(data_dir: Path, four_calibratio
     """Simulated boards strapped to the simulated student, read over ptys by the real
     driver at real-time pace: the kick is found and the kicking leg's ankle and foot are
     replaced for the final score."""
-    from trainer.commands_train import foot_imu_setup
-    from trainer.session_setup import prepare_simulated_session
+    from trainer.commands.train import foot_imu_setup
+    from trainer.session.setup import prepare_simulated_session
 
     prep = prepare_simulated_session(
         "test-one-kick", data_dir, layout_name="four", calibration_file=four_calibration
@@ -453,7 +453,7 @@ def test_a_fast_session_lasts_as_long_as_the_sensors_saw(
 def test_calibration_screen_headline_follows_the_sensor_verdicts(four_calibration: Path) -> None:
     from dataclasses import replace
 
-    from trainer.session_setup import StudioCalibration
+    from trainer.session.setup import StudioCalibration
 
     cal = load_calibration(four_calibration)
     good = [replace(s, residual_rms_mm=3.0, samples=300) for s in cal.sensors]

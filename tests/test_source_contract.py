@@ -11,8 +11,8 @@ from source_contract import check_source_contract
 from capture.clip import MotionClip
 from capture.frames import SkeletonFrame
 from capture.layout import load_layout
-from capture.recording import RecordingWriter
-from capture.replay import ReplaySource
+from capture.recording.replay import ReplaySource
+from capture.recording.writer import RecordingWriter
 from capture.sim.studio import SimulatedStudio, SimulationConfig
 from capture.source import SensorSource
 

@@ -12,7 +12,7 @@ import pytest
 import expert_db.clip_file as clip_file
 from capture.clip import ClipMetadata, MotionClip
 from capture.frames import KINECT_V2_DEPTH, SensorInfo
-from capture.recording import RecordingWriter
+from capture.recording.writer import RecordingWriter
 from capture.skeleton import MIRROR, Joint
 from expert_db.clip_file import ClipFileError, is_clip_file, read_clip_file, write_clip_file
 from expert_db.store import (

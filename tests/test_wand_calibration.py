@@ -11,11 +11,26 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from capture.extrinsics import (
+from capture.calibration.extrinsics import (
     CalibrationError,
     ExtrinsicsResult,
     path_spread_m,
     solve_extrinsics,
+)
+from capture.calibration.wand_detect import (
+    CUBE_SURFACE_TO_CENTRE_FACTOR,
+    WAND_CUBE_EDGE_M,
+    detect_wand_tip,
+    expected_surface_offset_m,
+)
+from capture.calibration.wand_sync import (
+    DEFAULT_SAMPLES,
+    SAMPLE_PERIOD_S,
+    SensorTrack,
+    build_track,
+    common_sample_times,
+    estimate_time_offset,
+    fit_clock,
 )
 from capture.frames import KINECT_V2_DEPTH, Intrinsics, SkeletonFrame
 from capture.geometry import invert_pose, transform_points
@@ -31,21 +46,6 @@ from capture.sim.depth import (
 )
 from capture.sim.studio import SimulatedStudio, SimulationConfig
 from capture.sim.wand import WandPose
-from capture.wand_detect import (
-    CUBE_SURFACE_TO_CENTRE_FACTOR,
-    WAND_CUBE_EDGE_M,
-    detect_wand_tip,
-    expected_surface_offset_m,
-)
-from capture.wand_sync import (
-    DEFAULT_SAMPLES,
-    SAMPLE_PERIOD_S,
-    SensorTrack,
-    build_track,
-    common_sample_times,
-    estimate_time_offset,
-    fit_clock,
-)
 from expert_db.readers import read_clip
 
 FloatArray = npt.NDArray[np.float64]

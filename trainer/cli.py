@@ -9,11 +9,14 @@ import warnings
 from collections.abc import Sequence
 from typing import TextIO
 
-from trainer import commands_bench, commands_calibrate, commands_reconstruct, commands_studio
 from trainer.arg_types import seed_list
-from trainer.commands_node import add_bench_network, add_node_command, add_studio_network_commands
-from trainer.commands_score import add_bench_scoring, add_eval_scoring, add_score_commands
-from trainer.demo import run_demo
+from trainer.commands import bench as commands_bench
+from trainer.commands import calibrate as commands_calibrate
+from trainer.commands import reconstruct as commands_reconstruct
+from trainer.commands import studio as commands_studio
+from trainer.commands.demo import run_demo
+from trainer.commands.node import add_bench_network, add_node_command, add_studio_network_commands
+from trainer.commands.score import add_bench_scoring, add_eval_scoring, add_score_commands
 from trainer.errors import call_command
 from trainer.extras import DISTRIBUTION
 
@@ -65,13 +68,13 @@ def build_parser() -> argparse.ArgumentParser:
     add_node_command(sub)
     add_library_commands(sub)
     add_score_commands(sub)
-    from trainer.commands_report import add_report_commands  # report, progress, dashboard
+    from trainer.commands.report import add_report_commands  # report, progress, dashboard
 
     add_report_commands(sub)
-    from trainer.commands_train import add_train_commands  # train, replay
+    from trainer.commands.train import add_train_commands  # train, replay
 
     add_train_commands(sub)
-    from trainer.commands_imu import add_imu_commands  # imu list, monitor, simulate
+    from trainer.commands.imu import add_imu_commands  # imu list, monitor, simulate
 
     add_imu_commands(sub)
 
@@ -79,7 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench_sub = bench.add_subparsers(dest="bench_command", metavar="WHAT", required=True)
     commands_bench.add_bench_commands(bench_sub)
     add_bench_scoring(bench_sub)
-    from trainer.bench_live import add_bench_live
+    from trainer.bench.live import add_bench_live
 
     add_bench_live(bench_sub)
     add_bench_network(bench_sub)
@@ -91,20 +94,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 def add_library_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """``dojo expert ...`` (the clip library) and ``dojo content ...`` (routines, programs)."""
-    from trainer.commands_content import add_content_commands
-    from trainer.commands_expert import add_expert_commands
+    from trainer.commands.content import add_content_commands
+    from trainer.commands.expert import add_expert_commands
 
     add_expert_commands(sub)
     add_content_commands(sub)
 
 
 def add_eval_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    from trainer.eval_accuracy import add_eval_accuracy
-    from trainer.eval_calibration import run_eval_calibration
+    from trainer.evals.accuracy import add_eval_accuracy
+    from trainer.evals.calibration import run_eval_calibration
 
     add_eval_accuracy(sub)
     add_eval_scoring(sub)
-    from trainer.eval_imu import add_eval_imu
+    from trainer.evals.imu import add_eval_imu
 
     add_eval_imu(sub)
     cal = sub.add_parser(

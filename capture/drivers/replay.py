@@ -14,7 +14,8 @@ from collections.abc import Iterator
 from capture.drivers.base import DriverError
 from capture.drivers.timeline import DepthImage, PlayedDriver, TimelinePlayer
 from capture.frames import DepthFrame, SkeletonFrame
-from capture.recording import Recording, RecordingError
+from capture.recording.format import RecordingError
+from capture.recording.reader import Recording
 
 
 class ReplayDriver(PlayedDriver):
@@ -30,9 +31,7 @@ class ReplayDriver(PlayedDriver):
         ids = self.recording.sensor_ids
         if sensor_id is None:
             if len(ids) != 1:
-                raise DriverError(
-                    f"{path} holds sensors {list(ids)}; pick one with --id"
-                )
+                raise DriverError(f"{path} holds sensors {list(ids)}; pick one with --id")
             sensor_id = ids[0]
         if sensor_id not in ids:
             raise DriverError(f"{path} has no sensor {sensor_id!r}; it has {list(ids)}")

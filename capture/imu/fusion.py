@@ -43,7 +43,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import numpy.typing as npt
 
-from capture.fusion import ReferenceModel
+from capture.fusion.model import ReferenceModel
 from capture.geometry import facing_direction
 from capture.imu.kicks import Kick, detect_kicks
 from capture.imu.orientation import (

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capture.calibration_file import Calibration, SensorCalibration
+from capture.calibration.file import Calibration, SensorCalibration
 from capture.frames import SkeletonFrame
 from capture.layout import SensorPlacement, StudioLayout
 from capture.net.live_fusion import LiveFusion

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from capture.calibration_file import Calibration
+from capture.calibration.file import Calibration
 from capture.frames import SkeletonFrame
-from capture.fusion import FusedFrame, ReferenceModel, SensorView
+from capture.fusion.model import FusedFrame, ReferenceModel, SensorView
 from capture.live import LiveCapture, WorldInstant
 from capture.reconstruct import (
     MIN_TPOSE_FRAMES,

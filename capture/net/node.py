@@ -23,6 +23,7 @@ import numpy.typing as npt
 import zmq
 from zmq.utils.monitor import recv_monitor_message
 
+from capture.calibration.pointcloud import foreground_mask
 from capture.drivers.base import Driver, Wanted
 from capture.frames import DepthFrame, Intrinsics, SensorInfo, SkeletonFrame
 from capture.net.wire import (
@@ -42,7 +43,6 @@ from capture.net.wire import (
     decode_message,
     encode_message,
 )
-from capture.pointcloud import foreground_mask
 from capture.sim.depth import depth_to_points
 
 log = logging.getLogger(__name__)

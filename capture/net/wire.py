@@ -22,7 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from capture.frames import DepthFrame, Intrinsics, SensorInfo, SkeletonFrame
-from capture.recording import decode_depth, decode_skeleton, encode_depth, encode_skeleton
+from capture.recording.format import decode_depth, decode_skeleton, encode_depth, encode_skeleton
 from capture.skeleton import NOT_TRACKED
 
 MAGIC: Final = b"DJNW"

@@ -13,7 +13,7 @@ import numpy as np
 import numpy.typing as npt
 
 from capture.clip import MotionClip
-from capture.fusion import SensorView
+from capture.fusion.model import SensorView
 from capture.geometry import transform_points
 from capture.layout import StudioLayout
 from capture.sim.body import joint_occlusion

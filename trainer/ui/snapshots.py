@@ -149,7 +149,7 @@ class PracticeSnapshot(_FreezesJoints):
 
 @dataclass(frozen=True)
 class MoveResult:
-    """One move's verdict as the screens show it (``trainer.moves.MoveVerdict``)."""
+    """One move's verdict as the screens show it (``trainer.session.moves.MoveVerdict``)."""
 
     name: str
     start_s: float

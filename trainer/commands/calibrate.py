@@ -1,0 +1,176 @@
+"""``dojo calibrate``: every sensor's pose from a wand recording, with a plain verdict."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from capture.calibration.extrinsics import CalibrationError
+from capture.calibration.file import CalibrationFileError, write_calibration
+from capture.calibration.solve import (
+    CHECK_RESIDUAL_MM,
+    CHECK_SAMPLES,
+    GOOD_RESIDUAL_MM,
+    GOOD_SAMPLES,
+    CalibrationOutcome,
+    calibrate,
+    gather_calibration_data,
+)
+from capture.calibration.truth import errors_against_truth
+from capture.frames import DepthFrame, SkeletonFrame
+from capture.recording.format import RecordingError
+from capture.recording.paths import check_output_path
+from capture.recording.reader import Recording
+from trainer.errors import UserError
+
+VERDICT_RULE = (
+    f"verdict: good = residual <= {GOOD_RESIDUAL_MM:g} mm and >= {GOOD_SAMPLES} samples; "
+    f"check = residual <= {CHECK_RESIDUAL_MM:g} mm and >= {CHECK_SAMPLES} samples; "
+    "redo = worse"
+)
+
+
+def add_calibrate_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    cal = sub.add_parser(
+        "calibrate",
+        help="find every sensor's pose from a wand recording and write a calibration file",
+        description="Find each sensor's world_from_sensor from the wand phase of a recording "
+        "(record it with: dojo studio simulate ... --wand --depth calibration), print the "
+        "residual, samples and a verdict per sensor, and write the calibration as TOML. "
+        + VERDICT_RULE,
+    )
+    cal.add_argument("recording", nargs="?", help="an MCAP recording with the wand phase in depth")
+    from trainer.commands.node import add_network_calibrate_arguments
+
+    add_network_calibrate_arguments(cal)  # --studio: record the wand from the nodes first
+    cal.add_argument("--out", required=True, help="calibration file to write (.toml)")
+    cal.add_argument("--force", action="store_true", help="replace --out if it exists")
+    cal.add_argument("--reference", help="the reference sensor (default: the recording's)")
+    cal.add_argument(
+        "--icp",
+        action="store_true",
+        help="refine each pose with ICP on the T-pose point clouds (off by default: "
+        "see docs/calibration.md for why)",
+    )
+    cal.add_argument("--json", action="store_true", help="print JSON instead of text")
+    cal.set_defaults(func=run_calibrate)
+
+
+def calibrate_recording(
+    path: Path, reference: str | None = None, use_icp: bool = False
+) -> tuple[CalibrationOutcome, Recording, float]:
+    """Read, detect and solve; returns the outcome, the recording and the total seconds."""
+    start = time.perf_counter()
+    try:
+        rec = Recording(path)
+    except RecordingError as exc:
+        raise UserError(str(exc)) from exc
+    ref = reference or rec.metadata.get("reference_sensor") or rec.sensor_ids[0]
+    sensors = [(s.sensor_id, s.intrinsics) for s in rec.sensors]
+    skeletons = (f for f in rec.frames(kinds={"skeleton"}) if isinstance(f, SkeletonFrame))
+    depths = (f for f in rec.frames(kinds={"depth"}) if isinstance(f, DepthFrame))
+    try:
+        data = gather_calibration_data(sensors, skeletons, depths, path.name)
+        outcome = calibrate(data, ref, use_icp=use_icp)
+    except CalibrationError as exc:
+        raise UserError(f"{path}: calibration failed: {exc}") from exc
+    return outcome, rec, time.perf_counter() - start
+
+
+def outcome_report(outcome: CalibrationOutcome, rec: Recording, total_s: float) -> dict[str, Any]:
+    truth = rec.true_sensor_poses
+    errors = None
+    if truth:
+        errors = errors_against_truth(
+            {s.sensor_id: s.world_from_sensor for s in outcome.sensors}, truth, outcome.reference
+        )
+    sensors = []
+    for s in outcome.sensors:
+        row: dict[str, Any] = {
+            "sensor": s.sensor_id,
+            "residual_mm": round(s.residual_rms_mm, 3),
+            "samples": s.samples,
+            "verdict": s.verdict,
+            "time_offset_ms": round(s.time_offset_ms, 2),
+            "chained_through": list(s.chained_through),
+        }
+        if s.icp is not None:
+            row["icp"] = {
+                "applied": s.icp.applied,
+                "correction_deg": round(s.icp.correction_deg, 3),
+                "correction_mm": round(s.icp.correction_mm, 2),
+                "reason": s.icp.reason,
+            }
+        if errors is not None:
+            row["truth_rotation_deg"] = round(errors[s.sensor_id].rotation_deg, 4)
+            row["truth_translation_mm"] = round(errors[s.sensor_id].translation_mm, 2)
+        sensors.append(row)
+    return {
+        "reference": outcome.reference,
+        "reference_height_m": round(outcome.sensor_height_m, 4),
+        "solve_s": round(outcome.solve_s, 3),
+        "total_s": round(total_s, 3),
+        "verdict_rule": VERDICT_RULE,
+        "sensors": sensors,
+    }
+
+
+def report_text(report: dict[str, Any]) -> str:
+    has_truth = "truth_rotation_deg" in report["sensors"][0]
+    head = f"{'sensor':12s}{'residual':>10s}{'samples':>9s}{'verdict':>9s}{'offset':>10s}"
+    head += "  chained" if not has_truth else f"{'rot err':>10s}{'pos err':>10s}  chained"
+    lines = [head]
+    for s in report["sensors"]:
+        line = (
+            f"{s['sensor']:12s}{s['residual_mm']:8.2f}mm{s['samples']:9d}{s['verdict']:>9s}"
+            f"{s['time_offset_ms']:8.1f}ms"
+        )
+        if has_truth:
+            line += f"{s['truth_rotation_deg']:8.3f}deg{s['truth_translation_mm']:8.2f}mm"
+        line += "  " + (" -> ".join(s["chained_through"]) or "-")
+        lines.append(line)
+    lines.append(
+        f"reference {report['reference']}, {report['reference_height_m']:.3f} m above the floor"
+    )
+    lines.append(report["verdict_rule"])
+    if has_truth:
+        lines.append(
+            "rot/pos err: against the recording's true poses (heading and origin aligned on "
+            "the reference)"
+        )
+    lines.append(
+        f"solve {report['solve_s']:.2f} s, total with reading and tip detection "
+        f"{report['total_s']:.1f} s"
+    )
+    return "\n".join(lines)
+
+
+def run_calibrate(args: argparse.Namespace) -> int:
+    inputs = [] if args.recording is None else [Path(args.recording)]
+    try:
+        # Before the recording is read and calibrated: that takes a while.
+        out = check_output_path(args.out, suffix=".toml", inputs=inputs)
+    except RecordingError as exc:
+        raise UserError(str(exc)) from exc
+    if out.exists() and not args.force:
+        raise UserError(f"{out} exists; pass --force to replace it")
+    if args.studio:
+        from trainer.commands.node import gather_wand_recording
+
+        args.recording = str(gather_wand_recording(args))
+    elif args.recording is None:
+        raise UserError("give a wand recording, or --studio STUDIO.toml to record one live")
+    print(f"calibrating from {args.recording} ...", file=sys.stderr)
+    outcome, rec, total = calibrate_recording(Path(args.recording), args.reference, args.icp)
+    report = outcome_report(outcome, rec, total)
+    try:
+        write_calibration(outcome.to_calibration(Path(args.recording).name), out, args.force)
+    except (CalibrationFileError, FileExistsError) as exc:
+        raise UserError(str(exc)) from exc
+    report["written"] = str(out)
+    print(json.dumps(report, indent=2) if args.json else report_text(report) + f"\nwrote {out}")
+    return 0

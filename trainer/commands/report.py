@@ -1,0 +1,165 @@
+"""``dojo report``, ``dojo progress`` and ``dojo dashboard``: pages from the progress store.
+
+Each writes one new folder (``index.html`` and its PNG charts) under ``--out`` (default
+``<data dir>/reports``, private like the store) and prints the page's path; an earlier
+report is never overwritten (a taken name gets ``-2``, ``-3``, ...).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from expert_db.store import DATA_DIR_ENV
+from trainer.errors import UserError
+from trainer.progress.files import default_reports_dir
+from trainer.progress.store import ProgressStore
+
+_DATA_DIR_HELP = (
+    f"the data folder holding the progress store (default: ${DATA_DIR_ENV}, else "
+    "$XDG_DATA_HOME/dojo, else ~/.local/share/dojo; the clip library's folder)"
+)
+_OUT_HELP = (
+    "folder to write the report into, as a new sub-folder (default: <data dir>/reports, "
+    "readable by you only); an earlier report is never overwritten"
+)
+_PRIVATE = (
+    "The pages hold students' names and scores: keep them where only the people they "
+    "concern can read them."
+)
+
+
+def _common(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", metavar="DIR", help=_OUT_HELP)
+    parser.add_argument("--data-dir", metavar="D", help=_DATA_DIR_HELP)
+
+
+def _open(args: argparse.Namespace) -> tuple[ProgressStore, Path]:
+    data_dir = Path(args.data_dir).expanduser() if args.data_dir else None
+    store = ProgressStore.open(data_dir, create=False)
+    for warning in store.warnings:
+        print(f"dojo: warning: {warning}", file=sys.stderr)
+    out = Path(args.out).expanduser() if args.out else default_reports_dir(store.data_dir)
+    return store, out
+
+
+def _session_id(text: str) -> int | Path:
+    if text.endswith(".mcap"):
+        return Path(text)
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a session id (a whole number) or a session recording (.mcap)"
+        ) from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a session id (ids start at 1)")
+    return value
+
+
+def _weeks(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of weeks") from None
+
+
+def run_report(args: argparse.Namespace) -> int:
+    from trainer.progress.session_page import write_session_report
+
+    store, out = _open(args)
+    with store:
+        session_id = args.session
+        if isinstance(session_id, Path):
+            session_id = _session_of_recording(store, session_id)
+        path = write_session_report(store, session_id, out)
+    print(f"session report: {path}")
+    return 0
+
+
+def _session_of_recording(store: ProgressStore, recording: Path) -> int:
+    """The stored session whose recording is this file."""
+    wanted = recording.expanduser().resolve()
+    for entry in store.sessions():
+        if entry.recording and Path(entry.recording).resolve() == wanted:
+            assert entry.session_id is not None
+            return entry.session_id
+    raise UserError(f"{recording}: no stored session has this recording (see 'dojo train')")
+
+
+def run_progress(args: argparse.Namespace) -> int:
+    from trainer.progress.progress_page import check_weeks, write_progress_report
+
+    check_weeks(args.weeks)
+    store, out = _open(args)
+    with store:
+        path = write_progress_report(store, args.student, out, weeks=args.weeks)
+    print(f"progress page: {path}")
+    return 0
+
+
+def run_dashboard(args: argparse.Namespace) -> int:
+    from trainer.progress.dashboard import write_dashboard
+    from trainer.progress.stats import parse_week
+
+    if args.week:
+        parse_week(args.week)  # a bad week is reported before anything is opened
+    store, out = _open(args)
+    with store:
+        path = write_dashboard(store, out, week=args.week)
+    print(f"dashboard: {path}")
+    return 0
+
+
+def add_report_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Register ``report``, ``progress`` and ``dashboard`` under the top-level sub-parsers."""
+    report = sub.add_parser(
+        "report",
+        help="a session's report (HTML with charts) a student can keep",
+        description="Write the report of one stored session: the overall similarity, each "
+        "limb, the timing offset and score, the similarity through the session, the worst "
+        "moments with the expert's and the student's skeletons, and how it compares with "
+        f"the student's earlier sessions of the routine. {_PRIVATE}",
+    )
+    report.add_argument(
+        "session",
+        metavar="SESSION",
+        type=_session_id,
+        help="the session id (`dojo train` prints it at the end), or its recording (.mcap)",
+    )
+    _common(report)
+    report.set_defaults(func=run_report)
+
+    progress = sub.add_parser(
+        "progress",
+        help="a student's progress over the last weeks (HTML with charts)",
+        description="Write a student's progress page over the last N weeks up to today "
+        "(UTC days): the best similarity of each day per routine (the day's best complete "
+        f"session), each limb's trend, and the sessions of each day. {_PRIVATE}",
+    )
+    progress.add_argument(
+        "--student", required=True, metavar="NAME", help="the student's name (any capitalisation)"
+    )
+    progress.add_argument(
+        "--weeks",
+        type=_weeks,
+        default=4,
+        metavar="N",
+        help="how many weeks back from today (default 4)",
+    )
+    _common(progress)
+    progress.set_defaults(func=run_progress)
+
+    dashboard = sub.add_parser(
+        "dashboard",
+        help="the instructor's weekly dashboard of every student (HTML with charts)",
+        description="Write the dashboard of one ISO week (Monday to Sunday, UTC days): every "
+        "student, the sessions each did, per routine the week's best and its trend, and the "
+        f"limb each student most needs to work on. {_PRIVATE}",
+    )
+    dashboard.add_argument(
+        "--week", metavar="YYYY-Www", help="the ISO week, e.g. 2024-W07 (default: the current week)"
+    )
+    _common(dashboard)
+    dashboard.set_defaults(func=run_dashboard)

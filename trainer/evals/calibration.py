@@ -1,0 +1,234 @@
+"""``dojo eval calibration`` and ``dojo bench calibration``: accuracy and speed of calibration.
+
+The evaluation simulates the wand phase in a studio layout for several seeds (no files),
+calibrates from the simulated depth alone, and compares every sensor's pose with the
+truth. The benchmark times the solve for eight sensors, the tip detection per depth frame,
+and ICP on two 15,000-point clouds beside a straightforward implementation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from capture.calibration.icp import time_icp
+from capture.calibration.solve import calibrate, gather_calibration_data
+from capture.calibration.truth import errors_against_truth
+from capture.calibration.wand_detect import detect_wand_tip
+from capture.frames import DepthFrame, SkeletonFrame
+from capture.layout import load_layout
+from capture.sim.studio import SimulatedStudio, SimulationConfig
+from trainer.arg_types import seed_list
+from trainer.commands.bench import write_bench_section
+from trainer.errors import UserError
+from trainer.motion_input import load_motion
+from trainer.paths import WAND_CLIP
+
+EVAL_CLIP = WAND_CLIP
+# The calibration targets, printed beside the measurements.
+TARGET_ROTATION_DEG = 0.3
+TARGET_TRANSLATION_MM = 5.0
+TARGET_SOLVE_S = 3.0
+TARGET_ICP_MS = 90.0
+
+
+def simulate_and_calibrate(layout_name: str, seed: int, use_icp: bool = False) -> dict[str, Any]:
+    layout = load_layout(layout_name)
+    clip = load_motion(EVAL_CLIP)
+    config = SimulationConfig(
+        seconds=0.5,
+        seed=seed,
+        depth="calibration",
+        wand=True,
+        tpose_seconds=2.0 if use_icp else 0.0,
+        calibration_pose_seconds=0.0,
+    )
+    studio = SimulatedStudio(clip, layout, config)
+    start = time.perf_counter()
+    skeletons = (f for f in studio.frames(("skeleton",)) if isinstance(f, SkeletonFrame))
+    depths = (f for f in studio.frames(("depth",)) if isinstance(f, DepthFrame))
+    data = gather_calibration_data(
+        [(s.sensor_id, s.intrinsics) for s in studio.sensors()], skeletons, depths, "simulated"
+    )
+    gathered = time.perf_counter() - start
+    outcome = calibrate(data, layout.reference_sensor, use_icp=use_icp)
+    errors = errors_against_truth(
+        {s.sensor_id: s.world_from_sensor for s in outcome.sensors},
+        studio.true_world_from_sensor,
+        layout.reference_sensor,
+    )
+    return {
+        "seed": seed,
+        "render_and_detect_s": gathered,
+        "solve_s": outcome.solve_s,
+        "sensors": {
+            s.sensor_id: {
+                "rotation_deg": errors[s.sensor_id].rotation_deg,
+                "translation_mm": errors[s.sensor_id].translation_mm,
+                "residual_mm": s.residual_rms_mm,
+                "samples": s.samples,
+                "verdict": s.verdict,
+            }
+            for s in outcome.sensors
+        },
+    }
+
+
+def evaluate(layout_name: str, seeds: list[int], use_icp: bool) -> dict[str, Any]:
+    runs = []
+    for seed in seeds:
+        print(f"  {layout_name}: seed {seed} ...", file=sys.stderr)
+        runs.append(simulate_and_calibrate(layout_name, seed, use_icp))
+    sensors = list(runs[0]["sensors"])
+    summary = {}
+    for sid in sensors:
+        rot = [r["sensors"][sid]["rotation_deg"] for r in runs]
+        trans = [r["sensors"][sid]["translation_mm"] for r in runs]
+        summary[sid] = {
+            "median_rotation_deg": statistics.median(rot),
+            "max_rotation_deg": max(rot),
+            "median_translation_mm": statistics.median(trans),
+            "max_translation_mm": max(trans),
+        }
+    worst_rot = max(v["median_rotation_deg"] for v in summary.values())
+    worst_trans = max(v["median_translation_mm"] for v in summary.values())
+    return {
+        "layout": layout_name,
+        "seeds": seeds,
+        "icp": use_icp,
+        "per_sensor": summary,
+        "worst_median_rotation_deg": worst_rot,
+        "worst_median_translation_mm": worst_trans,
+        "meets_targets": worst_rot <= TARGET_ROTATION_DEG and worst_trans <= TARGET_TRANSLATION_MM,
+        "runs": runs,
+    }
+
+
+def evaluation_text(result: dict[str, Any]) -> str:
+    lines = [
+        f"layout {result['layout']}, seeds {result['seeds']}, "
+        f"ICP {'on' if result['icp'] else 'off'}",
+        f"{'sensor':12s}{'rot median':>12s}{'rot max':>10s}{'pos median':>12s}{'pos max':>10s}",
+    ]
+    for sid, v in result["per_sensor"].items():
+        lines.append(
+            f"{sid:12s}{v['median_rotation_deg']:10.3f}deg{v['max_rotation_deg']:7.3f}deg"
+            f"{v['median_translation_mm']:10.2f}mm{v['max_translation_mm']:8.2f}mm"
+        )
+    lines.append(
+        f"worst sensor (median over seeds): {result['worst_median_rotation_deg']:.3f} deg, "
+        f"{result['worst_median_translation_mm']:.2f} mm; targets {TARGET_ROTATION_DEG} deg, "
+        f"{TARGET_TRANSLATION_MM} mm: {'met' if result['meets_targets'] else 'NOT met'}"
+    )
+    return "\n".join(lines)
+
+
+def _seeds(value: str | list[int]) -> list[int]:
+    """``--seeds``: already a list where the parser used seed_list, else its text."""
+    if isinstance(value, list):
+        return value
+    try:
+        return seed_list(value)
+    except argparse.ArgumentTypeError as exc:
+        raise UserError(f"argument --seeds: {exc}") from exc
+
+
+def run_eval_calibration(args: argparse.Namespace) -> int:
+    seeds = _seeds(args.seeds)
+    layouts = ["four", "eight"] if args.layout == "both" else [args.layout]
+    results = [evaluate(name, seeds, args.icp) for name in layouts]
+    if args.json:
+        print(json.dumps(results, indent=2))
+    else:
+        print("\n\n".join(evaluation_text(r) for r in results))
+    return 0
+
+
+def bench_calibration(repeats: int) -> dict[str, Any]:
+    """Solve time for 8 sensors, tip detection per frame, ICP fast vs baseline."""
+    layout = load_layout("eight")
+    clip = load_motion(EVAL_CLIP)
+    config = SimulationConfig(
+        seconds=0.5, seed=0, depth="calibration", wand=True, calibration_pose_seconds=0.0
+    )
+    studio = SimulatedStudio(clip, layout, config)
+    depth_frames = [f for f in studio.frames(("depth",)) if isinstance(f, DepthFrame)]
+    skeletons = [f for f in studio.frames(("skeleton",)) if isinstance(f, SkeletonFrame)]
+    sensors = [(s.sensor_id, s.intrinsics) for s in studio.sensors()]
+    data = gather_calibration_data(sensors, skeletons, depth_frames, "bench")
+    solve = []
+    for _ in range(repeats):
+        solve.append(calibrate(data, layout.reference_sensor).solve_s)
+    background = {f.sensor_id: f.depth_mm for f in depth_frames if f.is_background}
+    wand = [f for f in depth_frames if not f.is_background][:200]
+    k = layout.intrinsics
+    per_frame = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for f in wand:
+            detect_wand_tip(f.depth_mm, background[f.sensor_id], k)
+        per_frame.append((time.perf_counter() - t0) / len(wand) * 1000)
+    wand_frames = sum(1 for f in depth_frames if not f.is_background)
+    detect_ms = statistics.median(per_frame)
+    icp_times = time_icp(n_points=15_000, repeats=repeats)
+    return {
+        "solve_8_sensors_s": statistics.median(solve),
+        "detect_ms_per_frame": detect_ms,
+        "wand_frames_8_sensors": wand_frames,
+        "detect_total_s": detect_ms * wand_frames / 1000,
+        "icp_fast_ms": icp_times["fast_ms"],
+        "icp_baseline_ms": icp_times["baseline_ms"],
+        "icp_speedup": icp_times["baseline_ms"] / icp_times["fast_ms"],
+        "repeats": repeats,
+    }
+
+
+def bench_text(r: dict[str, Any]) -> str:
+    frame_budget = 1000.0 / 30.0
+    solve = r["solve_8_sensors_s"]
+    detect = r["detect_ms_per_frame"]
+    rows = [
+        (
+            "calibration solve, 8 sensors (tracks, sync, Kabsch, floor)",
+            f"{solve:8.3f} s",
+            f"target {TARGET_SOLVE_S:g} s: {solve / TARGET_SOLVE_S:.2f}x of it",
+        ),
+        (
+            "wand tip detection per depth frame",
+            f"{detect:8.2f} ms",
+            f"{detect / frame_budget:.2f}x of a 33 ms frame period",
+        ),
+        (
+            f"  all {r['wand_frames_8_sensors']} wand-phase frames of 8 sensors",
+            f"{r['detect_total_s']:8.1f} s",
+            "on one core; runs as the wand is waved",
+        ),
+        (
+            "ICP, two 15,000-point clouds",
+            f"{r['icp_fast_ms']:8.1f} ms",
+            f"plain per-iteration version {r['icp_baseline_ms']:.0f} ms: "
+            f"{r['icp_speedup']:.1f}x faster; target {TARGET_ICP_MS:g} ms",
+        ),
+    ]
+    lines = [f"{name:60s}{value}   ({note})" for name, value, note in rows]
+    lines.append(f"(medians of {r['repeats']} runs)")
+    return "\n".join(lines)
+
+
+def run_bench_calibration(args: argparse.Namespace) -> int:
+
+    print(
+        "benchmarking calibration (simulating an eight-sensor wand phase first) ...",
+        file=sys.stderr,
+    )
+    result = bench_calibration(args.repeats)
+    text = bench_text(result)
+    print(text)
+    if not args.no_doc:
+        write_bench_section(Path(args.doc), "calibration", "Calibration", text)
+    return 0

@@ -1,0 +1,170 @@
+"""A routine played out: its segments' clips, repeated, at their tempo, as one expert clip.
+
+A routine (``content.model.Routine``) names stretches of library clips with a repetition
+count, a tempo and a mirror flag. The student follows the expert's motion on screen, so the
+session needs that motion as one continuous clip at the scoring rate: each repetition is the
+stretch resampled at its tempo (times the session's practice tempo), mirrored where asked,
+and consecutive repetitions are joined by a short linear transition (the performer stepping
+back to the start), so the skeleton never jumps. Pure: the clips are handed in.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from capture.clip import MotionClip, clip_from_positions
+from content.model import Routine, Segment
+from scoring.features import SCORING_FPS
+from scoring.mirror import mirrored
+from trainer.session.moves import Move, segment_moves
+
+Array = npt.NDArray[np.float64]
+
+# The join between two repetitions: long enough that the step back to the start is a
+# movement a tracker follows (about 0.6 m in 0.3 s at worst), short enough not to add a
+# pause the student would wait through.
+TRANSITION_S = 0.3
+# The session's own slow-practice factor (on top of each segment's tempo).
+PRACTICE_TEMPO_MIN = 0.5
+PRACTICE_TEMPO_MAX = 1.0
+
+
+class TimelineError(ValueError):
+    """A routine cannot be played out (a clip missing, a stretch outside its clip)."""
+
+
+@dataclass(frozen=True)
+class TimelinePart:
+    """One repetition of one segment, placed on the routine's timeline (seconds)."""
+
+    segment_index: int
+    repetition: int
+    clip: str
+    start_s: float
+    end_s: float
+    tempo: float
+    mirror: bool
+
+
+@dataclass(frozen=True)
+class Timeline:
+    """The routine as one clip at ``SCORING_FPS`` and where each repetition lies in it."""
+
+    routine_id: str
+    title: str
+    clip: MotionClip
+    parts: tuple[TimelinePart, ...]
+    practice_tempo: float
+    moves: tuple[Move, ...] = ()  # each with a verdict of its own (trainer.session.moves)
+
+    @property
+    def duration_s(self) -> float:
+        return self.clip.duration_s
+
+
+def stretch(clip: MotionClip, start_s: float, end_s: float, tempo: float, fps: float) -> Array:
+    """Positions of ``clip`` between ``start_s`` and ``end_s`` played at ``tempo``, at ``fps``.
+
+    Linear interpolation between the clip's frames; NaN (a joint not seen) stays NaN where
+    either neighbour is.
+    """
+    length = end_s - start_s
+    count = max(2, round(length / tempo * fps) + 1)
+    src_t = start_s + np.arange(count) / fps * tempo
+    src_t = np.minimum(src_t, end_s)
+    f = np.clip(src_t * clip.fps, 0.0, clip.frame_count - 1)
+    lo = np.floor(f).astype(np.int64)
+    hi = np.minimum(lo + 1, clip.frame_count - 1)
+    w = (f - lo)[:, None, None]
+    pos = clip.positions_m.astype(np.float64)
+    return np.asarray((1.0 - w) * pos[lo] + w * pos[hi])
+
+
+def transition(a: Array, b: Array, fps: float, seconds: float = TRANSITION_S) -> Array:
+    """Frames strictly between pose ``a`` and pose ``b`` ((25, 3) each), linearly blended."""
+    n = max(0, round(seconds * fps) - 1)
+    if n == 0:
+        return np.empty((0, *a.shape))
+    w = (np.arange(1, n + 1) / (n + 1))[:, None, None]
+    # A joint unknown at either end is unknown through the blend.
+    return np.asarray((1.0 - w) * a + w * b)
+
+
+def check_segment(segment: Segment, clip: MotionClip, index: int) -> None:
+    if segment.end_s > clip.duration_s + 1.0 / clip.fps + 1e-6:
+        raise TimelineError(
+            f"segment {index + 1} (clip {segment.clip!r}) ends at {segment.end_s:.3f} s, but "
+            f"the clip lasts {clip.duration_s:.3f} s"
+        )
+
+
+def build_timeline(
+    routine: Routine,
+    clips: Mapping[str, MotionClip] | Callable[[str], MotionClip],
+    practice_tempo: float = 1.0,
+    fps: float = SCORING_FPS,
+) -> Timeline:
+    """The routine's expert motion as one clip; ``clips`` gives each named clip.
+
+    ``practice_tempo`` (``PRACTICE_TEMPO_MIN``..``PRACTICE_TEMPO_MAX``) slows the whole
+    routine for practice, on top of each segment's own tempo.
+    """
+    if not PRACTICE_TEMPO_MIN <= practice_tempo <= PRACTICE_TEMPO_MAX:
+        raise TimelineError(
+            f"practice tempo {practice_tempo:g} is outside {PRACTICE_TEMPO_MIN:g}.."
+            f"{PRACTICE_TEMPO_MAX:g}"
+        )
+    if not routine.segments:
+        raise TimelineError(f"routine {routine.id!r} has no segments")
+    get = clips if callable(clips) else _lookup(clips)
+    pieces: list[Array] = []
+    parts: list[TimelinePart] = []
+    moves: list[Move] = []
+    frames = 0
+    for index, segment in enumerate(routine.segments):
+        clip = get(segment.clip)
+        check_segment(segment, clip, index)
+        source = mirrored(clip) if segment.mirror else clip
+        tempo = segment.tempo * practice_tempo
+        one = stretch(source, segment.start_s, segment.end_s, tempo, fps)
+        for rep in range(segment.repetitions):
+            if pieces:
+                join = transition(pieces[-1][-1], one[0], fps)
+                pieces.append(join)
+                frames += join.shape[0]
+            parts.append(
+                TimelinePart(
+                    index,
+                    rep,
+                    segment.clip,
+                    frames / fps,
+                    (frames + one.shape[0] - 1) / fps,
+                    tempo,
+                    segment.mirror,
+                )
+            )
+            moves += segment_moves(segment, clip, frames / fps, tempo)
+            pieces.append(one)
+            frames += one.shape[0]
+    positions = np.concatenate(pieces)
+    return Timeline(
+        routine.id,
+        routine.title,
+        clip_from_positions(positions, fps),
+        tuple(parts),
+        practice_tempo,
+        tuple(moves),
+    )
+
+
+def _lookup(clips: Mapping[str, MotionClip]) -> Callable[[str], MotionClip]:
+    def get(name: str) -> MotionClip:
+        if name not in clips:
+            raise TimelineError(f"clip {name!r} is not in the library")
+        return clips[name]
+
+    return get
