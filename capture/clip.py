@@ -7,10 +7,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import F32Array, StateArray
 from capture.skeleton import JOINT_COUNT, TRACKED
-
-FloatArray = npt.NDArray[np.float32]
-StateArray = npt.NDArray[np.uint8]
 
 
 class ClipError(ValueError):
@@ -39,7 +37,7 @@ class MotionClip:
     2 tracked); mocap sources mark every present joint tracked.
     """
 
-    positions_m: FloatArray
+    positions_m: F32Array
     fps: float
     tracking: StateArray
     metadata: ClipMetadata = field(default_factory=ClipMetadata)
@@ -75,7 +73,7 @@ class MotionClip:
         """Frames in which at least one joint is tracked."""
         return int(np.any(self.tracking == TRACKED, axis=1).sum())
 
-    def with_positions(self, positions_m: FloatArray) -> MotionClip:
+    def with_positions(self, positions_m: F32Array) -> MotionClip:
         return replace(self, positions_m=np.ascontiguousarray(positions_m, dtype=np.float32))
 
     def sliced(self, start: int, stop: int) -> MotionClip:

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.skeleton import J
 
-Array = npt.NDArray[np.float64]
 UP = np.array([0.0, 1.0, 0.0])
 
 
-def invert_pose(target_from_source: Array) -> Array:
+def invert_pose(target_from_source: FloatArray) -> FloatArray:
     """Inverse of a rigid 4x4 transform (``source_from_target``)."""
     r = target_from_source[:3, :3]
     t = target_from_source[:3, 3]
@@ -23,14 +23,14 @@ def invert_pose(target_from_source: Array) -> Array:
 
 def transform_points(
     target_from_source: npt.NDArray[np.floating], points: npt.NDArray[np.floating]
-) -> Array:
+) -> FloatArray:
     """Apply a 4x4 transform to ``(..., 3)`` points (NaN stays NaN)."""
     r = np.asarray(target_from_source[:3, :3], dtype=np.float64)
     t = np.asarray(target_from_source[:3, 3], dtype=np.float64)
     return np.asarray(points, dtype=np.float64) @ r.T + t
 
 
-def facing_direction(joints: npt.NDArray[np.floating]) -> Array:
+def facing_direction(joints: npt.NDArray[np.floating]) -> FloatArray:
     """Horizontal unit vector the performer faces, ``(..., 3)``, from shoulders and hips.
 
     The performer's left minus right, crossed with up, points forward (y up, right-handed).
@@ -49,7 +49,7 @@ def facing_direction(joints: npt.NDArray[np.floating]) -> Array:
     return np.asarray(out)
 
 
-def yaw_rotation(angle_rad: float) -> Array:
+def yaw_rotation(angle_rad: float) -> FloatArray:
     """Rotation about world y by ``angle_rad`` (counter-clockwise seen from above)."""
     c, s = np.cos(angle_rad), np.sin(angle_rad)
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])

@@ -27,14 +27,13 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.calibration.file import Calibration
 from capture.frames import SkeletonFrame
 from capture.fusion.model import FusedFrame, ReferenceModel, SensorView
 from capture.reconstruct import ReconstructionError, WorldSequence, make_fuser, reference_for
 from capture.skeleton import JOINT_COUNT
 from capture.sync import LIVE_BUFFER_FRAMES, LIVE_MAX_WAIT_S, LiveSync
-
-Array = npt.NDArray[np.float64]
 
 # A sensor silent this long (host time) is left out of sync until it sends again, and
 # reported missing: beyond any late frame or short drop of a working sensor (a few frame
@@ -47,7 +46,7 @@ class WorldInstant:
     """One synced instant of every sensor, mapped to the world frame."""
 
     time_ns: int
-    joints: Array  # (S, 25, 3), sensor order of :attr:`LiveCapture.sensor_ids`
+    joints: FloatArray  # (S, 25, 3), sensor order of :attr:`LiveCapture.sensor_ids`
     tracking: npt.NDArray[np.uint8]  # (S, 25)
 
 
@@ -85,8 +84,8 @@ class LiveCapture:
         self._index = {sid: i for i, sid in enumerate(self.sensor_ids)}
         poses = np.array([calibration.world_from_sensor(s) for s in self.sensor_ids])
         self._rotation = poses[:, :3, :3]
-        self.sensor_positions: Array = poses[:, :3, 3].copy()
-        self.sensor_forward: Array = self._rotation[:, :, 2].copy()
+        self.sensor_positions: FloatArray = poses[:, :3, 3].copy()
+        self.sensor_forward: FloatArray = self._rotation[:, :, 2].copy()
         self._offsets = {s.sensor_id: round(s.time_offset_ms * 1e6) for s in calibration.sensors}
         self.fuser = make_fuser(method)
         self.reference: ReferenceModel | None = None
@@ -157,7 +156,7 @@ class LiveCapture:
             self._sync.push(f)
 
     def _instants(
-        self, ready: list[tuple[int, Array, npt.NDArray[np.uint8]]]
+        self, ready: list[tuple[int, FloatArray, npt.NDArray[np.uint8]]]
     ) -> list[WorldInstant]:
         out: list[WorldInstant] = []
         rows = [self._index[s] for s in self._active]

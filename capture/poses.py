@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
-import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.skeleton import JOINT_COUNT
 from capture.skeleton import Joint as J
 
-FloatArray = npt.NDArray[np.float64]
 FOOT_JOINT_HEIGHT_M = 0.04
 
 # --- a synthetic pose for tests and demos ---------------------------------------------------

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.calibration.file import Calibration
 from capture.frames import SkeletonFrame
 from capture.fusion.cross_sensor_bones import cross_sensor_bone_lengths
@@ -21,8 +22,6 @@ from capture.poses import t_pose_joints, t_pose_with_bones
 from capture.skeleton import BONES, RECONSTRUCTION_JOINTS, TRACKED, bone_lengths
 from capture.skeleton import Joint as J
 from capture.sync import SensorStream, SyncedSequence, synchronize
-
-Array = npt.NDArray[np.float64]
 
 # The reference model comes from the front sensor's first seconds with a body: the
 # performer stands in the calibration T-pose then (the session flow asks for it).
@@ -69,10 +68,10 @@ class WorldSequence:
 
     times_ns: npt.NDArray[np.int64]
     sensor_ids: tuple[str, ...]
-    joints: Array  # (T, S, 25, 3)
+    joints: FloatArray  # (T, S, 25, 3)
     tracking: npt.NDArray[np.uint8]  # (T, S, 25)
-    sensor_positions: Array  # (S, 3)
-    sensor_forward: Array  # (S, 3)
+    sensor_positions: FloatArray  # (S, 3)
+    sensor_forward: FloatArray  # (S, 3)
 
     def view(self, i: int) -> SensorView:
         return SensorView(
@@ -186,7 +185,7 @@ def reference_for(method: str, sequence: WorldSequence) -> ReferenceModel:
 
 def fuse_sequence(
     sequence: WorldSequence, fuser: Fuser, reference: ReferenceModel
-) -> tuple[Array, npt.NDArray[np.uint8]]:
+) -> tuple[FloatArray, npt.NDArray[np.uint8]]:
     """Fused joints ``(T, 25, 3)`` and states ``(T, 25)``, frame by frame."""
     fuser.reset(reference)
     joints = np.full((sequence.times_ns.size, 25, 3), np.nan)
@@ -199,7 +198,7 @@ def fuse_sequence(
 
 def fuse_recording(
     sequence: WorldSequence, method: str, reference: ReferenceModel
-) -> tuple[Array, npt.NDArray[np.uint8]]:
+) -> tuple[FloatArray, npt.NDArray[np.uint8]]:
     """A whole recording at once: ``robust`` through its batch form (one frame of look-ahead,
     about 30 us a frame), the other methods frame by frame."""
     if method == "robust":

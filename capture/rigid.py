@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-Array = npt.NDArray[np.float64]
+from capture.arrays import FloatArray
 
 
 class DegenerateGeometryError(ValueError):
@@ -14,7 +14,7 @@ class DegenerateGeometryError(ValueError):
 
 def kabsch(
     source: npt.ArrayLike, target: npt.ArrayLike, weights: npt.ArrayLike | None = None
-) -> Array:
+) -> FloatArray:
     """``target_from_source`` (4x4) minimising the (weighted) squared distances of pairs.
 
     ``source`` and ``target`` are ``(N, 3)`` corresponding points. The SVD solution is
@@ -61,7 +61,7 @@ def pose_difference(a: npt.ArrayLike, b: npt.ArrayLike) -> tuple[float, float]:
     return rotation_angle_deg(rot), float(np.linalg.norm(pa[:3, 3] - pb[:3, 3]) * 1000.0)
 
 
-def random_pose(rng: np.random.Generator, max_translation_m: float = 2.0) -> Array:
+def random_pose(rng: np.random.Generator, max_translation_m: float = 2.0) -> FloatArray:
     """A uniformly random rotation and a translation in a cube (for property tests)."""
     q = rng.normal(size=4)
     q /= np.linalg.norm(q)

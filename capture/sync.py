@@ -28,12 +28,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from capture.calibration.wand_sync import ClockMap, fit_clock
+from capture.arrays import FloatArray, IntArray
+from capture.clock_fit import ClockMap, fit_clock
 from capture.frames import SkeletonFrame
 from capture.skeleton import JOINT_COUNT, NOT_TRACKED
-
-Array = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
 
 # Interpolate between frames at most this many nominal periods apart: one dropped frame
 # (2 periods) is bridged; longer gaps are left missing rather than invented.
@@ -60,7 +58,7 @@ class SensorStream:
     sensor_id: str
     device_ns: IntArray
     host_ns: IntArray
-    joints: Array  # (N, 25, 3), in whatever space the frames are (sensor or world)
+    joints: FloatArray  # (N, 25, 3), in whatever space the frames are (sensor or world)
     tracking: npt.NDArray[np.uint8]  # (N, 25)
 
     @staticmethod
@@ -84,11 +82,11 @@ def common_times_ns(stream: SensorStream, clock: ClockMap, offset_ns: int) -> In
 
 def hermite_resample(
     times_ns: IntArray,
-    joints: Array,
+    joints: FloatArray,
     tracking: npt.NDArray[np.uint8],
     targets_ns: IntArray,
     max_gap_ns: float = MAX_GAP_FRAMES * NOMINAL_PERIOD_S * 1e9,
-) -> tuple[Array, npt.NDArray[np.uint8]]:
+) -> tuple[FloatArray, npt.NDArray[np.uint8]]:
     """Joints ``(M, 25, 3)`` and states ``(M, 25)`` at ``targets_ns`` (cubic Hermite).
 
     Slopes are central differences (one-sided at the ends or next to a missing value).
@@ -112,7 +110,7 @@ def hermite_resample(
     p0, p1 = valid_frame[k], valid_frame[k + 1]
     secant = (p1 - p0) / np.where(h > 0, h, 1.0)[:, None, None]
 
-    def slope_at(i: IntArray) -> Array:
+    def slope_at(i: IntArray) -> FloatArray:
         lo, hi = np.clip(i - 1, 0, n - 1), np.clip(i + 1, 0, n - 1)
         span = t[hi] - t[lo]
         central = (valid_frame[hi] - valid_frame[lo]) / np.where(span > 0, span, 1.0)[:, None, None]
@@ -147,7 +145,7 @@ class SyncedSequence:
 
     times_ns: IntArray
     sensor_ids: tuple[str, ...]
-    joints: Array
+    joints: FloatArray
     tracking: npt.NDArray[np.uint8]
 
 
@@ -260,7 +258,7 @@ class LiveSync:
         k = int(np.searchsorted(times, t_ns, side="right")) - 1
         return max(0, k - 2), min(times.size, k + 4)
 
-    def pop_ready(self) -> list[tuple[int, Array, npt.NDArray[np.uint8]]]:
+    def pop_ready(self) -> list[tuple[int, FloatArray, npt.NDArray[np.uint8]]]:
         """``(instant_ns, joints (S, 25, 3), states (S, 25))`` for every instant now ready."""
         ready = []
         while self._pending:

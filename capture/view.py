@@ -27,14 +27,13 @@ import numpy as np
 import numpy.typing as npt
 import rerun as rr
 
+from capture.arrays import FloatArray
 from capture.calibration.file import Calibration
 from capture.frames import Intrinsics
 from capture.layout import StudioLayout
 from capture.net.live_fusion import LiveResult
 from capture.net.wire import PointCloudFrame
 from capture.skeleton import BONES, JOINT_COUNT, JOINT_NAMES, NOT_TRACKED
-
-Array = npt.NDArray[np.float64]
 
 APPLICATION_ID = "dojo studio"
 HOST_TIMELINE = "host_time"
@@ -69,7 +68,7 @@ def has_display() -> bool:
     return True
 
 
-def _finite_tracked(joints: Array, tracking: npt.NDArray[np.uint8]) -> npt.NDArray[np.bool_]:
+def _finite_tracked(joints: FloatArray, tracking: npt.NDArray[np.uint8]) -> npt.NDArray[np.bool_]:
     return np.asarray((tracking != NOT_TRACKED) & np.isfinite(joints).all(axis=-1))
 
 
@@ -78,10 +77,12 @@ class StudioView:
 
     def __init__(self, stream: rr.RecordingStream) -> None:
         self.stream = stream
-        self._poses: dict[str, Array] = {}
+        self._poses: dict[str, FloatArray] = {}
         self._color_of: dict[str, tuple[int, int, int]] = {}
 
-    def log_studio(self, poses: Mapping[str, Array], intrinsics: Mapping[str, Intrinsics]) -> None:
+    def log_studio(
+        self, poses: Mapping[str, FloatArray], intrinsics: Mapping[str, Intrinsics]
+    ) -> None:
         """The static part: axes, the skeleton's keypoints and bones, the sensors."""
         s = self.stream
         s.log("world", rr.ViewCoordinates.RIGHT_HAND_Y_UP, static=True)
@@ -132,7 +133,7 @@ class StudioView:
     def _skeleton(
         self,
         path: str,
-        joints: Array,
+        joints: FloatArray,
         tracking: npt.NDArray[np.uint8],
         color: tuple[int, int, int],
         radius: float,
@@ -151,7 +152,10 @@ class StudioView:
         )
 
     def log_sensor_skeletons(
-        self, sensor_ids: tuple[str, ...], joints_in_world: Array, tracking: npt.NDArray[np.uint8]
+        self,
+        sensor_ids: tuple[str, ...],
+        joints_in_world: FloatArray,
+        tracking: npt.NDArray[np.uint8],
     ) -> None:
         """Every sensor's skeleton at the current time: ``(S, 25, 3)``, states ``(S, 25)``."""
         for i, sid in enumerate(sensor_ids):
@@ -160,7 +164,7 @@ class StudioView:
                 f"world/skeletons/{sid}", joints_in_world[i], tracking[i], color, JOINT_RADIUS_M
             )
 
-    def log_fused(self, joints: Array, tracking: npt.NDArray[np.uint8]) -> None:
+    def log_fused(self, joints: FloatArray, tracking: npt.NDArray[np.uint8]) -> None:
         self._skeleton(
             "world/fused",
             np.asarray(joints, dtype=np.float64),
@@ -169,7 +173,7 @@ class StudioView:
             FUSED_RADIUS_M,
         )
 
-    def log_points(self, sensor_id: str, points_in_world: Array) -> None:
+    def log_points(self, sensor_id: str, points_in_world: FloatArray) -> None:
         color = self._color_of.get(sensor_id, SENSOR_COLORS[-1])
         self.stream.log(
             f"world/points/{sensor_id}",

@@ -60,6 +60,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
+from capture.arrays import BoolArray
 from capture.clip import MotionClip
 from capture.placement import complete_skeleton
 from capture.poses import t_pose_with_bones
@@ -69,8 +70,6 @@ from capture.skeleton import Joint as J
 from expert_db.bvh import BvhFile, bvh_to_text
 
 F64 = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
-
 ROOT_JOINT = int(J.SpineBase)
 ROTATION_ORDER = "ZXY"  # intrinsic: Rz @ Rx @ Ry, the order the channels are listed in
 ROOT_CHANNELS = ("Xposition", "Yposition", "Zposition", "Zrotation", "Xrotation", "Yrotation")

@@ -10,10 +10,9 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.skeleton import RECONSTRUCTION_JOINTS
 from capture.skeleton import Joint as J
-
-Array = npt.NDArray[np.float64]
 
 # The paper's four limb vectors (Tables 1 and 2): RHand, LHand, RFoot, LFoot.
 ACCURACY_VECTORS: dict[str, tuple[int, int]] = {
@@ -24,7 +23,7 @@ ACCURACY_VECTORS: dict[str, tuple[int, int]] = {
 }
 
 
-def _unit(v: Array) -> Array:
+def _unit(v: FloatArray) -> FloatArray:
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.asarray(v / np.linalg.norm(v, axis=-1, keepdims=True))
 
@@ -58,7 +57,7 @@ def joint_errors_mm(
     reference: npt.ArrayLike,
     estimate: npt.ArrayLike,
     joints: tuple[int, ...] = RECONSTRUCTION_JOINTS,
-) -> Array:
+) -> FloatArray:
     """Per frame and joint position error (mm), NaN where the estimate lacks the joint."""
     ref = np.asarray(reference, dtype=np.float64)[:, list(joints)]
     est = np.asarray(estimate, dtype=np.float64)[:, list(joints)]

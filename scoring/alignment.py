@@ -22,14 +22,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 from scipy.fft import irfft, next_fast_len, rfft
 
+from capture.arrays import FloatArray, IntArray
 from scoring.features import ScoringError, flat_series
 from scoring.similarity import eq10
-
-Array = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
 
 # The constant lag is searched within this many seconds either way: a student following
 # a screen reacts 0.2-0.5 s late, one starting a recording by hand can be a second off;
@@ -78,12 +75,14 @@ class Alignment:
 
     lag_frames: float
     expert_start: int
-    per_frame: Array
-    deviation_frames: Array
+    per_frame: FloatArray
+    deviation_frames: FloatArray
     tempo_ratio: float
 
 
-def lag_curve(expert: Array, student: Array, max_lag: int) -> tuple[IntArray, Array, Array]:
+def lag_curve(
+    expert: FloatArray, student: FloatArray, max_lag: int
+) -> tuple[IntArray, FloatArray, FloatArray]:
     """Mean eq. 10 dot products for every integer lag in ``[-max_lag, max_lag]``.
 
     ``expert``, ``student``: ``(T, 5, 3)`` unit vectors (NaN where missing). Lag ``L``
@@ -108,7 +107,9 @@ def lag_curve(expert: Array, student: Array, max_lag: int) -> tuple[IntArray, Ar
     return lags, np.asarray(mean), np.asarray(count)
 
 
-def estimate_lag(expert: Array, student: Array, fps: float, max_lag_s: float = MAX_LAG_S) -> float:
+def estimate_lag(
+    expert: FloatArray, student: FloatArray, fps: float, max_lag_s: float = MAX_LAG_S
+) -> float:
     """The student's constant lag in frames (sub-frame; positive: the student is late).
 
     Raises :class:`ScoringError` when no shift leaves enough overlap with known features.
@@ -132,7 +133,7 @@ def estimate_lag(expert: Array, student: Array, fps: float, max_lag_s: float = M
     return lag
 
 
-def shifted(student: Array, lag_frames: float, expert_frames: int) -> tuple[int, Array]:
+def shifted(student: FloatArray, lag_frames: float, expert_frames: int) -> tuple[int, FloatArray]:
     """The student's features at expert frames ``i`` shifted by the lag: ``s(i + lag)``.
 
     Linear interpolation between the two nearest student frames, renormalised to unit
@@ -160,7 +161,10 @@ def shifted(student: Array, lag_frames: float, expert_frames: int) -> tuple[int,
 
 
 def warping_path(
-    expert: Array, student: Array, band_frames: int, step_penalty: float = DTW_STEP_PENALTY
+    expert: FloatArray,
+    student: FloatArray,
+    band_frames: int,
+    step_penalty: float = DTW_STEP_PENALTY,
 ) -> IntArray:
     """DTW path ``(P, 2)`` (expert frame, student frame) on the flattened series, in a band.
 
@@ -217,13 +221,13 @@ class WarpPath:
     expert_start: int
     frames: int
     path: IntArray
-    moved: Array
+    moved: FloatArray
     band_frames: int
     # What the path's student index is offset by against the lag-corrected time: 0 when
     # ``moved`` is shifted by the lag, the lag itself when it is the student as recorded.
     path_lag: float = 0.0
 
-    def per_expert_frame(self, pair_values: Array) -> Array:
+    def per_expert_frame(self, pair_values: FloatArray) -> FloatArray:
         """``(P, K)`` values of the path's pairs -> ``(frames, K)``: each expert frame's mean
         over the student frames paired with it (NaN where none is known)."""
         finite = np.isfinite(pair_values)
@@ -234,7 +238,7 @@ class WarpPath:
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.asarray(np.where(counts > 0, sums / np.maximum(counts, 1.0), np.nan))
 
-    def deviation_frames(self) -> Array:
+    def deviation_frames(self) -> FloatArray:
         """``(frames,)`` the mean paired student frame minus the expert frame, after the lag."""
         pairs = np.bincount(self.path[:, 0], minlength=self.frames).astype(np.float64)
         offset = np.bincount(
@@ -247,8 +251,8 @@ class WarpPath:
 
 
 def warp_path(
-    expert: Array,
-    student: Array,
+    expert: FloatArray,
+    student: FloatArray,
     fps: float,
     lag_frames: float,
     step_penalty: float = DTW_STEP_PENALTY,
@@ -275,7 +279,7 @@ def warp_path(
     return WarpPath(lag_frames, start, n, path, moved, band)
 
 
-def warp(expert: Array, student: Array, fps: float, lag_frames: float) -> Alignment:
+def warp(expert: FloatArray, student: FloatArray, fps: float, lag_frames: float) -> Alignment:
     """Remove the lag, warp within ``DTW_BAND_S``, and score every expert frame of the
     overlap with eq. 10. Raises :class:`ScoringError` when the lag leaves no overlap.
     """

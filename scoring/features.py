@@ -17,12 +17,11 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.clip import MotionClip, resample
 from capture.geometry import facing_direction, yaw_of, yaw_rotation
 from capture.skeleton import SCORING_SEGMENTS
 from capture.skeleton import Joint as J
-
-Array = npt.NDArray[np.float64]
 
 FEATURE_NAMES: tuple[str, ...] = tuple(name for name, _, _ in SCORING_SEGMENTS)
 FEATURE_COUNT = len(FEATURE_NAMES)
@@ -46,7 +45,7 @@ class ScoringError(ValueError):
     """Two clips cannot be scored against each other (no body, no overlap)."""
 
 
-def feature_vectors(positions: npt.ArrayLike) -> Array:
+def feature_vectors(positions: npt.ArrayLike) -> FloatArray:
     """Unit vectors of the five scoring segments, ``(T, 5, 3)``, in ``FEATURE_NAMES`` order.
 
     ``positions`` is ``(T, 25, 3)`` (or ``(25, 3)`` for one frame, giving ``(5, 3)``); a
@@ -64,7 +63,7 @@ _LEFT_SIDE = [J.ShoulderLeft, J.HipLeft]
 _RIGHT_SIDE = [J.ShoulderRight, J.HipRight]
 
 
-def frame_facing(joints: Array) -> tuple[float, float] | None:
+def frame_facing(joints: FloatArray) -> tuple[float, float] | None:
     """The horizontal direction ``(x, z)`` one ``(25, 3)`` frame faces, not normalised, with
     scalar arithmetic (the live scorers' per-frame path; ``capture.geometry.facing_direction``
     is the batch form): left minus right, shoulders plus hips, crossed with up. None where
@@ -97,7 +96,7 @@ def start_facing_yaw(positions: npt.ArrayLike, fps: float, start: int = 0) -> fl
     return yaw_of(mean)
 
 
-def facing_alignment(expert_yaw: float | None, student_yaw: float | None) -> Array:
+def facing_alignment(expert_yaw: float | None, student_yaw: float | None) -> FloatArray:
     """The yaw rotation ``(3, 3)`` that turns the student's start facing onto the expert's.
 
     The identity when either facing is unknown (nothing to align with).
@@ -107,7 +106,7 @@ def facing_alignment(expert_yaw: float | None, student_yaw: float | None) -> Arr
     return yaw_rotation(expert_yaw - student_yaw)
 
 
-def rotate_vectors(vectors: Array, rotation: Array) -> Array:
+def rotate_vectors(vectors: FloatArray, rotation: FloatArray) -> FloatArray:
     """Apply a ``(3, 3)`` rotation to ``(..., 3)`` vectors (NaN stays NaN)."""
     return np.asarray(vectors @ rotation.T)
 
@@ -119,7 +118,7 @@ def at_scoring_rate(clip: MotionClip, fps: float = SCORING_FPS) -> MotionClip:
     return resample(clip, fps)
 
 
-def flat_series(vectors: Array) -> Array:
+def flat_series(vectors: FloatArray) -> FloatArray:
     """``(T, 5, 3)`` features as a ``(T, 15)`` C-contiguous series, NaN replaced by 0.
 
     A missing vector at 0 is at distance 1 from every direction: neither a match nor a

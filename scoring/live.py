@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.clip import MotionClip
 from capture.skeleton import SCORING_SEGMENTS
 from scoring.features import (
@@ -35,8 +36,6 @@ from scoring.features import (
     start_facing_yaw,
 )
 from scoring.mirror import mirrored
-
-Array = npt.NDArray[np.float64]
 
 # Candidate lags: a student following the screen is 0.2-0.5 s behind it and rarely ahead
 # by more than anticipation allows; one frame apart at the scoring rate, with a parabola
@@ -109,7 +108,7 @@ class LiveWindow:
         self._times = times
         self._head = 0
 
-    def _update_facing(self, pos: Array, time_s: float) -> None:
+    def _update_facing(self, pos: FloatArray, time_s: float) -> None:
         """Refine the student's start facing while inside the first ``FACING_WINDOW_S``."""
         facing = frame_facing(pos)
         if facing is None:
@@ -128,7 +127,7 @@ class LiveWindow:
         idx[(idx < 0) | (idx >= self._frames)] = self._frames
         return idx
 
-    def _begin(self, student_joints: npt.ArrayLike, time_s: float) -> tuple[Array, float]:
+    def _begin(self, student_joints: npt.ArrayLike, time_s: float) -> tuple[FloatArray, float]:
         """Start an update: restart on a time going back, refine the start facing."""
         t = float(time_s)
         if t < self._last_time:
@@ -139,7 +138,7 @@ class LiveWindow:
             self._update_facing(pos, t)
         return pos, t
 
-    def _push(self, values: Array, known: Array, t: float) -> None:
+    def _push(self, values: FloatArray, known: FloatArray, t: float) -> None:
         """Drop what fell out of the window, then add this frame's ``(candidates, 5)``."""
         cap = self._times.size
         while self._size and self._times[self._head] < t - self._window_s:
@@ -158,7 +157,7 @@ class LiveWindow:
         self._sum += values
         self._count += known
 
-    def _best(self, mean: Array) -> tuple[int, float]:
+    def _best(self, mean: FloatArray) -> tuple[int, float]:
         """The best candidate of ``mean`` (higher is better; -inf excluded) and its lag in
         frames, refined below a frame by a parabola."""
         best = int(np.argmax(mean))
@@ -170,7 +169,7 @@ class LiveWindow:
                 lag += min(0.5, max(-0.5, 0.5 * (y0 - y2) / curvature))
         return best, lag
 
-    def _covered(self) -> Array | None:
+    def _covered(self) -> FloatArray | None:
         """Which candidates have enough pairs to win (None before anything was compared)."""
         total = self._count.sum(axis=1)
         best_total = float(total.max())
@@ -221,7 +220,7 @@ class LiveScorer(LiveWindow):
         self._push(50.0 * (dots + 1.0) * both, both, t)
         return self._score()
 
-    def _rotation(self) -> Array:
+    def _rotation(self) -> FloatArray:
         """The turn of the student's start facing onto the expert's (made once per change)."""
         if self._turned_for != self._student_yaw:
             self._turned_for = self._student_yaw

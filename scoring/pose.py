@@ -26,12 +26,10 @@ import warnings
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import FloatArray, IntArray
 from capture.geometry import facing_direction
 from capture.skeleton import Joint as J
 from scoring.features import FEATURE_NAMES, MIN_SEGMENT_M, frame_facing
-
-Array = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
 
 # (limb, the joint it hangs from, its joints), in FEATURE_NAMES order. Hands and feet are
 # left out: they are the trackers' noisiest joints and add no shape their wrist or ankle
@@ -55,7 +53,7 @@ LIMB_OF_POINT: IntArray = np.array(
     dtype=np.int64,
 )
 POINT_COUNT = LIMB_OF_POINT.size
-POINTS_PER_LIMB: Array = np.bincount(LIMB_OF_POINT).astype(np.float64)
+POINTS_PER_LIMB: FloatArray = np.bincount(LIMB_OF_POINT).astype(np.float64)
 _LIMB_STARTS = np.searchsorted(LIMB_OF_POINT, np.arange(len(FEATURE_NAMES)))
 assert np.all(np.diff(LIMB_OF_POINT) >= 0)  # each limb's points side by side
 
@@ -82,7 +80,7 @@ def body_size_m(positions: npt.ArrayLike) -> float:
     return bone(J.SpineBase, J.SpineShoulder) + legs
 
 
-def frame_yaws(positions: npt.ArrayLike) -> Array:
+def frame_yaws(positions: npt.ArrayLike) -> FloatArray:
     """``(T,)`` the yaw each frame faces (radians, 0 for +z; NaN where unknown)."""
     facing = facing_direction(np.asarray(positions, dtype=np.float64))
     known = np.isfinite(facing).all(axis=-1)
@@ -91,7 +89,7 @@ def frame_yaws(positions: npt.ArrayLike) -> Array:
     return yaw
 
 
-def pose_points(positions: npt.ArrayLike, size_m: float, start_yaw: float | None) -> Array:
+def pose_points(positions: npt.ArrayLike, size_m: float, start_yaw: float | None) -> FloatArray:
     """``(T, POINT_COUNT, 3)`` pose points of ``(T, 25, 3)`` positions (NaN where unknown).
 
     ``size_m``: the performer's body size (:func:`body_size_m`); ``start_yaw``: their
@@ -114,13 +112,13 @@ def pose_points(positions: npt.ArrayLike, size_m: float, start_yaw: float | None
     return np.asarray(np.concatenate([body, facing[:, None, :]], axis=1))
 
 
-def per_limb_mean(per_point: Array) -> Array:
+def per_limb_mean(per_point: FloatArray) -> FloatArray:
     """``(..., P)`` values of the points -> ``(..., 5)`` each limb's mean (a limb's points
     are contiguous; NaN where one of its points is NaN)."""
     return np.asarray(np.add.reduceat(per_point, _LIMB_STARTS, axis=-1) / POINTS_PER_LIMB)
 
 
-def frame_pose_points(joints: Array, size_m: float, start_yaw: float | None) -> Array:
+def frame_pose_points(joints: FloatArray, size_m: float, start_yaw: float | None) -> FloatArray:
     """:func:`pose_points` of one ``(25, 3)`` frame -> ``(POINT_COUNT, 3)``, the same
     numbers with scalar arithmetic for the facing (the live scorer's per-frame path: a
     tenth of the batch form's cost on a single frame)."""
@@ -137,13 +135,13 @@ def frame_pose_points(joints: Array, size_m: float, start_yaw: float | None) -> 
     return out
 
 
-def limb_distances(expert_points: Array, student_points: Array) -> Array:
+def limb_distances(expert_points: FloatArray, student_points: FloatArray) -> FloatArray:
     """``(..., 5)`` each limb's mean point distance (body sizes) between two ``(..., P, 3)``
     point sets; NaN where a limb has an unknown point on either side."""
     return per_limb_mean(np.linalg.norm(expert_points - student_points, axis=-1))
 
 
-def motion_spread(points: Array) -> Array:
+def motion_spread(points: FloatArray) -> FloatArray:
     """``(5,)`` how much each limb moves over a clip: its points' mean distance (body sizes)
     from their mean position. NaN for a limb never seen."""
     with warnings.catch_warnings():  # a point never seen has no mean: NaN, as documented

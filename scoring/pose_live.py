@@ -16,14 +16,13 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.clip import MotionClip
 from scoring.features import FEATURE_NAMES
 from scoring.live import MIN_CANDIDATE_COVERAGE, LiveScore, LiveWindow, unknown_live_score
 from scoring.pose import POINT_COUNT, body_size_m, frame_pose_points, per_limb_mean
 from scoring.pose_session import PoseReference
 from scoring.scale import score_of_value
-
-Array = npt.NDArray[np.float64]
 
 # Frames over which a live student's body size is measured: one second at 30 fps (the
 # T-pose and countdown come first, so the routine starts with the size known).
@@ -51,7 +50,7 @@ class PoseLiveScorer(LiveWindow):
         self._sizes: list[float] = []
         self._size_m: float | None = None  # the student's, once measured
 
-    def _student_size_m(self, pos: Array) -> float:
+    def _student_size_m(self, pos: FloatArray) -> float:
         if len(self._sizes) < SIZE_FRAMES:
             size = body_size_m(pos[None])
             if math.isfinite(size) and size > 0.0:
@@ -70,13 +69,13 @@ class PoseLiveScorer(LiveWindow):
         self._push(np.where(known, d, 0.0) / self._reference.denominator, known, t)
         return self._score()
 
-    def _candidate_rows(self, time_s: float) -> Array:
+    def _candidate_rows(self, time_s: float) -> FloatArray:
         """The expert's points at every candidate lag, ``(candidates, P, 3)``: a reversed
         view of consecutive frames inside the clip, a gather only near its ends."""
         base = round(time_s * self._fps)
         lo, hi = int(self._lags[0]), int(self._lags[-1])
         if hi <= base and base - lo < self._frames:
-            rows: Array = self._expert_points[base - hi : base - lo + 1][::-1]
+            rows: FloatArray = self._expert_points[base - hi : base - lo + 1][::-1]
             return rows
         return np.asarray(self._expert_points[self._expert_rows(time_s)])
 

@@ -24,8 +24,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.clip import MotionClip
 from scoring.alignment import warp_path
 from scoring.features import FEATURE_NAMES, SCORING_FPS, ScoringError
@@ -34,8 +34,6 @@ from scoring.scale import score_of
 from scoring.session import SessionScore, SpanScore, align_start, span_frames, timing_of
 from scoring.similarity import MIN_WINDOW_COVERAGE, WORST_WINDOW_S, WindowSeries, window_sums
 
-Array = npt.NDArray[np.float64]
-
 POSE_SCORER = "pose"
 # The version of the pose scorer's method: raised whenever a change moves its figures.
 POSE_SCORER_VERSION = 1
@@ -43,7 +41,7 @@ POSE_SCORER_VERSION = 1
 # Each limb's base weight, in FEATURE_NAMES order. The torso counts half: it moves least
 # and its shape is much the same in every move. (Lower arm weights were tried on the
 # choosing half: at 0.1 / 0.3 / 1 of a leg's, 90.1 / 92.1 / 93.7 % ranked right.)
-LIMB_WEIGHTS: Array = np.array([1.0, 1.0, 1.0, 1.0, 0.5])
+LIMB_WEIGHTS: FloatArray = np.array([1.0, 1.0, 1.0, 1.0, 0.5])
 # A limb's weight is raised by this times its spread over the limbs' mean spread: the
 # limbs that carry the move count more (0 / 1 / 2 / 4 gave AUC 0.914 / 0.922 / 0.922 /
 # 0.922 on the choosing half; 1 kept).
@@ -63,8 +61,8 @@ POSE_STEP_PENALTY = 0.02
 class PoseReference:
     """What the pose scorer needs of the expert: their points and how much they move."""
 
-    points: Array  # (T, P, 3)
-    weights: Array  # (5,) each limb's weight
+    points: FloatArray  # (T, P, 3)
+    weights: FloatArray  # (5,) each limb's weight
     denominator: float  # MOTION_FLOOR + the weighted spread, in body sizes
 
     @staticmethod
@@ -80,7 +78,7 @@ class PoseReference:
         weights = base * (1.0 + MOTION_WEIGHT * spread / max(mean_spread, 1e-9))
         return PoseReference(points, weights, MOTION_FLOOR + mean_spread)
 
-    def overall(self, relative: Array) -> Array:
+    def overall(self, relative: FloatArray) -> FloatArray:
         """``(..., 5)`` relative distances -> ``(...)`` their weighted mean over known limbs."""
         known = np.isfinite(relative)
         w = np.where(known, self.weights, 0.0)
@@ -103,7 +101,7 @@ MOVE_S = WORST_WINDOW_S
 
 
 def move_windows(
-    relative: Array, overall: Array, start_frame: int, fps: float = SCORING_FPS
+    relative: FloatArray, overall: FloatArray, start_frame: int, fps: float = SCORING_FPS
 ) -> WindowSeries:
     """Every stretch of ``MOVE_S`` (one per start frame; the whole clip when shorter) on the
     student's scale: the score of its mean overall distance (``overall``: ``(n,)``) and of
@@ -118,17 +116,17 @@ def move_windows(
     return WindowSeries(start_frame, width, scores[:, 0], scores[:, 1:])
 
 
-def move_scores(windows: WindowSeries) -> tuple[float, Array]:
+def move_scores(windows: WindowSeries) -> tuple[float, FloatArray]:
     """The session's score and each limb's: the means over the stretches."""
     return _mean_known(windows.overall), _mean_over_frames(windows.per_limb)
 
 
-def _mean_known(values: Array) -> float:
+def _mean_known(values: FloatArray) -> float:
     """The mean of a ``(n,)`` series over its known values (NaN when none is)."""
     return float(_mean_over_frames(values[:, None])[0])
 
 
-def _mean_over_frames(values: Array) -> Array:
+def _mean_over_frames(values: FloatArray) -> FloatArray:
     known = np.isfinite(values)
     counts = known.sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -144,8 +142,8 @@ class PoseComparison:
     reference: PoseReference
     lag_frames: float
     expert_start: int
-    relative: Array  # (n, 5) per expert frame of the overlap and limb
-    deviation_frames: Array  # (n,)
+    relative: FloatArray  # (n, 5) per expert frame of the overlap and limb
+    deviation_frames: FloatArray  # (n,)
     tempo_ratio: float
 
     @property

@@ -24,7 +24,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-Array = npt.NDArray[np.float64]
+from capture.arrays import FloatArray
 
 # Fitted on the choosing half (see above); r at which the score is 50, and how fast the
 # score falls around it.
@@ -32,7 +32,7 @@ SCALE_R50 = 0.91
 SCALE_STEEPNESS = 9.4
 
 
-def score_of(relative_distance: npt.ArrayLike) -> Array:
+def score_of(relative_distance: npt.ArrayLike) -> FloatArray:
     """Scores (0-100) of relative distances (NaN stays NaN; 0 gives 100)."""
     r = np.maximum(np.asarray(relative_distance, dtype=np.float64), 0.0)  # NaN stays NaN
     return np.asarray(100.0 / (1.0 + (r / SCALE_R50) ** SCALE_STEEPNESS))

@@ -12,11 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from scoring.features import FEATURE_NAMES
-
-Array = npt.NDArray[np.float64]
 
 # A worst moment is this long: about one Taekwondo strike or one dance step (PRECOG's
 # labelled actions last 33-40 frames at 30 fps), so it names one movement, not a whole
@@ -39,13 +37,13 @@ class WorstMoment:
     similarity_pct: float  # the stretch's mean over its frames and the five features
 
 
-def eq10(expert: Array, student: Array) -> Array:
+def eq10(expert: FloatArray, student: FloatArray) -> FloatArray:
     """Eq. 10 in percent for unit vectors ``(..., 3)`` -> ``(...)``, NaN where either is NaN."""
     dots = np.einsum("...k,...k->...", expert, student)
     return np.asarray(50.0 * (np.clip(dots, -1.0, 1.0) + 1.0))
 
 
-def session_similarity(per_frame: Array) -> float:
+def session_similarity(per_frame: FloatArray) -> float:
     """Mean of ``(T, 5)`` per-feature similarities over the frames and features they have."""
     finite = np.isfinite(per_frame)
     if not finite.any():
@@ -53,7 +51,7 @@ def session_similarity(per_frame: Array) -> float:
     return float(per_frame[finite].mean())
 
 
-def limb_similarities(per_frame: Array) -> dict[str, float]:
+def limb_similarities(per_frame: FloatArray) -> dict[str, float]:
     """Each feature's mean over the frames where it is known (NaN for a feature never seen)."""
     finite = np.isfinite(per_frame)
     counts = finite.sum(axis=0)
@@ -63,7 +61,7 @@ def limb_similarities(per_frame: Array) -> dict[str, float]:
     return {name: float(means[k]) for k, name in enumerate(FEATURE_NAMES)}
 
 
-def window_sums(values: Array, width: int) -> tuple[Array, Array]:
+def window_sums(values: FloatArray, width: int) -> tuple[FloatArray, FloatArray]:
     """Sums and counts of the known values of ``(T, K)`` over every window of ``width``
     frames (one per start frame): two ``(T - width + 1, K)`` arrays."""
     finite = np.isfinite(values)
@@ -81,8 +79,8 @@ class WindowSeries:
 
     start_frame: int
     width: int
-    overall: Array
-    per_limb: Array
+    overall: FloatArray
+    per_limb: FloatArray
 
     def worst_moments(self, fps: float, count: int = WORST_MOMENT_COUNT) -> list[WorstMoment]:
         """The ``count`` non-overlapping windows with the lowest overall score, worst first;
@@ -121,7 +119,7 @@ class WindowSeries:
 
 
 def eq10_windows(
-    per_frame: Array, fps: float, window_s: float = WORST_WINDOW_S, start_frame: int = 0
+    per_frame: FloatArray, fps: float, window_s: float = WORST_WINDOW_S, start_frame: int = 0
 ) -> WindowSeries:
     """Eq. 10 means (``(T, 5)`` percent per expert frame from ``start_frame``) over every
     window of ``window_s``: overall the mean over its known frames and features."""
@@ -140,7 +138,7 @@ def eq10_windows(
 
 
 def worst_moments(
-    per_frame: Array,
+    per_frame: FloatArray,
     fps: float,
     window_s: float = WORST_WINDOW_S,
     count: int = WORST_MOMENT_COUNT,

@@ -27,10 +27,10 @@ from expert_db import store as store_module
 from expert_db.bvh_export import IDENTITY_JOINT_MAP, write_bvh
 from expert_db.store import ClipStore, StoreError
 from trainer.cli import main
-from trainer.commands.expert import open_store
 from trainer.commands.imu import FootImus
 from trainer.commands.train import check_imu_ports, imu_end_line, train_once
 from trainer.errors import UserError
+from trainer.library import open_store
 from trainer.session.setup import (
     calibration_mismatch,
     check_output_folder,

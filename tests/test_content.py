@@ -8,8 +8,6 @@ import hashlib
 import itertools
 import json
 import re
-import sys
-import types
 from dataclasses import replace
 from pathlib import Path
 
@@ -39,6 +37,8 @@ from content import (
     routine_to_toml,
 )
 from content.model import TEMPO_MAX, TEMPO_MIN, TIME_TOLERANCE_S
+from expert_db.store import StoreError
+from trainer import library
 from trainer.commands import content as commands_content
 from trainer.errors import UserError
 
@@ -522,15 +522,19 @@ def test_cli_show_routine_and_program(tmp_path: Path, capsys: pytest.CaptureFixt
         _run(["content", "show", "nope", "--data-dir", str(tmp_path)])
 
 
-def test_cli_check_structure_only_without_a_library(
+def test_cli_check_structure_only_when_the_library_cannot_be_opened(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setitem(sys.modules, "expert_db.store", None)  # import fails
+    def broken(data_dir: Path) -> object:
+        raise StoreError(f"{data_dir}: the library index is damaged")
+
+    monkeypatch.setattr(library, "clip_resolver", broken)
     path = _user_routine(tmp_path, "x.toml", GOOD_ROUTINE)
     assert _run(["content", "check", str(path), "--data-dir", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert f"{path}: ok: routine 'tkd-front-kick'" in out
-    assert "not available" in out and "structure only" in out
+    assert "cannot open the clip library" in out and "index is damaged" in out
+    assert "checked the structure only" in out
 
 
 def test_cli_check_resolves_clip_names_with_a_library(
@@ -542,9 +546,7 @@ def test_cli_check_resolves_clip_names_with_a_library(
         seen.append(data_dir)
         return {"precog-front-kick-p3": 1.2}.get
 
-    fake = types.ModuleType("expert_db.store")
-    fake.clip_resolver = clip_resolver  # type: ignore[attr-defined]
-    monkeypatch.setitem(sys.modules, "expert_db.store", fake)
+    monkeypatch.setattr(library, "clip_resolver", clip_resolver)
     text = GOOD_ROUTINE.replace('clip = "precog-front-kick-p3"', 'clip = "ghost"', 1)
     path = _user_routine(tmp_path, "x.toml", text)
     assert _run(["content", "check", str(path), "--data-dir", str(tmp_path)]) == 1
@@ -553,11 +555,6 @@ def test_cli_check_resolves_clip_names_with_a_library(
     assert f"{path}: segment[1].end_s: 1.5 s is past the end of clip" in out
     assert "2 problems" in out and "checked against the library" in out
     assert seen == [tmp_path]
-
-    # A library module without a resolver: the structure only, and it says so.
-    monkeypatch.setitem(sys.modules, "expert_db.store", types.ModuleType("expert_db.store"))
-    assert _run(["content", "check", str(path), "--data-dir", str(tmp_path)]) == 0
-    assert "has no clip_resolver(); checked the structure only" in capsys.readouterr().out
 
 
 def test_cli_check_programs_catalogs_and_bad_files(
@@ -593,13 +590,12 @@ def test_cli_help(action: list[str], capsys: pytest.CaptureFixture[str]) -> None
     assert "usage: dojo content" in capsys.readouterr().out
 
 
-def test_data_dir_defaults_follow_the_library_rule(tmp_path: Path) -> None:
-    env = {"DOJO_DATA_DIR": str(tmp_path / "d")}
-    assert commands_content.fallback_data_dir(env) == tmp_path / "d"
-    assert commands_content.fallback_data_dir({"XDG_DATA_HOME": "/x"}) == Path("/x/dojo")
-    assert commands_content.fallback_data_dir({"XDG_DATA_HOME": "rel"}).name == "dojo"
-    args = argparse.Namespace(data_dir=str(tmp_path))
-    assert commands_content.data_dir_from(args) == tmp_path
+def test_data_dir_is_the_flag_else_the_library_default(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    assert library.data_dir_from(argparse.Namespace(data_dir=str(tmp_path))) == tmp_path
+    monkeypatch.setenv("DOJO_DATA_DIR", str(tmp_path / "d"))
+    assert library.data_dir_from(argparse.Namespace()) == tmp_path / "d"
 
 
 def test_frozen_and_equal_by_value() -> None:

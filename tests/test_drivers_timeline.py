@@ -11,11 +11,11 @@ import pytest
 from capture.clip import MotionClip
 from capture.drivers.base import DriverError, Wanted
 from capture.drivers.replay import ReplayDriver
-from capture.drivers.sim import SimDriver
 from capture.drivers.timeline import LATE_SKIP_NS, TimelinePlayer
 from capture.frames import KINECT_V2_DEPTH, DepthFrame, SensorInfo, SkeletonFrame
 from capture.layout import load_layout
 from capture.recording.writer import RecordingWriter
+from capture.sim.driver import SimDriver
 from capture.sim.studio import SimulatedStudio, SimulationConfig
 
 ZERO = 5_000_000_000

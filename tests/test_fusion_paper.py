@@ -10,6 +10,7 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
+from capture.arrays import FloatArray
 from capture.fusion.model import Fuser, MeanFuser, ReferenceModel, SensorView
 from capture.fusion.paper import (
     TORSO_INLIER_RADIUS_M,
@@ -39,7 +40,6 @@ from capture.skeleton import (
 from capture.skeleton import Joint as J
 from expert_db.readers import read_clip
 
-Array = npt.NDArray[np.float64]
 CLIPS = Path(__file__).resolve().parents[1] / "assets" / "clips"
 RECON = list(RECONSTRUCTION_JOINTS)
 EXTRA = [j for j in range(JOINT_COUNT) if j not in RECONSTRUCTION_JOINTS]
@@ -77,7 +77,9 @@ def make_view(
     return SensorView(time_s, joints, states, positions, forward)
 
 
-def rotate_about(point: Array, pivot: Array, axis: Array, angle_rad: float) -> Array:
+def rotate_about(
+    point: FloatArray, pivot: FloatArray, axis: FloatArray, angle_rad: float
+) -> FloatArray:
     """``point`` turned about ``pivot`` by ``angle_rad`` around ``axis`` (Rodrigues)."""
     k = axis / np.linalg.norm(axis)
     v = point - pivot
@@ -85,17 +87,17 @@ def rotate_about(point: Array, pivot: Array, axis: Array, angle_rad: float) -> A
     return np.asarray(pivot + v * c + np.cross(k, v) * s + k * (k @ v) * (1 - c))
 
 
-def angle_between(a: Array, b: Array) -> float:
+def angle_between(a: FloatArray, b: FloatArray) -> float:
     return float(np.arccos(np.clip(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)), -1, 1)))
 
 
 @pytest.fixture()
-def pose() -> Array:
+def pose() -> FloatArray:
     return standing_pose(1.75)
 
 
 @pytest.fixture()
-def fuser(pose: Array) -> PaperFuser:
+def fuser(pose: FloatArray) -> PaperFuser:
     f = PaperFuser()
     f.reset(ReferenceModel.from_t_pose(pose))
     return f
@@ -104,7 +106,7 @@ def fuser(pose: Array) -> PaperFuser:
 # -- centre -----------------------------------------------------------------------------------
 
 
-def test_triangle_choice_rejects_a_bad_center_candidate(pose: Array) -> None:
+def test_triangle_choice_rejects_a_bad_center_candidate(pose: FloatArray) -> None:
     center = pose[[J.SpineBase, J.HipLeft, J.HipRight]]
     reference_sides = triangle_sides(center[None])[0]
     good_a = center + np.array([0.01, 0.0, 0.0])
@@ -121,7 +123,7 @@ def test_triangle_choice_rejects_a_bad_center_candidate(pose: Array) -> None:
     assert np.abs(sides / reference_sides - 1).max() > TRIANGLE_TOLERANCE
 
 
-def test_triangle_candidates_are_put_in_the_previous_left_right_order(pose: Array) -> None:
+def test_triangle_candidates_are_put_in_the_previous_left_right_order(pose: FloatArray) -> None:
     center = pose[[J.SpineBase, J.HipLeft, J.HipRight]]
     swapped = center[[0, 2, 1]]  # a sensor seeing the back reports the hips swapped
     axis = pose[J.HipLeft] - pose[J.HipRight]
@@ -131,7 +133,7 @@ def test_triangle_candidates_are_put_in_the_previous_left_right_order(pose: Arra
 
 
 def test_fuser_center_ignores_the_sensor_with_a_bad_triangle(
-    fuser: PaperFuser, pose: Array
+    fuser: PaperFuser, pose: FloatArray
 ) -> None:
     bad = pose.copy()
     bad[J.SpineBase] += np.array([0.0, 0.12, 0.05])
@@ -144,7 +146,7 @@ def test_fuser_center_ignores_the_sensor_with_a_bad_triangle(
 
 
 def test_torso_mean_ignores_a_far_candidate_and_keeps_bone_length(
-    fuser: PaperFuser, pose: Array
+    fuser: PaperFuser, pose: FloatArray
 ) -> None:
     rng = np.random.default_rng(3)
     skeletons = [pose.copy() for _ in range(5)]
@@ -170,7 +172,7 @@ def test_torso_mean_ignores_a_far_candidate_and_keeps_bone_length(
     assert np.linalg.norm(frame.joints[J.SpineMid] - spine_base) == pytest.approx(length)
 
 
-def test_shoulders_of_a_swapped_sensor_are_reordered(fuser: PaperFuser, pose: Array) -> None:
+def test_shoulders_of_a_swapped_sensor_are_reordered(fuser: PaperFuser, pose: FloatArray) -> None:
     views = [pose, pose, mirror_joints(pose), mirror_joints(pose), mirror_joints(pose)]
     frame = fuser.step(make_view(views))
     np.testing.assert_allclose(frame.joints[J.ShoulderLeft], pose[J.ShoulderLeft], atol=1e-9)
@@ -207,7 +209,7 @@ def test_eq8_gives_each_cluster_the_side_of_the_nearer_previous_parents() -> Non
 
 
 def test_eq8_assigns_sides_by_the_previous_parents_when_sensors_swap(
-    fuser: PaperFuser, pose: Array
+    fuser: PaperFuser, pose: FloatArray
 ) -> None:
     rng = np.random.default_rng(11)
     fuser.step(make_view([pose + rng.normal(0, 0.01, pose.shape) for _ in range(5)]))
@@ -245,7 +247,9 @@ def test_eq9_least_rotation_index() -> None:
     assert least_rotation(bones, np.array([[True, True, False]]), prev_bone[None]).tolist() == [1]
 
 
-def test_eq9_picks_the_candidate_with_the_least_rotation(fuser: PaperFuser, pose: Array) -> None:
+def test_eq9_picks_the_candidate_with_the_least_rotation(
+    fuser: PaperFuser, pose: FloatArray
+) -> None:
     fuser.step(make_view([pose] * 4))
     shoulder = pose[J.ShoulderLeft]
     axis = np.array([0.0, 0.0, 1.0])
@@ -270,7 +274,7 @@ def test_eq9_picks_the_candidate_with_the_least_rotation(fuser: PaperFuser, pose
 
 
 def test_a_joint_nobody_tracks_is_blended_from_the_two_previous_frames(
-    fuser: PaperFuser, pose: Array
+    fuser: PaperFuser, pose: FloatArray
 ) -> None:
     axis = np.array([0.0, 0.0, 1.0])
     frames = []
@@ -302,7 +306,7 @@ def test_a_joint_nobody_tracks_is_blended_from_the_two_previous_frames(
 
 
 def test_the_root_is_extrapolated_when_nobody_tracks_the_center(
-    fuser: PaperFuser, pose: Array
+    fuser: PaperFuser, pose: FloatArray
 ) -> None:
     step = np.array([0.02, 0.0, 0.01])
     out0 = fuser.step(make_view([pose] * 3, time_s=0.0)).joints
@@ -319,7 +323,7 @@ def test_the_root_is_extrapolated_when_nobody_tracks_the_center(
 # -- the frame as a whole ---------------------------------------------------------------------
 
 
-def test_output_contract(fuser: PaperFuser, pose: Array) -> None:
+def test_output_contract(fuser: PaperFuser, pose: FloatArray) -> None:
     as_protocol: Fuser = fuser  # the type checker holds it to the Fuser protocol
     assert as_protocol.name == "paper"
     frame = fuser.step(make_view([pose] * 2, time_s=0.5))
@@ -331,14 +335,14 @@ def test_output_contract(fuser: PaperFuser, pose: Array) -> None:
     np.testing.assert_allclose(frame.joints[RECON], pose[RECON], atol=1e-9)
 
 
-def test_no_root_before_any_frame_gives_an_empty_frame(fuser: PaperFuser, pose: Array) -> None:
+def test_no_root_before_any_frame_gives_an_empty_frame(fuser: PaperFuser, pose: FloatArray) -> None:
     states = np.zeros((2, JOINT_COUNT), dtype=np.uint8)
     frame = fuser.step(make_view([pose] * 2, states))
     assert (frame.tracking == NOT_TRACKED).all()
     assert np.isnan(frame.joints).all()
 
 
-def test_a_view_without_sensors_blends_everything(fuser: PaperFuser, pose: Array) -> None:
+def test_a_view_without_sensors_blends_everything(fuser: PaperFuser, pose: FloatArray) -> None:
     first = fuser.step(make_view([pose] * 2, time_s=0.0))
     nobody = SensorView(
         0.1,
@@ -352,7 +356,7 @@ def test_a_view_without_sensors_blends_everything(fuser: PaperFuser, pose: Array
     np.testing.assert_allclose(frame.joints[RECON], first.joints[RECON], atol=1e-9)
 
 
-def test_step_before_reset_raises(pose: Array) -> None:
+def test_step_before_reset_raises(pose: FloatArray) -> None:
     with pytest.raises(PaperFuserError, match="reset"):
         PaperFuser().step(make_view([pose]))
 
@@ -361,20 +365,20 @@ def test_step_before_reset_raises(pose: Array) -> None:
 
 
 @pytest.fixture(scope="module")
-def salsa_views() -> tuple[list[SensorView], Array]:
+def salsa_views() -> tuple[list[SensorView], FloatArray]:
     clip = read_clip(CLIPS / "61_01_scaled.bvh", fps=60.0)
     return synced_views(clip, load_layout("eight"), seconds=10.0, seed=0)
 
 
 def _fuse(
     fuser: PaperFuser | MeanFuser, views: list[SensorView], reference: ReferenceModel
-) -> Array:
+) -> FloatArray:
     fuser.reset(reference)
     return np.array([fuser.step(v).joints for v in views])
 
 
 def test_real_clip_bone_lengths_equal_the_reference(
-    salsa_views: tuple[list[SensorView], Array],
+    salsa_views: tuple[list[SensorView], FloatArray],
 ) -> None:
     views, truth = salsa_views
     reference = ReferenceModel.from_t_pose(
@@ -389,7 +393,7 @@ def test_real_clip_bone_lengths_equal_the_reference(
 
 
 def test_real_clip_is_more_accurate_than_the_mean_baseline(
-    salsa_views: tuple[list[SensorView], Array],
+    salsa_views: tuple[list[SensorView], FloatArray],
 ) -> None:
     views, truth = salsa_views
     reference = ReferenceModel.from_t_pose(

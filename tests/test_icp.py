@@ -8,15 +8,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from capture.calibration.icp import (
-    IcpResult,
-    _Neighbours,
-    benchmark_clouds,
-    icp,
-    icp_baseline,
-    sample_body_surface,
-    time_icp,
-)
+from capture.bench.icp import benchmark_clouds, icp_baseline, sample_body_surface, time_icp
+from capture.calibration.icp import IcpResult, _Neighbours, icp
 from capture.geometry import invert_pose, transform_points
 from capture.poses import t_pose_joints
 from capture.rigid import DegenerateGeometryError, pose_difference, random_pose

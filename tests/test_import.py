@@ -40,8 +40,9 @@ from expert_db.importer import (
 )
 from expert_db.readers import read_clip
 from expert_db.store import ClipStore, StoreError, clip_resolver, derive_clip
-from trainer.commands.expert import add_expert_commands, ensure_builtin
+from trainer.commands.expert import add_expert_commands
 from trainer.errors import UserError
+from trainer.library import ensure_builtin
 
 J = Joint
 PRECOG = DATA / "precog_fight"

@@ -27,6 +27,7 @@ from capture.calibration.pointcloud import (
     voxel_downsample_size,
     voxel_size_for_count,
 )
+from capture.camera import depth_to_points
 from capture.frames import KINECT_V2_DEPTH
 from capture.geometry import invert_pose, transform_points
 from capture.layout import look_at_pose
@@ -41,7 +42,6 @@ from capture.sim.depth import (
     DepthRender,
     apply_kinect_noise,
     background_depth,
-    depth_to_points,
     edge_pixels,
     render_depth,
 )

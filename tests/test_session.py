@@ -103,7 +103,7 @@ def data_dir(tmp_path: Path) -> Path:
 def _session_parts(data_dir: Path, calibration: Path):
     import argparse
 
-    from trainer.commands.expert import open_store
+    from trainer.library import open_store
 
     routine = load_routine("test-one-kick", data_dir)
     layout = studio_layout("four")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from capture.camera import depth_to_points, project_points
 from capture.frames import KINECT_V2_DEPTH
 from capture.layout import look_at_pose
 from capture.poses import t_pose_joints
@@ -19,9 +20,7 @@ from capture.sim.depth import (
     apply_kinect_noise,
     axial_noise_sigma_mm,
     background_depth,
-    depth_to_points,
     edge_pixels,
-    project_points,
     render_depth,
 )
 from capture.sim.wand import (

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from capture.camera import project_points
 from capture.clip import MotionClip
 from capture.frames import DepthFrame, SkeletonFrame
 from capture.geometry import invert_pose, transform_points
 from capture.layout import load_layout
-from capture.sim.depth import project_points
 from capture.sim.error_model import pooled_errors, studio_errors
 from capture.sim.studio import SimulatedStudio, SimulationConfig
 from capture.skeleton import J

@@ -11,12 +11,8 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from capture.calibration.extrinsics import (
-    CalibrationError,
-    ExtrinsicsResult,
-    path_spread_m,
-    solve_extrinsics,
-)
+from capture.arrays import FloatArray
+from capture.calibration.extrinsics import ExtrinsicsResult, path_spread_m, solve_extrinsics
 from capture.calibration.wand_detect import (
     CUBE_SURFACE_TO_CENTRE_FACTOR,
     WAND_CUBE_EDGE_M,
@@ -30,8 +26,10 @@ from capture.calibration.wand_sync import (
     build_track,
     common_sample_times,
     estimate_time_offset,
-    fit_clock,
 )
+from capture.camera import project_points
+from capture.clock_fit import fit_clock
+from capture.errors import CalibrationError
 from capture.frames import KINECT_V2_DEPTH, Intrinsics, SkeletonFrame
 from capture.geometry import invert_pose, transform_points
 from capture.layout import load_layout, look_at_pose
@@ -41,14 +39,12 @@ from capture.sim.depth import (
     DepthRender,
     apply_kinect_noise,
     background_depth,
-    project_points,
     render_depth,
 )
 from capture.sim.studio import SimulatedStudio, SimulationConfig
 from capture.sim.wand import WandPose
 from expert_db.readers import read_clip
 
-FloatArray = npt.NDArray[np.float64]
 CLIP = Path(__file__).resolve().parents[1] / "assets" / "clips" / "Seq1_1.csv"
 K = KINECT_V2_DEPTH
 # A front sensor 2.5 m out at 1.1 m, looking at the studio centre (as in layout "four").

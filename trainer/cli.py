@@ -96,8 +96,9 @@ def add_library_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser
     """``dojo expert ...`` (the clip library) and ``dojo content ...`` (routines, programs)."""
     from trainer.commands.content import add_content_commands
     from trainer.commands.expert import add_expert_commands
+    from trainer.commands.expert_view import add_expert_show_export
 
-    add_expert_commands(sub)
+    add_expert_show_export(add_expert_commands(sub))
     add_content_commands(sub)
 
 

@@ -8,11 +8,12 @@ import time
 
 import numpy as np
 
+from capture.arrays import IntArray
 from capture.clip import MotionClip
 from capture.frames import SkeletonFrame
 from capture.layout import load_layout
 from capture.sim.studio import SimulatedStudio, SimulationConfig
-from capture.sync import IntArray, LiveSync
+from capture.sync import LiveSync
 
 BENCH_SECONDS = 10.0
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.calibration.wand_sync import (
     DEFAULT_SAMPLES,
     MAX_OFFSET_S,
@@ -28,15 +29,8 @@ from capture.calibration.wand_sync import (
     estimate_time_offset,
     paired_positions,
 )
+from capture.errors import CalibrationError
 from capture.rigid import DegenerateGeometryError, kabsch
-
-FloatArray = npt.NDArray[np.float64]
-
-
-class CalibrationError(ValueError):
-    """The calibration cannot be solved from what the sensors saw; the message names the
-    sensor, what was expected and what to do."""
-
 
 # --- how many samples -----------------------------------------------------------------------
 # Fewest paired 50 ms samples to solve a sensor against another: 3 s of sweeping. With

@@ -20,12 +20,10 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import BoolArray, FloatArray
+from capture.camera import depth_to_points
 from capture.frames import Intrinsics
 from capture.rigid import DegenerateGeometryError
-from capture.sim.depth import depth_to_points
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 # --- background subtraction (t_B) ------------------------------------------------------------
 # The Kinect v2's axial noise is about 4.3 mm (1 sigma) at 4 m facing the sensor, so the

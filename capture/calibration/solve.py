@@ -31,18 +31,18 @@ from datetime import UTC, datetime
 import numpy as np
 import numpy.typing as npt
 
-from capture.calibration.extrinsics import CalibrationError, solve_extrinsics
+from capture.arrays import FloatArray
+from capture.calibration.extrinsics import solve_extrinsics
 from capture.calibration.file import Calibration, SensorCalibration
 from capture.calibration.icp import icp
 from capture.calibration.pointcloud import body_cloud, fit_floor_plane, plane_normal_rotation
 from capture.calibration.wand_detect import detect_wand_tip
 from capture.calibration.wand_sync import DEFAULT_SAMPLES, build_track
+from capture.camera import depth_to_points
+from capture.errors import CalibrationError
 from capture.frames import DepthFrame, Intrinsics, SkeletonFrame
 from capture.rigid import pose_difference, rotation_angle_deg
-from capture.sim.depth import depth_to_points
 from capture.skeleton import Joint as J
-
-Array = npt.NDArray[np.float64]
 
 # Verdicts. The wand residual is the RMS distance between paired tip samples after the fit:
 # with Kinect v2 depth noise and the cube-centre estimate it is 3-4 mm when all is well
@@ -74,7 +74,7 @@ class SensorData:
     frame_device_ns: list[int] = field(default_factory=list)
     frame_host_ns: list[int] = field(default_factory=list)
     tip_device_ns: list[int] = field(default_factory=list)
-    tips_in_sensor: list[Array] = field(default_factory=list)
+    tips_in_sensor: list[FloatArray] = field(default_factory=list)
     wand_frames: int = 0  # depth frames of the wand phase looked at
     tpose_depth_mm: npt.NDArray[np.uint16] | None = None
     tpose_skeleton: SkeletonFrame | None = None
@@ -144,7 +144,7 @@ class IcpOutcome:
 @dataclass(frozen=True)
 class SensorOutcome:
     sensor_id: str
-    world_from_sensor: Array
+    world_from_sensor: FloatArray
     residual_rms_mm: float
     samples: int
     time_offset_ms: float
@@ -191,9 +191,9 @@ def verdict(residual_mm: float, samples: int) -> str:
 def world_from_reference(
     background_mm: npt.NDArray[np.uint16],
     intrinsics: Intrinsics,
-    sensor_positions_in_ref: Mapping[str, Array],
+    sensor_positions_in_ref: Mapping[str, FloatArray],
     reference: str,
-) -> tuple[Array, float]:
+) -> tuple[FloatArray, float]:
     """The world frame from the reference's floor; returns ``world_from_ref`` and its height."""
     points = depth_to_points(background_mm, intrinsics).astype(np.float64)
     if points.shape[0] < 1000:
@@ -221,9 +221,9 @@ def world_from_reference(
 
 
 def _refine_with_icp(
-    ref: SensorData, other: SensorData, ref_from_sensor: Array
-) -> tuple[Array, IcpOutcome]:
-    def cloud(d: SensorData) -> Array | None:
+    ref: SensorData, other: SensorData, ref_from_sensor: FloatArray
+) -> tuple[FloatArray, IcpOutcome]:
+    def cloud(d: SensorData) -> FloatArray | None:
         if d.tpose_depth_mm is None or d.background_mm is None or d.tpose_skeleton is None:
             return None
         s = d.tpose_skeleton

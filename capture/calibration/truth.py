@@ -14,12 +14,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.geometry import yaw_of, yaw_rotation
 from capture.rigid import pose_difference
-
-Array = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -28,7 +26,7 @@ class PoseError:
     translation_mm: float
 
 
-def gauge_alignment(estimated_ref: Array, true_ref: Array) -> Array:
+def gauge_alignment(estimated_ref: FloatArray, true_ref: FloatArray) -> FloatArray:
     """The yaw and floor shift (4x4) that puts the estimated reference over the true one."""
     est_forward = estimated_ref[:3, 2].copy()
     true_forward = true_ref[:3, 2].copy()
@@ -44,7 +42,7 @@ def gauge_alignment(estimated_ref: Array, true_ref: Array) -> Array:
 
 
 def errors_against_truth(
-    estimated: Mapping[str, Array], truth: Mapping[str, Array], reference: str
+    estimated: Mapping[str, FloatArray], truth: Mapping[str, FloatArray], reference: str
 ) -> dict[str, PoseError]:
     """Per sensor, rotation (degrees) and translation (mm) error of ``world_from_sensor``."""
     align = gauge_alignment(estimated[reference], truth[reference])

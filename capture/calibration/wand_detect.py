@@ -40,10 +40,8 @@ import numpy.typing as npt
 from scipy import ndimage
 from scipy.spatial.transform import Rotation
 
+from capture.arrays import BoolArray, FloatArray
 from capture.frames import Intrinsics
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 # --- the wand (the physical tool this detector is built for) ------------------------------
 # The paper's wand, a small cube at the tip of a stick of about 50 cm (docs/simulator.md): a 5 cm

@@ -29,30 +29,17 @@ import numpy.typing as npt
 from scipy.interpolate import CubicHermiteSpline
 from scipy.optimize import minimize_scalar
 
+from capture.arrays import BoolArray, FloatArray, IntArray
+from capture.clock_fit import ClockMap, fit_clock
+from capture.errors import CalibrationError
 from capture.rigid import DegenerateGeometryError, kabsch
-
-FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
-BoolArray = npt.NDArray[np.bool_]
 
 # --- sampling (the paper: the tip's position every 50 ms, 300 samples) -------------------------
 SAMPLE_PERIOD_S = 0.05
+
+
 DEFAULT_SAMPLES = 300
 
-# --- the device-to-host clock fit ------------------------------------------------------------
-# Fewest frames for a clock fit: one second's worth. The fit normally gets the whole wand
-# phase (15 s, ~450 frames), which pins the line to ~0.3 ms against 3 ms of receive jitter;
-# a sensor with under a second of frames barely ran.
-MIN_CLOCK_FRAMES = 30
-# Trimmed refits: receive jitter is a few ms either way, while a late frame (and the frames
-# queued behind it) arrives 20-60 ms late, so residuals are trimmed harder above the line
-# than below it. The scale is the MAD of the residuals (robust to those late frames).
-CLOCK_TRIM_UPPER_SIGMAS = 2.5
-CLOCK_TRIM_LOWER_SIGMAS = 4.0
-CLOCK_TRIM_ITERATIONS = 5
-# Floor on that scale (a clock without jitter must not trim away honest frames): 0.1 ms.
-CLOCK_MIN_SCALE_S = 1e-4
-_MAD_TO_SIGMA = 1.4826  # MAD of a normal distribution times this is its standard deviation
 
 # --- the tip track -----------------------------------------------------------------------------
 # A track interpolates between tip samples at most this many frame periods apart: one missed
@@ -60,103 +47,33 @@ _MAD_TO_SIGMA = 1.4826  # MAD of a normal distribution times this is its standar
 # wand turns noticeably within 100 ms, which a cubic through the neighbours cannot follow.
 MAX_GAP_FRAMES = 2.5
 
+
 # --- the latency offset search -----------------------------------------------------------------
 # Sensors' latencies differ by up to 60 ms (30-90 ms each); +-150 ms leaves a wide margin.
 MAX_OFFSET_S = 0.150
+
+
 # Coarse grid step: the residual is smooth over a few frame periods, so 5 ms finds the right
 # valley; the refinement then goes to OFFSET_TOLERANCE_S (at 1 m/s, 0.2 ms is 0.2 mm).
 OFFSET_GRID_STEP_S = 0.005
+
+
 OFFSET_TOLERANCE_S = 0.0002
+
+
 # The offset search's robust cost: residuals well above this (a false detection, centimetres
 # off) weigh only logarithmically. Good pairs leave ~3-5 mm (two tips' noise), so 1 cm
 # keeps their quadratic pull; a few Cauchy-reweighted fits keep the outliers out of the
 # rigid transform itself.
 OFFSET_ROBUST_SCALE_M = 0.01
+
+
 OFFSET_ROBUST_ITERATIONS = 3
+
+
 # Fewest pairs for a candidate offset's residual to count (a rigid fit of a handful of
 # points always fits well, which must not win the search).
 MIN_OFFSET_PAIRS = 20
-
-
-def _calibration_error(message: str) -> ValueError:
-    # extrinsics imports this module, so its error type is looked up when needed.
-    from capture.calibration.extrinsics import CalibrationError
-
-    return CalibrationError(message)
-
-
-@dataclass(frozen=True)
-class ClockMap:
-    """``host_ns ≈ host_at_ref_ns + rate * (device_ns - device_ref_ns)`` for one sensor.
-
-    ``host_at_ref_ns`` is where the line puts the reference device time on the host clock:
-    the capture time plus the sensor's mean delivery latency, which stays unknown.
-    ``residual_sd_ns`` is the receive jitter left about the line, ``frames_used`` the
-    frames kept by the trimmed fit, ``frame_period_ns`` the median spacing of frames on the
-    host clock.
-    """
-
-    device_ref_ns: int
-    host_at_ref_ns: int
-    rate: float
-    residual_sd_ns: float
-    frames_used: int
-    frame_period_ns: float
-
-    def host_time_ns(self, device_ns: npt.ArrayLike) -> IntArray:
-        """Host-clock times (ns) of device-clock times."""
-        d = np.asarray(device_ns, dtype=np.int64) - self.device_ref_ns
-        return np.asarray(self.host_at_ref_ns + np.rint(self.rate * d.astype(np.float64)), np.int64)
-
-
-def fit_clock(device_ns: npt.ArrayLike, host_ns: npt.ArrayLike, sensor_id: str = "?") -> ClockMap:
-    """Fit ``host ≈ offset + rate * device`` through one sensor's frames.
-
-    Least squares, then refits on the frames whose residual lies within
-    ``[-CLOCK_TRIM_LOWER_SIGMAS, +CLOCK_TRIM_UPPER_SIGMAS]`` robust standard deviations of
-    the median: receive jitter is symmetric, but late frames only ever add delay.
-    """
-    device = np.asarray(device_ns, dtype=np.int64).ravel()
-    host = np.asarray(host_ns, dtype=np.int64).ravel()
-    if device.shape != host.shape:
-        raise ValueError(f"sensor {sensor_id}: {device.size} device times but {host.size} host")
-    if device.size < MIN_CLOCK_FRAMES:
-        raise _calibration_error(
-            f"sensor {sensor_id}: only {device.size} frames to fit its clock, need at least "
-            f"{MIN_CLOCK_FRAMES}; record the wand phase for longer"
-        )
-    order = np.argsort(device, kind="stable")
-    device, host = device[order], host[order]
-    if np.any(np.diff(device) <= 0):
-        raise _calibration_error(
-            f"sensor {sensor_id}: device times repeat; each frame needs its own device time"
-        )
-    device_ref, host_ref = int(device[0]), int(host[0])
-    x = (device - device_ref).astype(np.float64) * 1e-9
-    y = (host - host_ref).astype(np.float64) * 1e-9
-    keep = np.ones(x.size, dtype=bool)
-    for _ in range(CLOCK_TRIM_ITERATIONS):
-        slope, intercept = np.polyfit(x[keep], y[keep], 1)
-        residual = y - (intercept + slope * x)
-        centre = float(np.median(residual[keep]))
-        mad = float(np.median(np.abs(residual[keep] - centre)))
-        scale = max(_MAD_TO_SIGMA * mad, CLOCK_MIN_SCALE_S)
-        new_keep = (residual - centre <= CLOCK_TRIM_UPPER_SIGMAS * scale) & (
-            residual - centre >= -CLOCK_TRIM_LOWER_SIGMAS * scale
-        )
-        if np.count_nonzero(new_keep) < MIN_CLOCK_FRAMES or np.array_equal(new_keep, keep):
-            break
-        keep = new_keep
-    slope, intercept = np.polyfit(x[keep], y[keep], 1)
-    residual = y[keep] - (intercept + slope * x[keep])
-    return ClockMap(
-        device_ref_ns=device_ref,
-        host_at_ref_ns=host_ref + round(float(intercept) * 1e9),
-        rate=float(slope),
-        residual_sd_ns=float(np.std(residual) * 1e9),
-        frames_used=int(np.count_nonzero(keep)),
-        frame_period_ns=float(np.median(np.diff(device)) * slope),
-    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -266,7 +183,7 @@ def build_track(
     order = np.argsort(device, kind="stable")
     device, tips = device[order], tips[order]
     if np.any(np.diff(device) == 0):
-        raise _calibration_error(
+        raise CalibrationError(
             f"sensor {sensor_id}: two tip samples share a device time; give one per frame"
         )
     return SensorTrack(

@@ -20,9 +20,8 @@ import warnings
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.skeleton import BONES, MIRROR, TRACKED
-
-Array = npt.NDArray[np.float64]
 
 _PARENTS = np.array([p for p, _ in BONES])
 _CHILDREN = np.array([c for _, c in BONES])
@@ -32,7 +31,7 @@ _PAIRED = np.flatnonzero(np.arange(_MIRROR.size) != _MIRROR)
 MIN_TRACKED_SHARE = 0.5
 
 
-def cross_sensor_bone_lengths(views: npt.ArrayLike, states: npt.ArrayLike) -> Array:
+def cross_sensor_bone_lengths(views: npt.ArrayLike, states: npt.ArrayLike) -> FloatArray:
     """``(len(BONES),)`` lengths (m) from a T-pose window seen by several sensors.
 
     ``views`` ``(W, S, 25, 3)`` world-frame joints (reference sensor first, NaN where not

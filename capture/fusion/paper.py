@@ -76,11 +76,11 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.fusion.model import FusedFrame, ReferenceModel, SensorView, empty_frame
 from capture.skeleton import INFERRED, JOINT_COUNT, PARENTS, RECONSTRUCTION_JOINTS, TRACKED
 from capture.skeleton import Joint as J
 
-Array = npt.NDArray[np.float64]
 Mask = npt.NDArray[np.bool_]
 Counts = npt.NDArray[np.int64]
 States = npt.NDArray[np.uint8]
@@ -148,11 +148,13 @@ _LIMB_RIGHT: Index = _LIMB_JOINTS[:, 1].copy()
 _PARENT_OR_SELF: Index = np.array([max(p, 0) for p in PARENTS], dtype=np.intp)
 
 
-def _norms(v: Array) -> Array:
+def _norms(v: FloatArray) -> FloatArray:
     return np.asarray(np.sqrt(np.einsum("...d,...d->...", v, v)), dtype=np.float64)
 
 
-def _hang(parents: Array, vectors: Array, lengths: Array, fallback: Array) -> Array:
+def _hang(
+    parents: FloatArray, vectors: FloatArray, lengths: FloatArray, fallback: FloatArray
+) -> FloatArray:
     """``parents + lengths * unit(vectors)`` per row; ``fallback`` unit vectors where a
     vector is too short to have a direction."""
     n = _norms(vectors)[:, None]
@@ -161,7 +163,7 @@ def _hang(parents: Array, vectors: Array, lengths: Array, fallback: Array) -> Ar
     return np.asarray(parents + lengths[:, None] * unit, dtype=np.float64)
 
 
-def triangle_sides(triangles: Array) -> Array:
+def triangle_sides(triangles: FloatArray) -> FloatArray:
     """Side lengths ``(n, 3)`` of centre triangles ``(n, 3, 3)`` (SpineBase, HipLeft,
     HipRight): SpineBase-HipLeft, SpineBase-HipRight, HipLeft-HipRight."""
     a = triangles[:, 1] - triangles[:, 0]
@@ -171,7 +173,9 @@ def triangle_sides(triangles: Array) -> Array:
     return np.asarray(np.sqrt(squared), dtype=np.float64)
 
 
-def choose_center(triangles: Array, side_axis: Array, reference_sides: Array) -> tuple[Array, Mask]:
+def choose_center(
+    triangles: FloatArray, side_axis: FloatArray, reference_sides: FloatArray
+) -> tuple[FloatArray, Mask]:
     """The centre joints (SpineBase, HipLeft, HipRight) ``(3, 3)`` from candidate triangles.
 
     ``triangles`` ``(n, 3, 3)``, one per sensor; each candidate's hips are first put in the
@@ -190,7 +194,7 @@ def choose_center(triangles: Array, side_axis: Array, reference_sides: Array) ->
     return np.asarray(tri[accept].mean(axis=0), dtype=np.float64), accept
 
 
-def robust_mean(candidates: Array, mask: Mask) -> tuple[Array, Counts]:
+def robust_mean(candidates: FloatArray, mask: Mask) -> tuple[FloatArray, Counts]:
     """Per joint, the mean of the candidates near their component-wise median.
 
     ``candidates`` ``(S, K, 3)``, ``mask`` ``(S, K)``. Candidates farther than
@@ -212,7 +216,7 @@ def robust_mean(candidates: Array, mask: Mask) -> tuple[Array, Counts]:
     return np.where((n_near > 0)[:, None], mean, median), count
 
 
-def two_means(points: Array, mask: Mask) -> tuple[Mask, Array, Counts]:
+def two_means(points: FloatArray, mask: Mask) -> tuple[Mask, FloatArray, Counts]:
     """2-means on each row of ``points`` ``(R, N, 3)``, over the entries where ``mask``.
 
     Seeded with the two valid points farthest apart, iterated until no point changes
@@ -250,7 +254,7 @@ def two_means(points: Array, mask: Mask) -> tuple[Mask, Array, Counts]:
     return in_second, np.stack([c0, c1], axis=1), counts
 
 
-def assign_sides(centroids: Array, counts: Counts, prev_parents: Array) -> Mask:
+def assign_sides(centroids: FloatArray, counts: Counts, prev_parents: FloatArray) -> Mask:
     """Eq. 8: per row, True where cluster 1 is the **left** side (cluster 0 the right).
 
     ``centroids`` ``(R, 2, 3)``, ``counts`` ``(R, 2)``, ``prev_parents`` ``(R, 2, 3)``: the
@@ -265,7 +269,7 @@ def assign_sides(centroids: Array, counts: Counts, prev_parents: Array) -> Mask:
     return np.asarray(crossed < straight)
 
 
-def least_rotation(bones: Array, mask: Mask, prev_bones: Array) -> Index:
+def least_rotation(bones: FloatArray, mask: Mask, prev_bones: FloatArray) -> Index:
     """Eq. 9: per row, the index of the candidate whose bone turned least since t-1.
 
     ``bones`` ``(R, N, 3)``: each candidate minus the parent joint reconstructed in this
@@ -299,8 +303,8 @@ class PaperFuser:
         self._lengths = np.zeros(JOINT_COUNT)
         self._ref_dirs = np.zeros((JOINT_COUNT, 3))
         self._ref_sides = np.ones(3)
-        self._prev: Array | None = None
-        self._prev2: Array | None = None
+        self._prev: FloatArray | None = None
+        self._prev2: FloatArray | None = None
         self._prev_time = 0.0
         self._prev2_time = 0.0
 
@@ -350,11 +354,11 @@ class PaperFuser:
 
     def _center(
         self,
-        joints: Array,
+        joints: FloatArray,
         tracked: Mask,
         finite: Mask,
-        blended: Array,
-        out: Array,
+        blended: FloatArray,
+        out: FloatArray,
         states: States,
     ) -> bool:
         complete = tracked[:, _CENTER].all(axis=1)
@@ -379,7 +383,12 @@ class PaperFuser:
         return True
 
     def _torso(
-        self, joints: Array, tracked: Mask, blended: Array, out: Array, states: States
+        self,
+        joints: FloatArray,
+        tracked: Mask,
+        blended: FloatArray,
+        out: FloatArray,
+        states: States,
     ) -> None:
         cand = joints[:, _TORSO]  # (S, 6, 3), a copy
         mask = tracked[:, _TORSO]
@@ -411,11 +420,11 @@ class PaperFuser:
 
     def _limbs(
         self,
-        joints: Array,
+        joints: FloatArray,
         tracked: Mask,
-        prev: Array,
-        blended: Array,
-        out: Array,
+        prev: FloatArray,
+        blended: FloatArray,
+        out: FloatArray,
         states: States,
     ) -> None:
         # Both labels of every pair, all sensors pooled: (rows, 2S, 3), left labels first.
@@ -443,13 +452,13 @@ class PaperFuser:
 
     # -- history ---------------------------------------------------------------------------
 
-    def _side_axis(self) -> Array:
+    def _side_axis(self) -> FloatArray:
         """The previous frame's right-to-left axis: hip to hip plus shoulder to shoulder
         (the reference pose's on a take's first frame)."""
         j = self._prev if self._prev is not None else self._t_pose
         return np.asarray(j[_HL] - j[_HR] + j[_SL] - j[_SR], dtype=np.float64)
 
-    def _blended_bones(self, time_s: float) -> Array:
+    def _blended_bones(self, time_s: float) -> FloatArray:
         """Every joint's bone vector extrapolated from frames t-2 and t-1 ``(25, 3)``; for
         the SpineBase its extrapolated position.
 

@@ -43,6 +43,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.fusion.model import ReferenceModel
 from capture.geometry import facing_direction
 from capture.imu.kicks import Kick, detect_kicks
@@ -62,7 +63,6 @@ from capture.imu.smoother import ACCEL_NOISE_Q, OFFSET_WALK_Q, track_point
 from capture.skeleton import MIRROR, TRACKED
 from capture.skeleton import Joint as J
 
-Array = npt.NDArray[np.float64]
 UP = np.array([0.0, 1.0, 0.0])
 LEGS: dict[str, tuple[J, J, J, J]] = {
     "left": (J.HipLeft, J.KneeLeft, J.AnkleLeft, J.FootLeft),
@@ -123,9 +123,9 @@ class StrapPrior:
     T-pose, the strap's axis on the shank, and the two clock lags (the depth pipeline's
     latency does not change within a session; a short window measures it poorly)."""
 
-    gyro_bias_rad_s: Array
+    gyro_bias_rad_s: FloatArray
     gravity_norm_m_s2: float
-    axis_in_sensor: Array
+    axis_in_sensor: FloatArray
     lag_s: float
     measure_lag_s: float
 
@@ -135,15 +135,15 @@ class FootTrack:
     side: str
     mount: ShankMount
     prior: StrapPrior
-    ankle: Array  # (T, 3) skeleton clock
-    foot: Array
-    height_pass1_m: Array  # (T,) ankle height from the first pass (what the kicks come from)
+    ankle: FloatArray  # (T, 3) skeleton clock
+    foot: FloatArray
+    height_pass1_m: FloatArray  # (T,) ankle height from the first pass (what the kicks come from)
     kicks: tuple[Kick, ...]
 
 
 @dataclass(frozen=True)
 class ImuCorrection:
-    joints: Array  # (T, 25, 3)
+    joints: FloatArray  # (T, 25, 3)
     active: npt.NDArray[np.bool_]  # frames whose ankles and feet were replaced
     legs_swapped: npt.NDArray[np.bool_]  # frames whose legs were swapped back
     kicks: tuple[Kick, ...]
@@ -154,45 +154,47 @@ class ImuFusionError(ValueError):
     """The IMUs and the skeleton cannot be brought together (no overlap, no still start)."""
 
 
-def _unit(v: Array) -> Array:
+def _unit(v: FloatArray) -> FloatArray:
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.asarray(v / np.linalg.norm(v, axis=-1, keepdims=True))
 
 
-def _angle(a: Array, b: Array) -> Array:
+def _angle(a: FloatArray, b: FloatArray) -> FloatArray:
     return np.asarray(np.arccos(np.clip(np.sum(a * b, axis=-1), -1.0, 1.0)))
 
 
 @dataclass(frozen=True)
 class _Imu:
     series: ImuSeries
-    attitude: Array  # (N, 3, 3) at the IMU's times, arbitrary heading
+    attitude: FloatArray  # (N, 3, 3) at the IMU's times, arbitrary heading
     gravity_norm: float
     mount: ShankMount
     measure_lag_s: float  # the lag at which the fused skeleton's joints fit the IMU best
     prior: StrapPrior
 
-    def world_from_sensor_at(self, skeleton_t: Array, lag_s: float | None = None) -> Array:
+    def world_from_sensor_at(
+        self, skeleton_t: FloatArray, lag_s: float | None = None
+    ) -> FloatArray:
         lag = self.mount.lag_s if lag_s is None else lag_s
         att = rotations_at(skeleton_t - lag, self.series.time_s, self.attitude)
         return self.mount.world_from_sensor(att)
 
-    def lever_in_sensor(self) -> Array:
+    def lever_in_sensor(self) -> FloatArray:
         axis = self.mount.axis_in_sensor
         x = np.array([1.0, 0.0, 0.0]) - axis * axis[0]
         return np.asarray(STRAP_UP_M * axis + STRAP_FORWARD_M * x / np.linalg.norm(x))
 
 
-def _shank_up(joints: Array, side: str) -> Array:
+def _shank_up(joints: FloatArray, side: str) -> FloatArray:
     _, knee, ankle, _ = LEGS[side]
     return _unit(joints[:, knee] - joints[:, ankle])
 
 
 def _prepare(
     series: Mapping[str, ImuSeries],
-    times_s: Array,
-    joints: Array,
-    timing_joints: Array,
+    times_s: FloatArray,
+    joints: FloatArray,
+    timing_joints: FloatArray,
     priors: Mapping[str, StrapPrior],
 ) -> dict[str, _Imu]:
     """Attitudes, one lag for all IMUs (one host clock), and each strap's mount."""
@@ -242,7 +244,7 @@ def _prepare(
     return out
 
 
-def _smoothed(x: Array, n: int) -> Array:
+def _smoothed(x: FloatArray, n: int) -> FloatArray:
     if n <= 1:
         return x
     kernel = np.ones(n) / n
@@ -250,7 +252,10 @@ def _smoothed(x: Array, n: int) -> Array:
 
 
 def legs_swapped(
-    times_s: Array, joints: Array, imu_shank_up: Mapping[str, Array], settings: FusionSettings
+    times_s: FloatArray,
+    joints: FloatArray,
+    imu_shank_up: Mapping[str, FloatArray],
+    settings: FusionSettings,
 ) -> npt.NDArray[np.bool_]:
     """Frames where the skeleton's legs fit the IMUs' shanks better swapped (hysteresis)."""
     fused = {s: _unit(joints[:, LEGS[s][1]] - joints[:, LEGS[s][2]]) for s in SIDES}
@@ -270,7 +275,7 @@ def legs_swapped(
     return out
 
 
-def _swap_legs(joints: Array, swapped: npt.NDArray[np.bool_]) -> Array:
+def _swap_legs(joints: FloatArray, swapped: npt.NDArray[np.bool_]) -> FloatArray:
     out = joints.copy()
     left = np.array([int(j) for j in LEGS["left"]])
     right = np.array([int(j) for j in LEGS["right"]])
@@ -279,14 +284,16 @@ def _swap_legs(joints: Array, swapped: npt.NDArray[np.bool_]) -> Array:
     return out
 
 
-def _windows(times_s: Array, kicks: list[Kick], pad_s: float) -> npt.NDArray[np.bool_]:
+def _windows(times_s: FloatArray, kicks: list[Kick], pad_s: float) -> npt.NDArray[np.bool_]:
     inside = np.zeros(times_s.size, dtype=bool)
     for k in kicks:
         inside |= (times_s >= k.onset_s - pad_s) & (times_s <= k.end_s + pad_s)
     return inside
 
 
-def _blend_weights(times_s: Array, inside: npt.NDArray[np.bool_], blend_s: float) -> Array:
+def _blend_weights(
+    times_s: FloatArray, inside: npt.NDArray[np.bool_], blend_s: float
+) -> FloatArray:
     """1 inside the windows, ramping to 0 over ``blend_s`` outside them."""
     if not inside.any():
         return np.zeros(times_s.size)
@@ -301,7 +308,7 @@ def _blend_weights(times_s: Array, inside: npt.NDArray[np.bool_], blend_s: float
     return np.asarray(w)
 
 
-def _heading(joints: Array, times_s: Array) -> Array:
+def _heading(joints: FloatArray, times_s: FloatArray) -> FloatArray:
     """Unit horizontal facing ``(T, 3)`` of the skeleton, smoothed over half a second."""
     facing = facing_direction(joints)
     period = float(np.median(np.diff(times_s))) if times_s.size > 1 else 1.0 / 30
@@ -320,22 +327,24 @@ class SensorSkeletons:
     (``capture.reconstruct.WorldSequence``): ``joints`` ``(T, S, 25, 3)``, ``tracking``
     ``(T, S, 25)``, the reference sensor first."""
 
-    joints: Array
+    joints: FloatArray
     tracking: npt.NDArray[np.uint8]
 
-    def tracked(self, joint: int) -> Array:
+    def tracked(self, joint: int) -> FloatArray:
         """``(T, S, 3)`` positions of a joint where the sensor tracked it, NaN elsewhere."""
         keep = self.tracking[:, :, joint] == TRACKED
         return np.where(keep[..., None], self.joints[:, :, joint], np.nan)
 
 
-def heading_frames(heading: Array) -> Array:
+def heading_frames(heading: FloatArray) -> FloatArray:
     """World-from-body rotations ``(T, 3, 3)``: columns lateral-left, up, forward."""
     left = np.cross(UP, heading)
     return np.stack([left, np.broadcast_to(UP, heading.shape), heading], axis=2)
 
 
-def foot_offset(side: str, frames: Array, joints: Array, sensors: SensorSkeletons | None) -> Array:
+def foot_offset(
+    side: str, frames: FloatArray, joints: FloatArray, sensors: SensorSkeletons | None
+) -> FloatArray:
     """The foot joint's offset from the ankle ``(T, 3)``: its median over the take in the
     body frames ``(T, 3, 3)`` (world-from-body), from the sensors' tracked joints if given."""
     _, _, ankle, foot = LEGS[side]
@@ -352,7 +361,7 @@ def foot_offset(side: str, frames: Array, joints: Array, sensors: SensorSkeleton
     return np.asarray(frames @ median)
 
 
-def blended_foot(model: Array, fused: Array, share: float) -> Array:
+def blended_foot(model: FloatArray, fused: FloatArray, share: float) -> FloatArray:
     """The model foot ``(T, 3)`` moved ``share`` of the way toward the fused foot where
     there is one."""
     have = np.isfinite(fused).all(axis=1)
@@ -361,7 +370,7 @@ def blended_foot(model: Array, fused: Array, share: float) -> Array:
     return out
 
 
-def sensor_spread(joints: Array, sensors: SensorSkeletons, joint: int) -> Array:
+def sensor_spread(joints: FloatArray, sensors: SensorSkeletons, joint: int) -> FloatArray:
     """Per frame ``(T,)``, the median distance from the fused ``joint`` of the sensors that
     tracked it; NaN where none did. A sensor that sees the body from behind reports left
     and right swapped, so each tracked reading of the joint or its twin on the other side
@@ -382,7 +391,7 @@ def sensor_spread(joints: Array, sensors: SensorSkeletons, joint: int) -> Array:
     return out
 
 
-def joint_sigma(joints: Array, sensors: SensorSkeletons, joint: int) -> Array:
+def joint_sigma(joints: FloatArray, sensors: SensorSkeletons, joint: int) -> FloatArray:
     """The fused joint's measurement sigma per frame ``(T,)`` from the sensors' spread."""
     spread = sensor_spread(joints, sensors, joint)
     return np.where(np.isfinite(spread), np.maximum(spread, SPREAD_FLOOR_M), UNTRACKED_SIGMA_M)
@@ -391,7 +400,7 @@ def joint_sigma(joints: Array, sensors: SensorSkeletons, joint: int) -> Array:
 def shank_length(
     side: str,
     reference: ReferenceModel,
-    shank_up: Array,
+    shank_up: FloatArray,
     sensors: SensorSkeletons | None,
 ) -> float:
     """The knee-to-ankle length along the IMU's shank axis (the reference's without sensors)."""
@@ -409,14 +418,14 @@ def shank_length(
 
 def _track_ankle(
     imu: _Imu,
-    times_s: Array,
-    joints: Array,
+    times_s: FloatArray,
+    joints: FloatArray,
     shank_len: float,
-    foot_from_ankle: Array,
+    foot_from_ankle: FloatArray,
     kick_mask: npt.NDArray[np.bool_],
     settings: FusionSettings,
-    joint_sigmas: tuple[Array, Array] | None = None,
-) -> Array:
+    joint_sigmas: tuple[FloatArray, FloatArray] | None = None,
+) -> FloatArray:
     """The ankle's track ``(T, 3)`` on the skeleton clock.
 
     Three measurements each skeleton frame: the fused ankle, the fused knee down the IMU's
@@ -470,8 +479,8 @@ def _track_ankle(
 
 
 def correct_feet(
-    times_s: Array,
-    joints: Array,
+    times_s: FloatArray,
+    joints: FloatArray,
     reference: ReferenceModel,
     imus: Mapping[str, ImuSeries],
     settings: FusionSettings | None = None,
@@ -519,9 +528,9 @@ def correct_feet(
     lengths = {s: shank_length(s, reference, shank_up[s], sensors) for s in prepared}
     no_kicks = np.zeros(times_s.size, dtype=bool)
     kicks: list[Kick] = []
-    heights: dict[str, Array] = {}
+    heights: dict[str, FloatArray] = {}
     offsets = {s: foot_offset(s, body_frames, work, sensors) for s in prepared}
-    sigmas: dict[str, tuple[Array, Array] | None] = {
+    sigmas: dict[str, tuple[FloatArray, FloatArray] | None] = {
         s: None
         if sensors is None
         else (joint_sigma(work, sensors, LEGS[s][2]), joint_sigma(work, sensors, LEGS[s][3]))

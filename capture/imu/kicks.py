@@ -14,9 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 
-Array = npt.NDArray[np.float64]
+from capture.arrays import FloatArray
 
 KICK_RISE_M = 0.25
 FLOOR_BAND_M = 0.08
@@ -41,7 +40,7 @@ class Kick:
         return self.onset_s < end_s and start_s < self.end_s
 
 
-def floor_level(height_m: Array) -> float:
+def floor_level(height_m: FloatArray) -> float:
     finite = height_m[np.isfinite(height_m)]
     return float(np.percentile(finite, FLOOR_PERCENTILE)) if finite.size else 0.0
 
@@ -108,7 +107,7 @@ class KickDetector:
         return self.kicks
 
 
-def detect_kicks(times_s: Array, height_m: Array, side: str) -> list[Kick]:
+def detect_kicks(times_s: FloatArray, height_m: FloatArray, side: str) -> list[Kick]:
     """Every kick of a take from the foot's height (absolute; the floor level is taken out)."""
     if times_s.size == 0:
         return []

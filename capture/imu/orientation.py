@@ -16,13 +16,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation, Slerp
 
+from capture.arrays import FloatArray
 from capture.imu.series import GRAVITY_M_S2, ImuSeries
 
-Array = npt.NDArray[np.float64]
 UP = np.array([0.0, 1.0, 0.0])
 
 # The take starts with the performer holding the T-pose; the quietest STILL_WINDOW_S of its
@@ -49,8 +48,8 @@ class OrientationError(ValueError):
 
 @dataclass(frozen=True)
 class StillStart:
-    gyro_bias_rad_s: Array
-    gravity_in_sensor: Array  # unit vector, the accelerometer's "up" at rest
+    gyro_bias_rad_s: FloatArray
+    gravity_in_sensor: FloatArray  # unit vector, the accelerometer's "up" at rest
     gravity_norm_m_s2: float  # what the accelerometer reads for 1 g
     end_s: float
 
@@ -88,7 +87,7 @@ def still_start(series: ImuSeries) -> StillStart:
     return StillStart(gw.mean(axis=0), mean_a / norm, norm, float(t[best + win - 1]))
 
 
-def _rodrigues(w: Array, dt: float) -> Array:
+def _rodrigues(w: FloatArray, dt: float) -> FloatArray:
     angle = float(np.linalg.norm(w)) * dt
     if angle < 1e-12:
         return np.eye(3)
@@ -97,7 +96,7 @@ def _rodrigues(w: Array, dt: float) -> Array:
     return np.asarray(np.eye(3) + np.sin(angle) * kx + (1.0 - np.cos(angle)) * (kx @ kx))
 
 
-def initial_attitude(gravity_in_sensor: Array) -> Array:
+def initial_attitude(gravity_in_sensor: FloatArray) -> FloatArray:
     """A world-from-sensor rotation that puts the measured gravity up (heading arbitrary:
     the sensor's x axis, made horizontal, faces world +z)."""
     up_s = gravity_in_sensor / np.linalg.norm(gravity_in_sensor)
@@ -110,7 +109,7 @@ def initial_attitude(gravity_in_sensor: Array) -> Array:
     return np.asarray(world_axes @ sensor_axes.T)
 
 
-def attitude(series: ImuSeries, start: StillStart, gain: float = TILT_GAIN) -> Array:
+def attitude(series: ImuSeries, start: StillStart, gain: float = TILT_GAIN) -> FloatArray:
     """World-from-sensor rotations ``(N, 3, 3)`` at the sample times."""
     n = series.size
     out = np.empty((n, 3, 3))
@@ -136,19 +135,21 @@ def attitude(series: ImuSeries, start: StillStart, gain: float = TILT_GAIN) -> A
     return np.asarray(u @ vt)
 
 
-def rotations_at(times_s: Array, series_t: Array, world_from_sensor: Array) -> Array:
+def rotations_at(
+    times_s: FloatArray, series_t: FloatArray, world_from_sensor: FloatArray
+) -> FloatArray:
     """Slerp of the attitude to other times (clamped to the series' span)."""
     rot = Rotation.from_matrix(world_from_sensor)
     slerp = Slerp(series_t, rot)
     return np.asarray(slerp(np.clip(times_s, series_t[0], series_t[-1])).as_matrix())
 
 
-def _yaw(rad: float) -> Array:
+def _yaw(rad: float) -> FloatArray:
     c, s = np.cos(rad), np.sin(rad)
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
-def yaw_fit(u: Array, d: Array, w: Array) -> float:
+def yaw_fit(u: FloatArray, d: FloatArray, w: FloatArray) -> float:
     """The heading that best turns directions ``u`` onto ``d`` (weighted, about world y)."""
     sx = float(np.sum(w * (u[:, 0] * d[:, 0] + u[:, 2] * d[:, 2])))
     sz = float(np.sum(w * (u[:, 2] * d[:, 0] - u[:, 0] * d[:, 2])))
@@ -161,19 +162,19 @@ class ShankMount:
 
     lag_s: float  # skeleton-clock time minus IMU-clock time of one instant
     yaw_rad: float  # turns the attitude's arbitrary heading onto the skeleton's world
-    axis_in_sensor: Array  # unit vector along the shank (ankle to knee) in the sensor frame
+    axis_in_sensor: FloatArray  # unit vector along the shank (ankle to knee) in the sensor frame
     residual_deg: float  # median angle between the IMU's shank and the skeleton's
 
-    def world_from_sensor(self, attitude_at: Array) -> Array:
+    def world_from_sensor(self, attitude_at: FloatArray) -> FloatArray:
         """Attitudes ``(N, 3, 3)`` with the fitted heading applied."""
         return np.asarray(np.einsum("ij,njk->nik", _yaw(self.yaw_rad), attitude_at))
 
-    def shank_up(self, attitude_at: Array) -> Array:
+    def shank_up(self, attitude_at: FloatArray) -> FloatArray:
         """Unit shank directions (ankle to knee) in the world for attitudes ``(N, 3, 3)``."""
         return np.asarray(self.world_from_sensor(attitude_at) @ self.axis_in_sensor)
 
 
-def _tangent_basis(a: Array) -> tuple[Array, Array]:
+def _tangent_basis(a: FloatArray) -> tuple[FloatArray, FloatArray]:
     helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     e1 = np.cross(a, helper)
     e1 /= np.linalg.norm(e1)
@@ -181,13 +182,13 @@ def _tangent_basis(a: Array) -> tuple[Array, Array]:
 
 
 def lag_cost(
-    series_t: Array,
-    world_from_sensor: Array,
-    axis: Array,
-    skeleton_t: Array,
-    shank_up: Array,
-    lags: Array,
-) -> Array:
+    series_t: FloatArray,
+    world_from_sensor: FloatArray,
+    axis: FloatArray,
+    skeleton_t: FloatArray,
+    shank_up: FloatArray,
+    lags: FloatArray,
+) -> FloatArray:
     """Robust misfit of the shank's tilt (IMU against skeleton) for each candidate lag.
 
     The tilt (the shank direction's vertical part) needs no heading, so it can be compared
@@ -204,11 +205,11 @@ def lag_cost(
     return cost
 
 
-def lag_grid() -> Array:
+def lag_grid() -> FloatArray:
     return np.arange(LAG_SEARCH_S[0], LAG_SEARCH_S[1] + 1e-9, LAG_STEP_S)
 
 
-def best_lag(lags: Array, cost: Array) -> float:
+def best_lag(lags: FloatArray, cost: FloatArray) -> float:
     """The grid's minimum, refined by a parabola through its neighbours."""
     best = int(np.argmin(cost))
     lag = float(lags[best])
@@ -221,11 +222,11 @@ def best_lag(lags: Array, cost: Array) -> float:
 
 
 def fit_shank_mount(
-    series_t: Array,
-    world_from_sensor: Array,
-    skeleton_t: Array,
-    shank_up_depth: Array,
-    axis_guess: Array,
+    series_t: FloatArray,
+    world_from_sensor: FloatArray,
+    skeleton_t: FloatArray,
+    shank_up_depth: FloatArray,
+    axis_guess: FloatArray,
     lag_s: float | None = None,
 ) -> ShankMount:
     """Heading and shank axis (and the lag, unless given) that make the IMU's shank follow
@@ -247,11 +248,11 @@ def fit_shank_mount(
     rot = rotations_at(t_sk - lag, series_t, world_from_sensor)
     e1, e2 = _tangent_basis(axis0)
 
-    def axis_of(p: Array) -> Array:
+    def axis_of(p: FloatArray) -> FloatArray:
         a = axis0 + p[0] * e1 + p[1] * e2
         return np.asarray(a / np.linalg.norm(a))
 
-    def residual(p: Array) -> Array:
+    def residual(p: FloatArray) -> FloatArray:
         u = _yaw(p[2]) @ (rot @ axis_of(p)).T
         return np.asarray((u.T - d).ravel())
 

@@ -6,11 +6,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.imu.driver import TimedSample
 
-Array = npt.NDArray[np.float64]
 GRAVITY_M_S2 = 9.80665
 SIDES = ("left", "right")
 
@@ -25,9 +24,9 @@ class ImuSeries:
     sensor's frame (specific force: at rest the accelerometer reads +g upward)."""
 
     side: str
-    time_s: Array
-    accel_m_s2: Array
-    gyro_rad_s: Array
+    time_s: FloatArray
+    accel_m_s2: FloatArray
+    gyro_rad_s: FloatArray
 
     def __post_init__(self) -> None:
         n = self.time_s.shape[0]

@@ -36,6 +36,7 @@ from scipy.interpolate import CubicSpline
 from scipy.signal import butter, filtfilt
 from scipy.spatial.transform import Rotation, RotationSpline
 
+from capture.arrays import FloatArray
 from capture.geometry import facing_direction
 from capture.imu.protocol import (
     DEVICE_TIME_MODULO_US,
@@ -46,8 +47,6 @@ from capture.imu.protocol import (
     encode_sample,
 )
 from capture.skeleton import Joint as J
-
-Array = npt.NDArray[np.float64]
 
 GRAVITY_M_S2 = 9.80665
 UP = np.array([0.0, 1.0, 0.0])
@@ -102,19 +101,19 @@ FRAME_CORRUPT_PROB = 0.001  # a flipped byte (the CRC catches it)
 class ImuChip:
     """One drawn MPU-6050's errors (device units: g and deg/s)."""
 
-    accel_bias_g: Array  # (3,)
-    accel_matrix: Array  # (3, 3): sensitivity and cross-axis
-    gyro_bias_dps: Array
-    gyro_drift_dps_per_s: Array
-    gyro_matrix: Array
-    gyro_g_sensitivity: Array  # (3, 3) deg/s per g
+    accel_bias_g: FloatArray  # (3,)
+    accel_matrix: FloatArray  # (3, 3): sensitivity and cross-axis
+    gyro_bias_dps: FloatArray
+    gyro_drift_dps_per_s: FloatArray
+    gyro_matrix: FloatArray
+    gyro_g_sensitivity: FloatArray  # (3, 3) deg/s per g
 
 
 @dataclass(frozen=True)
 class StrapMount:
     """Where and how the sensor sits on the shank."""
 
-    lever_m: Array  # sensor origin from the ankle joint, shank frame
+    lever_m: FloatArray  # sensor origin from the ankle joint, shank frame
     misalignment: Rotation  # shank frame -> sensor frame
 
 
@@ -143,7 +142,7 @@ class SimulatedImu:
         )
 
 
-def _error_matrix(rng: np.random.Generator) -> Array:
+def _error_matrix(rng: np.random.Generator) -> FloatArray:
     m = np.diag(1.0 + rng.uniform(-SENSITIVITY_TOL, SENSITIVITY_TOL, 3))
     off = ~np.eye(3, dtype=bool)
     m[off] = rng.uniform(-CROSS_AXIS_TOL, CROSS_AXIS_TOL, 6)
@@ -183,7 +182,7 @@ def draw_imu(side: str, rng: np.random.Generator, rate_hz: int = DEFAULT_RATE_HZ
 
 
 # ----------------------------------------------------------------------------- motion
-def _filled(positions: Array) -> Array:
+def _filled(positions: FloatArray) -> FloatArray:
     """Frames without a body hold the nearest frame that has one (the person is still there)."""
     ok = np.isfinite(positions).all(axis=(1, 2))
     if not ok.any():
@@ -193,7 +192,9 @@ def _filled(positions: Array) -> Array:
     return np.asarray(positions[nearest], dtype=np.float64)
 
 
-def lowpassed(positions: Array, fps: float, cutoff_hz: float = MOTION_LOWPASS_HZ) -> Array:
+def lowpassed(
+    positions: FloatArray, fps: float, cutoff_hz: float = MOTION_LOWPASS_HZ
+) -> FloatArray:
     """Zero-phase low-pass of a joint sequence ``(T, 25, 3)`` (missing frames held)."""
     p = _filled(positions)
     if p.shape[0] < 16 or cutoff_hz >= fps / 2:
@@ -202,7 +203,7 @@ def lowpassed(positions: Array, fps: float, cutoff_hz: float = MOTION_LOWPASS_HZ
     return np.asarray(filtfilt(b, a, p, axis=0))
 
 
-def _min_rotation(a: Array, b: Array) -> Rotation:
+def _min_rotation(a: FloatArray, b: FloatArray) -> Rotation:
     v = np.cross(a, b)
     s = float(np.linalg.norm(v))
     if s < 1e-12:
@@ -210,7 +211,7 @@ def _min_rotation(a: Array, b: Array) -> Rotation:
     return Rotation.from_rotvec(v / s * np.arctan2(s, float(np.dot(a, b))))
 
 
-def shank_frames(joints: Array, side: str) -> Rotation:
+def shank_frames(joints: FloatArray, side: str) -> Rotation:
     """World-from-shank rotations ``(T,)``: z up the shank (ankle to knee), x forward.
 
     The shank's direction comes from the knee and ankle; its twist starts facing the way the
@@ -242,7 +243,9 @@ class SensorMotion:
     end_s: float
 
 
-def sensor_motion(positions: Array, fps: float, start_s: float, imu: SimulatedImu) -> SensorMotion:
+def sensor_motion(
+    positions: FloatArray, fps: float, start_s: float, imu: SimulatedImu
+) -> SensorMotion:
     """The strapped sensor's path for a joint sequence sampled at ``fps`` from ``start_s``."""
     joints = lowpassed(positions, fps)
     times = start_s + np.arange(joints.shape[0]) / fps
@@ -264,12 +267,12 @@ class ImuRecording:
     """What a simulated IMU sent (in order of sending) and when the host received it."""
 
     imu: SimulatedImu
-    true_time_s: Array  # (N,) the instant each sample measured
+    true_time_s: FloatArray  # (N,) the instant each sample measured
     seq: npt.NDArray[np.int64]
     device_time_us: npt.NDArray[np.int64]
-    accel_g: Array  # (N, 3) as sent (saturated, not yet quantized)
-    gyro_dps: Array
-    receive_time_s: Array  # (N,) host receive time (true time plus the link's delay)
+    accel_g: FloatArray  # (N, 3) as sent (saturated, not yet quantized)
+    gyro_dps: FloatArray
+    receive_time_s: FloatArray  # (N,) host receive time (true time plus the link's delay)
     lost: npt.NDArray[np.bool_]  # never arrived
     corrupt: npt.NDArray[np.bool_]  # arrived with a flipped byte
 
@@ -290,7 +293,7 @@ def measure(motion: SensorMotion, imu: SimulatedImu, rng: np.random.Generator) -
     ticks = motion.start_s + DLPF_DELAY_S + np.arange(n) * period_true
     ticks = ticks + rng.normal(0.0, SAMPLE_JITTER_S, n)
     ticks = np.clip(ticks, motion.start_s + DLPF_DELAY_S, motion.end_s)
-    sensed: Array = np.asarray(ticks - DLPF_DELAY_S, dtype=np.float64)  # the filter's delay
+    sensed: FloatArray = np.asarray(ticks - DLPF_DELAY_S, dtype=np.float64)  # the filter's delay
     rot = motion.orientation(sensed)
     accel_world = motion.position(sensed, 2)
     specific_g = rot.inv().apply(accel_world + GRAVITY_M_S2 * UP) / GRAVITY_M_S2
@@ -322,7 +325,7 @@ def measure(motion: SensorMotion, imu: SimulatedImu, rng: np.random.Generator) -
 
 
 def simulate_foot_imu(
-    positions: Array,
+    positions: FloatArray,
     fps: float,
     start_s: float,
     side: str,

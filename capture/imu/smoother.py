@@ -17,9 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 
-Array = npt.NDArray[np.float64]
+from capture.arrays import FloatArray
 
 # White-acceleration density (m^2/s^3) for what the IMU's acceleration gets wrong beyond
 # the offset: its noise and the gravity leak of the attitude's error during fast turns
@@ -36,19 +35,19 @@ VELOCITY_SIGMA0 = 1.0
 class Track:
     """Positions ``(M, 3)`` at the measurement times: smoothed and forward-only."""
 
-    smoothed: Array
-    filtered: Array
+    smoothed: FloatArray
+    filtered: FloatArray
 
 
 def track_point(
-    imu_t: Array,
-    accel_world: Array,
-    meas_t: Array,
-    meas: Array,
-    meas_sigma: Array,
+    imu_t: FloatArray,
+    accel_world: FloatArray,
+    meas_t: FloatArray,
+    meas: FloatArray,
+    meas_sigma: FloatArray,
     accel_q: float = ACCEL_NOISE_Q,
     offset_q: float = OFFSET_WALK_Q,
-    out_t: Array | None = None,
+    out_t: FloatArray | None = None,
 ) -> Track:
     """The point's path at ``out_t`` (default ``meas_t``) from acceleration ``(N, 3)``
     (gravity removed) at ``imu_t`` and measurements ``(M, 3)`` (rows with NaN are skipped)

@@ -16,7 +16,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 
 from capture.calibration.file import Calibration
 from capture.frames import SkeletonFrame
@@ -29,8 +28,6 @@ from capture.reconstruct import (
 )
 from capture.skeleton import RECONSTRUCTION_JOINTS, TRACKED
 from capture.sync import LIVE_MAX_WAIT_S
-
-Array = npt.NDArray[np.float64]
 
 # Instants kept while waiting for the T-pose (beyond this the oldest go).
 MAX_WAITING_INSTANTS = 30 * 20

@@ -24,6 +24,7 @@ import zmq
 from zmq.utils.monitor import recv_monitor_message
 
 from capture.calibration.pointcloud import foreground_mask
+from capture.camera import depth_to_points
 from capture.drivers.base import Driver, Wanted
 from capture.frames import DepthFrame, Intrinsics, SensorInfo, SkeletonFrame
 from capture.net.wire import (
@@ -43,7 +44,6 @@ from capture.net.wire import (
     decode_message,
     encode_message,
 )
-from capture.sim.depth import depth_to_points
 
 log = logging.getLogger(__name__)
 

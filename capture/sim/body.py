@@ -20,12 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import BoolArray, FloatArray
 from capture.poses import t_pose_joints
 from capture.skeleton import JOINT_COUNT
 from capture.skeleton import Joint as J
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 # --- radii (metres); circumference sources as in the module docstring -------------------
 HEAD_RADIUS_M = 0.10  # head breadth ~0.155 m, length ~0.195 m: one sphere of r 0.10

@@ -25,37 +25,66 @@ from functools import lru_cache
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import FloatArray
+from capture.camera import project_points
 from capture.frames import Intrinsics
 from capture.sim.body import Capsules
 from capture.sim.wand import WandPose
 
-FloatArray = npt.NDArray[np.float64]
-
 # --- the room -------------------------------------------------------------------------------
 ROOM_HALF_SIZE_M = 3.5  # a 7 m x 7 m studio: sensors at 2.5-3 m from the centre fit inside
+
+
 ROOM_WALL_HEIGHT_M = 3.0  # ordinary ceiling height; above the walls there is no return
+
 
 # --- labels and surface ids -----------------------------------------------------------------
 LABEL_ROOM = 0  # floor, walls, or no surface at all (then depth is 0)
+
+
 LABEL_BODY = 1
+
+
 LABEL_WAND = 2
+
+
 # surface_id: a distinct value per primitive, so depth edges between two surfaces can be
 # told from depth change along one slanted surface.
 SURFACE_NONE = 0
+
+
 SURFACE_FLOOR = 1
+
+
 SURFACE_WALL_POS_X = 2
+
+
 SURFACE_WALL_NEG_X = 3
+
+
 SURFACE_WALL_POS_Z = 4
+
+
 SURFACE_WALL_NEG_Z = 5
+
+
 SURFACE_WAND_CUBE = 8
+
+
 SURFACE_WAND_STICK = 9
+
+
 SURFACE_BODY_FIRST = 16  # capsule i of the body is SURFACE_BODY_FIRST + i
+
 
 # --- rendering ------------------------------------------------------------------------------
 # Capsules whose nearest point is closer than this to the camera plane are cast over the
 # whole image (their projected bounding box is unbounded); real bodies never get this close.
 NEAR_PLANE_M = 0.05
+
+
 BBOX_PAD_PX = 1  # extra pixels around each projected bounding box
+
 
 # --- Kinect v2 depth noise ------------------------------------------------------------------
 # Axial noise sigma_z [mm] = A0 + A1 z + A2 z^2 + A3 z^1.5 theta^2 / (pi/2 - theta)^2, z in m,
@@ -63,27 +92,43 @@ BBOX_PAD_PX = 1  # extra pixels around each projected bounding box
 # evaluation and modeling", ICAR 2015, as used in public implementations; 1.3 / 1.7 / 2.7 /
 # 4.3 mm at 1 / 2 / 3 / 4 m facing the sensor.
 AXIAL_NOISE_A0_MM = 1.5
+
+
 AXIAL_NOISE_A1_MM_PER_M = -0.5
+
+
 AXIAL_NOISE_A2_MM_PER_M2 = 0.3
+
+
 AXIAL_NOISE_ANGLE_MM = 0.1
+
+
 # Returns at more than this incidence are missing: the angle term of the model diverges
 # toward 90 degrees, and at grazing incidence the returned IR amplitude (~cos theta) falls
 # below what the sensor accepts.
 GRAZING_LIMIT_RAD = np.deg2rad(80.0)
+
+
 # Flying (mixed) pixels: a time-of-flight pixel whose footprint straddles a depth edge
 # integrates light from both surfaces and reports a depth in between (Sarbolandi, Lefloch
 # and Kolb, "Kinect range sensing: structured-light versus time-of-flight Kinect", CVIU
 # 2015). An edge pixel is one whose 3x3 neighbourhood holds two surfaces more than this far
 # apart in depth ...
 FLYING_PIXEL_MIN_JUMP_M = 0.05
+
+
 # ... and this share of edge pixels report a mixed depth: the driver's own edge filter
 # removes many, but a good part survive in raw Kinect v2 frames (reasoning, not a measured
 # figure; the pipeline's 8-neighbour filter must cope with them).
 FLYING_PIXEL_PROB = 0.5
+
+
 # Lateral noise: this share of edge pixels (of those not mixed) report a random neighbour's
 # surface instead, so silhouettes wander by about one pixel (Fankhauser et al. find the
 # lateral noise of the Kinect v2 to be about a pixel and nearly independent of distance).
 LATERAL_SHIFT_PROB = 0.25
+
+
 # Isolated pixels with no return anywhere in range (dark or specular spots, multipath):
 # a small rate so that downstream code has to cope with holes (reasoning).
 DROPOUT_PROB = 0.002
@@ -119,43 +164,6 @@ class DepthRender:
     surface_id: npt.NDArray[np.int16]
 
 
-# --- projection -----------------------------------------------------------------------------
-
-
-def project_points(
-    points_in_sensor: npt.ArrayLike, intrinsics: Intrinsics
-) -> npt.NDArray[np.float64]:
-    """``(N, 2)`` pixel coordinates ``(u, v)`` = (column, row) of camera-space points.
-
-    ``u = cx - fx x / z``, ``v = cy - fy y / z`` (x to the sensor's left, y up).
-    """
-    p = np.asarray(points_in_sensor, dtype=np.float64).reshape(-1, 3)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = intrinsics.cx - intrinsics.fx * p[:, 0] / p[:, 2]
-        v = intrinsics.cy - intrinsics.fy * p[:, 1] / p[:, 2]
-    return np.stack([u, v], axis=1)
-
-
-def depth_to_points(
-    depth_mm: npt.NDArray[np.uint16], intrinsics: Intrinsics
-) -> npt.NDArray[np.float32]:
-    """Camera-space points ``(N, 3)`` float32 metres of the non-zero pixels, row-major order.
-
-    The inverse of :func:`project_points` at pixel centres: ``x = (cx - col) z / fx``,
-    ``y = (cy - row) z / fy``.
-    """
-    depth = np.asarray(depth_mm)
-    if depth.shape != (intrinsics.height, intrinsics.width):
-        raise ValueError(
-            f"depth image must be ({intrinsics.height}, {intrinsics.width}), got {depth.shape}"
-        )
-    rows, cols = np.nonzero(depth)
-    z = depth[rows, cols].astype(np.float64) / 1000.0
-    x = (intrinsics.cx - cols) * z / intrinsics.fx
-    y = (intrinsics.cy - rows) * z / intrinsics.fy
-    return np.stack([x, y, z], axis=1).astype(np.float32)
-
-
 @lru_cache(maxsize=8)
 def _ray_axes(intrinsics: Intrinsics) -> tuple[FloatArray, FloatArray]:
     """Ray x per column ``(W,)`` and ray y per row ``(H,)``; every ray has z = 1."""
@@ -166,9 +174,6 @@ def _ray_axes(intrinsics: Intrinsics) -> tuple[FloatArray, FloatArray]:
     rx.setflags(write=False)
     ry.setflags(write=False)
     return rx, ry
-
-
-# --- rendering ------------------------------------------------------------------------------
 
 
 class _ZBuffer:
@@ -199,6 +204,8 @@ class _ZBuffer:
 # The room is static and a sensor renders it from one pose for a whole recording: its hits
 # are kept for this many (pose, intrinsics, room) combinations (a studio has at most 8).
 ROOM_CACHE_SIZE = 16
+
+
 _room_cache: dict[
     tuple[bytes, Intrinsics, Room], tuple[FloatArray, FloatArray, npt.NDArray[np.int16]]
 ] = {}
@@ -464,9 +471,6 @@ def _merge_wand(
             LABEL_WAND,
             SURFACE_WAND_STICK,
         )
-
-
-# --- the Kinect v2 error model --------------------------------------------------------------
 
 
 def axial_noise_sigma_mm(depth_m: npt.ArrayLike, incidence_rad: npt.ArrayLike) -> FloatArray:

@@ -20,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
+from capture.arrays import FloatArray
 from capture.clip import MotionClip
 from capture.frames import DepthFrame, SensorFrame, SensorInfo, SkeletonFrame, TruthFrame
 from capture.geometry import invert_pose
@@ -34,7 +35,6 @@ from capture.sim.wand import WandPath, scripted_wand_path
 from capture.skeleton import Joint as J
 from capture.skeleton import bone_lengths
 
-Array = npt.NDArray[np.float64]
 DepthMode = Literal["none", "calibration", "all"]
 
 # Installation error of each sensor against its layout position: a tripod placed by hand
@@ -107,7 +107,7 @@ class SensorRun:
     depth_indices: npt.NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
 
 
-def perturbed_pose(nominal: Array, rng: np.random.Generator) -> Array:
+def perturbed_pose(nominal: FloatArray, rng: np.random.Generator) -> FloatArray:
     """The true pose of a sensor installed near its nominal one."""
     angles = rng.normal(0.0, PLACEMENT_ANGLE_SIGMA_DEG, 3)
     pose = nominal.copy()
@@ -153,7 +153,7 @@ class TrueMotion:
     def end_s(self) -> float:
         return float(self.start_s + (self.positions.shape[0] - 1) / self.fps)
 
-    def _interp(self, table: Array, times_s: Array) -> Array:
+    def _interp(self, table: FloatArray, times_s: FloatArray) -> FloatArray:
         f = (times_s - self.start_s) * self.fps
         present = (f >= 0) & (f <= table.shape[0] - 1)
         i0 = np.clip(np.floor(f).astype(np.int64), 0, table.shape[0] - 1)
@@ -163,14 +163,14 @@ class TrueMotion:
         out[~present] = np.nan
         return np.asarray(out)
 
-    def joints_at(self, times_s: Array) -> Array:
+    def joints_at(self, times_s: FloatArray) -> FloatArray:
         return self._interp(self.positions, times_s)
 
-    def velocities_at(self, times_s: Array) -> Array:
+    def velocities_at(self, times_s: FloatArray) -> FloatArray:
         return self._interp(self.velocities, times_s)
 
 
-def _with_tpose_lead_in(positions: Array, fps: float, tpose_s: float) -> Array:
+def _with_tpose_lead_in(positions: FloatArray, fps: float, tpose_s: float) -> FloatArray:
     present = np.isfinite(positions).all(axis=(1, 2))
     if not present.any():
         return positions
@@ -274,7 +274,7 @@ class SimulatedStudio:
             info, clock, schedule, tracker, truth.astype(np.float32), self._depth_indices(times)
         )
 
-    def _depth_indices(self, times: Array) -> npt.NDArray[np.int64]:
+    def _depth_indices(self, times: FloatArray) -> npt.NDArray[np.int64]:
         if self.config.depth == "all":
             return np.arange(times.size, dtype=np.int64)
         if self.config.depth == "calibration":
@@ -331,7 +331,7 @@ class SimulatedStudio:
         )
         return apply_kinect_noise(render, run.info.intrinsics, rng)
 
-    def sensor_from_world(self, sensor_id: str) -> Array:
+    def sensor_from_world(self, sensor_id: str) -> FloatArray:
         return invert_pose(self.true_world_from_sensor[sensor_id])
 
 

@@ -29,6 +29,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.signal import lfilter
 
+from capture.arrays import FloatArray
 from capture.frames import Intrinsics
 from capture.geometry import facing_direction, invert_pose, transform_points
 from capture.skeleton import (
@@ -40,8 +41,6 @@ from capture.skeleton import (
     TRACKED,
     J,
 )
-
-Array = npt.NDArray[np.float64]
 
 # 3-D standard deviation (m) of the tracked-joint error seen from the front, per group.
 # Chosen so the front-view RMS error is 3-9 cm, as Wang et al. 2015 and Otte et al. 2016
@@ -114,7 +113,7 @@ ARM_CHAINS = (
 )
 
 
-def _joint_sigma() -> Array:
+def _joint_sigma() -> FloatArray:
     sigma = np.zeros(JOINT_COUNT)
     for group, members in JOINT_GROUPS.items():
         sigma[list(members)] = GROUP_SIGMA_M[group]
@@ -136,7 +135,7 @@ class TrackerOutput:
     facing_class: npt.NDArray[np.int8]  # (N,) FRONT, SIDE or BACK
 
 
-def facing_angle_deg(joints_in_world: Array, sensor_position: Array) -> Array:
+def facing_angle_deg(joints_in_world: FloatArray, sensor_position: FloatArray) -> FloatArray:
     """Angle (N,) between where the performer faces and the direction to the sensor."""
     facing = facing_direction(joints_in_world)
     to_sensor = sensor_position[None, :] - joints_in_world[:, J.SpineMid]
@@ -146,7 +145,7 @@ def facing_angle_deg(joints_in_world: Array, sensor_position: Array) -> Array:
     return np.asarray(np.degrees(np.arccos(cos)))
 
 
-def _hysteresis(angle_deg: Array) -> npt.NDArray[np.bool_]:
+def _hysteresis(angle_deg: FloatArray) -> npt.NDArray[np.bool_]:
     out = np.zeros(angle_deg.shape, dtype=bool)
     state = False
     for i, a in enumerate(angle_deg):
@@ -156,7 +155,7 @@ def _hysteresis(angle_deg: Array) -> npt.NDArray[np.bool_]:
     return out
 
 
-def _slow_noise(n: int, dt_s: float, rng: np.random.Generator) -> Array:
+def _slow_noise(n: int, dt_s: float, rng: np.random.Generator) -> FloatArray:
     """(n, 25, 3) unit-variance AR(1) noise with correlation time SLOW_ERROR_TIME_S."""
     a = float(np.exp(-dt_s / SLOW_ERROR_TIME_S))
     white = rng.standard_normal((n, JOINT_COUNT, 3)) * np.sqrt(1.0 - a * a)
@@ -164,7 +163,7 @@ def _slow_noise(n: int, dt_s: float, rng: np.random.Generator) -> Array:
     return np.asarray(lfilter([1.0], [1.0, -a], white, axis=0))
 
 
-def _body_loss_mask(times_s: Array, rng: np.random.Generator) -> npt.NDArray[np.bool_]:
+def _body_loss_mask(times_s: FloatArray, rng: np.random.Generator) -> npt.NDArray[np.bool_]:
     lost = np.zeros(times_s.shape, dtype=bool)
     if times_s.size == 0:
         return lost
@@ -175,7 +174,7 @@ def _body_loss_mask(times_s: Array, rng: np.random.Generator) -> npt.NDArray[np.
     return lost
 
 
-def _project(points_in_sensor: Array, k: Intrinsics) -> tuple[Array, Array]:
+def _project(points_in_sensor: FloatArray, k: Intrinsics) -> tuple[FloatArray, FloatArray]:
     z = points_in_sensor[..., 2]
     with np.errstate(invalid="ignore", divide="ignore"):
         u = k.cx - k.fx * points_in_sensor[..., 0] / z
@@ -184,11 +183,11 @@ def _project(points_in_sensor: Array, k: Intrinsics) -> tuple[Array, Array]:
 
 
 def simulate_tracker(
-    joints_in_world: Array,
-    velocities_m_s: Array,
-    times_s: Array,
+    joints_in_world: FloatArray,
+    velocities_m_s: FloatArray,
+    times_s: FloatArray,
     occluded: npt.NDArray[np.bool_],
-    world_from_sensor: Array,
+    world_from_sensor: FloatArray,
     intrinsics: Intrinsics,
     rng: np.random.Generator,
 ) -> TrackerOutput:

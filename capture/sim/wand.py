@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-FloatArray = npt.NDArray[np.float64]
+from capture.arrays import FloatArray
 
 # --- the wand -------------------------------------------------------------------------------
 WAND_CUBE_EDGE_M = 0.05  # the paper's wand has a small cube at the tip: 5 cm

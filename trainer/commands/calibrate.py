@@ -9,7 +9,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from capture.calibration.extrinsics import CalibrationError
 from capture.calibration.file import CalibrationFileError, write_calibration
 from capture.calibration.solve import (
     CHECK_RESIDUAL_MM,
@@ -21,6 +20,7 @@ from capture.calibration.solve import (
     gather_calibration_data,
 )
 from capture.calibration.truth import errors_against_truth
+from capture.errors import CalibrationError
 from capture.frames import DepthFrame, SkeletonFrame
 from capture.recording.format import RecordingError
 from capture.recording.paths import check_output_path

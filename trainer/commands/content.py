@@ -2,35 +2,29 @@
 
 Content comes from two folders, each with ``routines/`` and ``programs/``: the bundled one
 (``assets/content/``) and the user's (``<data dir>/content/``). ``check`` also resolves clip
-names against the clip library when ``expert_db`` offers a resolver, and says so when not.
+names against the clip library, and says so when the library cannot be opened.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
-import os
 import sys
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from content.catalog import Catalog, catalog_from_data, load_catalog
-from content.check import ClipResolver, Problem, check_program, check_routine
+from content.check import Problem, check_program, check_routine
 from content.errors import ContentError
 from content.fields import read_toml
 from content.formats import program_from_data, routine_from_data
 from content.loader import BUNDLED_CONTENT, ContentSet, load_folders
 from content.model import Program, Routine
+from expert_db.store import DATA_DIR_ENV
 from trainer.errors import UserError
+from trainer.library import STRUCTURE_ONLY, data_dir_from, library_resolver
 
-DATA_DIR_ENV = "DOJO_DATA_DIR"
 USER_CONTENT_FOLDER = "content"
-# The clip library's resolver: ``clip_resolver(data_dir) -> (name -> duration_s | None)``.
-LIBRARY_MODULE = "expert_db.store"
-LIBRARY_RESOLVER = "clip_resolver"
-STRUCTURE_ONLY = "; checked the structure only, not the clip names"
 
 
 def add_content_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -90,31 +84,6 @@ def _data_dir_option(parser: argparse.ArgumentParser) -> None:
         help=f"the data folder (default: ${DATA_DIR_ENV}, else $XDG_DATA_HOME/dojo, else "
         "~/.local/share/dojo); your content is in its content/ folder",
     )
-
-
-def data_dir_from(args: argparse.Namespace) -> Path:
-    """``--data-dir``, else the clip library's default (the same rule, without the library)."""
-    given = getattr(args, "data_dir", None)
-    if given:
-        return Path(given).expanduser()
-    try:
-        from expert_db.store import default_data_dir
-    except ImportError:
-        return fallback_data_dir()
-    return default_data_dir()
-
-
-def fallback_data_dir(env: Mapping[str, str] | None = None) -> Path:
-    """``$DOJO_DATA_DIR``, else ``$XDG_DATA_HOME/dojo`` (when absolute), else
-    ``~/.local/share/dojo``: the library's rule, for when the library is not importable."""
-    env = os.environ if env is None else env
-    explicit = env.get(DATA_DIR_ENV, "").strip()
-    if explicit:
-        return Path(explicit).expanduser()
-    xdg = env.get("XDG_DATA_HOME", "").strip()
-    if xdg and Path(xdg).is_absolute():
-        return Path(xdg) / "dojo"
-    return Path.home() / ".local" / "share" / "dojo"
 
 
 def _content(data_dir: Path) -> tuple[ContentSet, Path]:
@@ -304,7 +273,7 @@ def _mark_library_clips(report: dict[str, Any], data_dir: Path) -> list[str]:
     for c in unbundled:
         duration = resolver(c["name"]) if resolver is not None else None
         c["in_library"] = None if resolver is None else duration is not None
-        c["library_note"] = "" if resolver is not None else note.removesuffix(STRUCTURE_ONLY)
+        c["library_note"] = "" if resolver is not None else note.removesuffix(f"; {STRUCTURE_ONLY}")
         if duration is not None:
             c["duration_s"] = round(duration, 3)
     return [c["name"] for c in unbundled if c["in_library"] is False]
@@ -389,23 +358,6 @@ def program_text(report: dict[str, Any]) -> str:
         )
     lines.append(f"\ntotal: {report['sessions']} sessions over {len(report['days'])} days")
     return "\n".join(lines)
-
-
-def library_resolver(data_dir: Path) -> tuple[ClipResolver | None, str]:
-    """The clip library's resolver, or None and the reason; imported only when asked for."""
-    structure_only = STRUCTURE_ONLY.removeprefix("; ")
-    try:
-        module = importlib.import_module(LIBRARY_MODULE)
-    except ImportError as exc:
-        return None, f"the clip library is not available ({exc}); {structure_only}"
-    factory = getattr(module, LIBRARY_RESOLVER, None)
-    if not callable(factory):
-        return None, f"{LIBRARY_MODULE} has no {LIBRARY_RESOLVER}(); {structure_only}"
-    try:
-        resolver = factory(data_dir)
-    except Exception as exc:  # whatever the library raises, report it and go on without it
-        return None, f"cannot open the clip library in {data_dir}: {exc}; {structure_only}"
-    return resolver, f"clip names and lengths checked against the library in {data_dir}"
 
 
 def run_check(args: argparse.Namespace) -> int:

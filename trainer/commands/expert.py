@@ -1,14 +1,13 @@
 """``dojo expert ...``: the expert clip library (import, list, edit, remove).
 
-``show`` and ``export`` live in ``trainer.commands.expert_view`` (when it exists), which
-adds its parsers through ``add_expert_show_export(expert_sub)`` and opens the library with
-:func:`open_store`.
+``show`` and ``export`` live in ``trainer.commands.expert_view``; the CLI adds them to the
+subcommands :func:`add_expert_commands` returns. Both open the library with
+:func:`trainer.library.open_store`.
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 import tomllib
@@ -18,103 +17,25 @@ from pathlib import Path
 from capture.recording.format import RecordingError
 from expert_db.errors import ClipReadError, UnknownSkeletonError
 from expert_db.importer import (
-    SEED_FINGERPRINT_KEY,
     ImportSummary,
-    SeedClip,
     import_file,
     import_folder,
-    seed_from,
 )
 from expert_db.store import (
-    DATA_DIR_ENV,
     STYLES,
     ClipInfo,
     ClipStore,
     StoreError,
-    default_data_dir,
 )
 from trainer.errors import UserError
-from trainer.paths import ASSETS
-
-# The bundled clips a fresh library starts with (content.catalog reads it).
-CATALOG = Path("library") / "catalog.toml"
+from trainer.library import add_store_arguments, open_store
 
 
-def add_store_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--data-dir`` and ``--no-builtin``, which every ``dojo expert`` command takes."""
-    parser.add_argument(
-        "--data-dir",
-        metavar="D",
-        help=f"the library folder (default: ${DATA_DIR_ENV}, else $XDG_DATA_HOME/dojo, "
-        "else ~/.local/share/dojo)",
-    )
-    parser.add_argument(
-        "--no-builtin",
-        action="store_true",
-        help="do not add the bundled starter clips to a library that lacks them",
-    )
-
-
-def ensure_builtin(store: ClipStore, assets_dir: Path = ASSETS) -> ImportSummary | None:
-    """Import the bundled clips of ``<assets_dir>/library/catalog.toml`` once.
-
-    Cheap when the catalog has not changed since the last seeding (its hash is kept in the
-    library); None when there was nothing to do. Each entry is imported once: a bundled clip
-    the user removed is not brought back.
-    """
-    path = assets_dir / CATALOG
-    if not path.is_file():
-        return None
-    try:
-        from content.catalog import load_catalog
-        from content.errors import ContentError
-    except ImportError:  # the content package is optional here
-        return None
-    fingerprint = hashlib.sha256(path.read_bytes()).hexdigest()
-    if store.meta_value(SEED_FINGERPRINT_KEY) == fingerprint:
-        return None
-    try:
-        catalog = load_catalog(path, assets_dir)
-    except ContentError as exc:
-        raise UserError(str(exc)) from exc
-    items = [
-        SeedClip(
-            path=catalog.file_path(c),
-            title=c.title,
-            style=c.style,
-            performer=c.performer,
-            fps=c.fps,
-            start_s=c.start_s,
-            end_s=c.end_s,
-            name=c.name,
-            action=c.action,
-        )
-        for c in catalog.clips
-    ]
-    return seed_from(store, items, fingerprint=fingerprint)
-
-
-def open_store(args: argparse.Namespace) -> ClipStore:
-    """The library named by ``--data-dir`` (or the default), with the bundled clips seeded
-    once unless ``--no-builtin``."""
-    data_dir = Path(args.data_dir) if getattr(args, "data_dir", None) else default_data_dir()
-    try:
-        store = ClipStore(data_dir)
-    except StoreError as exc:
-        raise UserError(str(exc)) from exc
-    # A read-only library is read as it is: seeding would be a change.
-    if not getattr(args, "no_builtin", False) and not store.read_only:
-        try:
-            summary = ensure_builtin(store)
-        except (ClipReadError, StoreError, UserError) as exc:
-            print(f"dojo: warning: bundled clips not added: {exc}", file=sys.stderr)
-            summary = None
-        if summary is not None and (summary.imported or summary.failed):
-            print(f"bundled clips: {summary.to_text()}", file=sys.stderr)
-    return store
-
-
-def add_expert_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+def add_expert_commands(
+    sub: argparse._SubParsersAction[argparse.ArgumentParser],
+) -> argparse._SubParsersAction[argparse.ArgumentParser]:
+    """The ``dojo expert`` parsers; returns its subcommands, to which ``show`` and ``export``
+    are added."""
     """Register ``dojo expert`` and its commands under the top-level sub-parsers."""
     expert = sub.add_parser(
         "expert",
@@ -207,13 +128,7 @@ def add_expert_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]
     add_store_arguments(rm)
     rm.set_defaults(func=run_remove)
 
-    try:
-        from trainer.commands.expert_view import (  # type: ignore[import-not-found,unused-ignore]
-            add_expert_show_export,
-        )
-    except ImportError:
-        return
-    add_expert_show_export(expert_sub)
+    return expert_sub
 
 
 # ----------------------------------------------------------------------------- commands

@@ -18,7 +18,9 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from capture.clip import MotionClip
+from expert_db.store import StoreError
 from trainer.errors import UserError
+from trainer.library import add_store_arguments, open_store
 
 FORMATS = ("bvh", "csv")
 DEFAULT_PREVIEW_POSES = 6
@@ -51,7 +53,7 @@ def add_expert_show_export(expert_sub: argparse._SubParsersAction[argparse.Argum
         help=f"poses in the preview (default {DEFAULT_PREVIEW_POSES})",
     )
     show.add_argument("--force", action="store_true", help="replace --preview if it exists")
-    _store_arguments(show)
+    add_store_arguments(show)
     show.set_defaults(func=run_show)
 
     export = expert_sub.add_parser(
@@ -66,42 +68,11 @@ def add_expert_show_export(expert_sub: argparse._SubParsersAction[argparse.Argum
     export.add_argument("--format", required=True, choices=FORMATS, help="bvh or csv")
     export.add_argument("--out", required=True, metavar="FILE", help="the file to write")
     export.add_argument("--force", action="store_true", help="replace --out if it exists")
-    _store_arguments(export)
+    add_store_arguments(export)
     export.set_defaults(func=run_export)
 
 
-def _store_arguments(parser: argparse.ArgumentParser) -> None:
-    try:
-        from trainer.commands.expert import add_store_arguments
-    except ImportError:
-        parser.add_argument("--data-dir", metavar="D", help="the library folder")
-        return
-    add_store_arguments(parser)
-
-
 # ----------------------------------------------------------------------------- library
-
-
-def _open_store(args: argparse.Namespace) -> Any:
-    try:
-        from trainer.commands.expert import open_store
-    except ImportError:
-        from expert_db.store import ClipStore, default_data_dir
-
-        data_dir = Path(args.data_dir) if getattr(args, "data_dir", None) else default_data_dir()
-        return ClipStore(data_dir)
-    return open_store(args)
-
-
-def _library_errors() -> tuple[type[BaseException], ...]:
-    errors: list[type[BaseException]] = [KeyError, LookupError]
-    try:
-        from expert_db.store import StoreError
-    except ImportError:
-        pass
-    else:
-        errors.append(StoreError)
-    return tuple(errors)
 
 
 def fetch_clip(store: ClipSource, text: str) -> tuple[str, MotionClip, Any]:
@@ -110,7 +81,7 @@ def fetch_clip(store: ClipSource, text: str) -> tuple[str, MotionClip, Any]:
         resolve = getattr(store, "resolve_id", None)
         clip_id = str(resolve(text)) if callable(resolve) else text
         clip, info = store.get(clip_id)
-    except _library_errors() as exc:
+    except (KeyError, LookupError, StoreError) as exc:
         detail = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         raise UserError(f"{detail}") from exc
     return clip_id, clip, info
@@ -128,7 +99,7 @@ def _info_dict(info: Any) -> dict[str, Any]:
 
 def _with_clip(args: argparse.Namespace, store: ClipSource | None, action: Any) -> int:
     opened = store is None
-    source = _open_store(args) if store is None else store
+    source = open_store(args) if store is None else store
     try:
         clip_id, clip, info = fetch_clip(source, args.id)
         result: int = action(clip_id, clip, info)

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.fusion.model import ReferenceModel
 from capture.imu.driver import (
     DEFAULT_BAUD,
@@ -51,8 +52,6 @@ from capture.imu.kicks import Kick
 from capture.imu.series import SIDES, ImuSeries, ImuSeriesError
 from trainer.arg_types import non_negative_float, non_negative_int, positive_float, positive_int
 from trainer.errors import UserError
-
-Array = npt.NDArray[np.float64]
 
 # USB vendor ids of the boards and USB-serial chips hobby IMU boards use.
 KNOWN_VENDORS = {
@@ -107,8 +106,8 @@ def parse_imu_spec(text: str) -> dict[str, str]:
 class LiveCorrection:
     """The latest correction run: corrected joints for the frames of its window."""
 
-    times_s: Array
-    joints: Array
+    times_s: FloatArray
+    joints: FloatArray
     active: npt.NDArray[np.bool_]
     kicks: tuple[Kick, ...]
 
@@ -116,8 +115,8 @@ class LiveCorrection:
 @dataclass
 class _Frames:
     times: deque[float] = field(default_factory=deque)
-    joints: deque[Array] = field(default_factory=deque)
-    sensor_joints: deque[Array | None] = field(default_factory=deque)
+    joints: deque[FloatArray] = field(default_factory=deque)
+    sensor_joints: deque[FloatArray | None] = field(default_factory=deque)
     sensor_tracking: deque[npt.NDArray[np.uint8] | None] = field(default_factory=deque)
 
 
@@ -199,8 +198,8 @@ class FootImus:
     def add_frame(
         self,
         time_s: float,
-        joints: Array,
-        sensor_joints: Array | None = None,
+        joints: FloatArray,
+        sensor_joints: FloatArray | None = None,
         sensor_tracking: npt.NDArray[np.uint8] | None = None,
     ) -> None:
         """One fused frame ``(25, 3)`` at ``time_s`` on the skeleton clock (host monotonic
@@ -279,7 +278,7 @@ class FootImus:
         self.last_error = ""
         return live
 
-    def correct(self, time_s: float, joints: Array) -> Array:
+    def correct(self, time_s: float, joints: FloatArray) -> FloatArray:
         """The frame at ``time_s`` with its feet and ankles corrected, if the latest run
         covers it and it lies in a kick; otherwise ``joints`` unchanged."""
         live = self._latest
@@ -292,9 +291,9 @@ class FootImus:
 
     def correct_session(
         self,
-        times_s: Array,
-        joints: Array,
-        sensor_joints: Array | None = None,
+        times_s: FloatArray,
+        joints: FloatArray,
+        sensor_joints: FloatArray | None = None,
         sensor_tracking: npt.NDArray[np.uint8] | None = None,
     ) -> ImuCorrection | None:
         """The whole session at once (``(T, 25, 3)`` frames from the T-pose on, at

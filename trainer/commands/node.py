@@ -141,8 +141,8 @@ def _one_sensor_of(path: str) -> None:
 
 
 def _sim_driver(args: argparse.Namespace, sensor: str) -> Any:
-    from capture.drivers.sim import SimDriver
     from capture.layout import LayoutError, load_layout
+    from capture.sim.driver import SimDriver
     from capture.sim.studio import WAND_SECONDS, SimulatedStudio, SimulationConfig
     from trainer.motion_input import load_motion
 

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from capture.calibration.extrinsics import CalibrationError
 from capture.calibration.file import Calibration, CalibrationFileError, load_calibration
+from capture.errors import CalibrationError
 from capture.frames import KINECT_V2_DEPTH, SensorInfo, SkeletonFrame
 from capture.reconstruct import (
     METHODS,

@@ -26,6 +26,7 @@ from trainer.arg_types import add_scorer_argument
 from trainer.commands.bench import write_bench_section
 from trainer.commands.reconstruct import FUSED_SENSOR_ID
 from trainer.errors import UserError
+from trainer.library import open_store
 from trainer.motion_input import load_motion
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -233,8 +234,6 @@ def load_score_input(
         raise UserError(f"{path}: no such file")
     if fps is not None:
         raise UserError(f"--fps-{role} applies to motion files; {text!r} is not a file")
-    from trainer.commands.expert import open_store
-
     try:
         store = open_store(args)
     except UserError as exc:

@@ -30,8 +30,8 @@ from expert_db.private_paths import make_private_folder
 from scoring.features import FEATURE_NAMES
 from scoring.scorers import DEFAULT_SCORER, SCORERS, scorer_named
 from trainer.arg_types import add_scorer_argument, non_negative_int
-from trainer.commands.content import data_dir_from
 from trainer.errors import UserError
+from trainer.library import data_dir_from
 from trainer.progress.store import (
     MoveRecord,
     ProgressStore,

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from capture.calibration.icp import time_icp
+from capture.bench.icp import time_icp
 from capture.calibration.solve import calibrate, gather_calibration_data
 from capture.calibration.truth import errors_against_truth
 from capture.calibration.wand_detect import detect_wand_tip

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.calibration.file import Calibration
 from capture.clip import MotionClip, clip_from_positions
 from capture.frames import SkeletonFrame
@@ -46,8 +47,6 @@ from trainer.ui.snapshots import (
     PracticeSnapshot,
     TPoseSnapshot,
 )
-
-Array = npt.NDArray[np.float64]
 
 TPOSE_S = 2.0
 COUNTDOWN_S = 3.0
@@ -125,7 +124,7 @@ class SessionOutcome:
         }
 
 
-def bone_lengths_by_name(lengths: Array) -> dict[str, float]:
+def bone_lengths_by_name(lengths: FloatArray) -> dict[str, float]:
     return {
         f"{Joint(a).name}-{Joint(b).name}": float(v)
         for (a, b), v in zip(BONES, lengths, strict=True)
@@ -151,13 +150,13 @@ class SessionEngine:
         self.paused = False
         self._t0_ns: int | None = None
         self._tpose: list[WorldInstant] = []
-        self._last_joints: Array | None = None
+        self._last_joints: FloatArray | None = None
         self._last_time_s = 0.0
         self.scorer = scorer_named(plan.method)
         self._meter = self.scorer.live(plan.timeline.clip, LIVE_WINDOW_S, self.mirror)
         self._live: dict[str, Any] = {}
         self._kept_t: list[float] = []
-        self._kept: list[Array] = []
+        self._kept: list[FloatArray] = []
         self._kept_pct: list[tuple[float, float]] = []
         self.bone_lengths: dict[str, float] | None = None
         self.fused_count = 0
@@ -171,7 +170,7 @@ class SessionEngine:
         # whole-session correction of the ankles and feet.
         self.foot_imus = foot_imus
         self.host_offset_s: float | None = None
-        self._imu_frames: list[tuple[float, Array, Array, npt.NDArray[np.uint8]]] = []
+        self._imu_frames: list[tuple[float, FloatArray, FloatArray, npt.NDArray[np.uint8]]] = []
         self._imu_kept: list[int] = []  # for each kept practice frame, its _imu_frames index
         self.imu_kicks: tuple[Any, ...] = ()
         self.imu_corrected_frames = 0
@@ -269,7 +268,7 @@ class SessionEngine:
                 self.live_moves.append(verdict)
                 self._shown_move = (verdict, pt + MOVE_SHOWN_S)
 
-    def _to_imus(self, instant: WorldInstant, joints: Array) -> None:
+    def _to_imus(self, instant: WorldInstant, joints: FloatArray) -> None:
         if self.foot_imus is None or self.host_offset_s is None:
             return
         host_s = instant.time_ns / 1e9 + self.host_offset_s
@@ -304,7 +303,7 @@ class SessionEngine:
         return self.phase == "done"
 
     # ----- output -----
-    def expert_at(self, time_s: float) -> Array:
+    def expert_at(self, time_s: float) -> FloatArray:
         clip = self.plan.timeline.clip
         i = int(np.clip(round(time_s * clip.fps), 0, clip.frame_count - 1))
         return np.asarray(clip.positions_m[i], dtype=np.float64)

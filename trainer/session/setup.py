@@ -7,7 +7,6 @@ the benchmark can build a session without a window or a command line.
 
 from __future__ import annotations
 
-import argparse
 import re
 import sys
 import threading
@@ -18,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 
-from capture.calibration.extrinsics import CalibrationError
 from capture.calibration.file import (
     Calibration,
     CalibrationFileError,
@@ -27,6 +25,7 @@ from capture.calibration.file import (
 )
 from capture.calibration.solve import calibrate, gather_calibration_data, verdict
 from capture.clip import MotionClip
+from capture.errors import CalibrationError
 from capture.frames import DepthFrame, SensorInfo, SkeletonFrame
 from capture.layout import LayoutError, StudioLayout, load_layout
 from capture.sim.studio import TPOSE_BLEND_S, SimulatedStudio, SimulationConfig
@@ -35,6 +34,7 @@ from content.model import Routine
 from expert_db.private_paths import make_private_folder
 from expert_db.store import ClipStore, StoreError
 from trainer.errors import UserError
+from trainer.library import open_library
 from trainer.motion_input import load_motion
 from trainer.paths import WAND_CLIP
 from trainer.session.engine import COUNTDOWN_S, TAIL_S, TPOSE_S
@@ -313,10 +313,8 @@ def load_timeline(
     routine_id: str, data_dir: Path, tempo: float
 ) -> tuple[Routine, Timeline, dict[str, MotionClip]]:
     """The routine, played out at ``tempo``, and the library clips it names."""
-    from trainer.commands.expert import open_store
-
     routine = load_routine(routine_id, data_dir)
-    with open_store(argparse.Namespace(data_dir=str(data_dir))) as store:
+    with open_library(data_dir) as store:
         get = routine_clips(store)
         clips = {}
         for name in routine.clip_names:

@@ -17,8 +17,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.clip import MotionClip, clip_from_positions
 from expert_db.errors import ClipReadWarning
 from expert_db.importer import clean_labels
@@ -28,8 +28,6 @@ from trainer.errors import UserError
 from trainer.motion_input import load_motion
 from trainer.paths import ASSETS
 from trainer.session.timeline import Timeline, transition
-
-Array = npt.NDArray[np.float64]
 
 STUDENTS_FILE = ASSETS / "students.toml"
 # A student following a screen starts a move about a quarter of a second after the
@@ -115,7 +113,9 @@ class StudentPerformance:
                 self._clips[source.file] = load_motion(source.file, source.fps)
         return self._clips[source.file]
 
-    def student_times(self, clip: str, expert_clip_s: Array, expert_duration_s: float) -> Array:
+    def student_times(
+        self, clip: str, expert_clip_s: FloatArray, expert_duration_s: float
+    ) -> FloatArray:
         """Student-file times (s) for moments of the expert clip ``clip``."""
         source = self._source(clip)
         recording = self._load(source)
@@ -133,7 +133,7 @@ class StudentPerformance:
         t = np.where(expert_clip_s > e[-1], s[-1] + expert_clip_s - e[-1], t)
         return np.asarray(np.clip(t, 0.0, recording.duration_s))
 
-    def positions_at(self, clip: str, student_s: Array, mirror: bool) -> Array:
+    def positions_at(self, clip: str, student_s: FloatArray, mirror: bool) -> FloatArray:
         recording = self._load(self._source(clip))
         if mirror:
             recording = mirrored(recording)
@@ -160,7 +160,7 @@ def student_motion(
     ``segment_bounds``: each segment's ``(start_s, end_s)`` in its expert clip;
     ``expert_clips``: the expert clips by name (for their durations).
     """
-    pieces: list[Array] = []
+    pieces: list[FloatArray] = []
     for part in timeline.parts:
         start_s, end_s = segment_bounds[part.segment_index]
         count = round((part.end_s - part.start_s) * fps) + 1

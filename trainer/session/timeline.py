@@ -14,15 +14,13 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.clip import MotionClip, clip_from_positions
 from content.model import Routine, Segment
 from scoring.features import SCORING_FPS
 from scoring.mirror import mirrored
 from trainer.session.moves import Move, segment_moves
-
-Array = npt.NDArray[np.float64]
 
 # The join between two repetitions: long enough that the step back to the start is a
 # movement a tracker follows (about 0.6 m in 0.3 s at worst), short enough not to add a
@@ -66,7 +64,7 @@ class Timeline:
         return self.clip.duration_s
 
 
-def stretch(clip: MotionClip, start_s: float, end_s: float, tempo: float, fps: float) -> Array:
+def stretch(clip: MotionClip, start_s: float, end_s: float, tempo: float, fps: float) -> FloatArray:
     """Positions of ``clip`` between ``start_s`` and ``end_s`` played at ``tempo``, at ``fps``.
 
     Linear interpolation between the clip's frames; NaN (a joint not seen) stays NaN where
@@ -84,7 +82,9 @@ def stretch(clip: MotionClip, start_s: float, end_s: float, tempo: float, fps: f
     return np.asarray((1.0 - w) * pos[lo] + w * pos[hi])
 
 
-def transition(a: Array, b: Array, fps: float, seconds: float = TRANSITION_S) -> Array:
+def transition(
+    a: FloatArray, b: FloatArray, fps: float, seconds: float = TRANSITION_S
+) -> FloatArray:
     """Frames strictly between pose ``a`` and pose ``b`` ((25, 3) each), linearly blended."""
     n = max(0, round(seconds * fps) - 1)
     if n == 0:
@@ -121,7 +121,7 @@ def build_timeline(
     if not routine.segments:
         raise TimelineError(f"routine {routine.id!r} has no segments")
     get = clips if callable(clips) else _lookup(clips)
-    pieces: list[Array] = []
+    pieces: list[FloatArray] = []
     parts: list[TimelinePart] = []
     moves: list[Move] = []
     frames = 0

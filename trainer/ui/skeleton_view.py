@@ -17,6 +17,7 @@ from collections.abc import Mapping
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import FloatArray
 from capture.poses import t_pose_joints
 from capture.skeleton import BONES, JOINT_COUNT, PARENTS, SCORING_SEGMENTS
 from capture.skeleton import Joint as J
@@ -27,8 +28,6 @@ from trainer.ui.theme import Colour
 
 # x, y, width, height in pixels: a tuple or a pygame.Rect
 Rect = tuple[int, int, int, int] | pygame.Rect
-Array = npt.NDArray[np.float64]
-
 # Hand tips and thumbs are left out: a few centimetres long and the noisiest joints a
 # Kinect reports, they would only flicker at the end of each arm.
 DRAWN_BONES: tuple[tuple[int, int], ...] = tuple(
@@ -85,11 +84,11 @@ _SPINE = (
 DEFAULT_HEIGHT_M = 1.75  # when nothing of the body can be measured
 
 
-def _chain_m(joints: Array, chain: tuple[tuple[int, int], ...]) -> float:
+def _chain_m(joints: FloatArray, chain: tuple[tuple[int, int], ...]) -> float:
     return float(sum(np.linalg.norm(joints[b] - joints[a]) for a, b in chain))
 
 
-def _measured_chain_m(joints: Array) -> float:
+def _measured_chain_m(joints: FloatArray) -> float:
     legs = [_chain_m(joints, side) for side in (_LEG, _LEG_R)]
     legs = [v for v in legs if math.isfinite(v)]
     spine = _chain_m(joints, _SPINE)
@@ -149,7 +148,7 @@ def fit(
 
 def project(
     joints: npt.ArrayLike, rect: Rect, reflect: bool = False, height_m: float | None = None
-) -> Array:
+) -> FloatArray:
     """Pixel positions ``(25, 2)`` (u right, v down) of the joints in the panel ``rect``.
 
     The mirror view of the module docstring; ``reflect`` draws the body's mirror image
@@ -159,7 +158,9 @@ def project(
     return _project_fitted(pos, fit(pos, rect, height_m), reflect)
 
 
-def _project_fitted(pos: Array, fitted: tuple[float, float, float, float], reflect: bool) -> Array:
+def _project_fitted(
+    pos: FloatArray, fitted: tuple[float, float, float, float], reflect: bool
+) -> FloatArray:
     scale, cu, root_x, floor_v = fitted
     side = picture_x_sign(reflect)
     out = np.empty((JOINT_COUNT, 2))
