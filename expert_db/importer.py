@@ -23,7 +23,7 @@ import numpy as np
 
 from capture.clip import ClipMetadata, MotionClip
 from capture.frames import SkeletonFrame
-from capture.recording.format import RecordingError
+from capture.recording.format import FUSED_SENSOR_ID, RecordingError
 from capture.recording.reader import Recording
 from capture.skeleton import JOINT_NAMES
 from expert_db.bvh import known_true_fps, load_bvh, snap_fps
@@ -49,9 +49,6 @@ from expert_db.store import (
 SUPPORTED_SUFFIXES = (".bvh", ".csv", ".c3d", ".mcap")
 # Formats told by their suffix rather than their first line.
 SUFFIX_FORMATS = ("C3D (.c3d)", "dojo clip files and fused recordings (.mcap)")
-# The fused skeleton of a studio recording is one sensor with this id whose camera space is
-# the world frame (written by `dojo reconstruct`, trainer/commands/reconstruct.py).
-FUSED_SENSOR_ID = "fused"
 # Label runs of at most this many frames are stray (PRECOG labels flicker for 1-2 frames
 # at the edges of actions): a gap that short between runs of one action is joined, and a
 # run that short is no action of its own.

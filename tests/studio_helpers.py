@@ -7,6 +7,7 @@ from typing import Any
 
 from capture.calibration.file import Calibration, SensorCalibration
 from capture.sim.studio import SimulatedStudio
+from trainer.session.service import SimulatedStudioOptions, TrainRequest
 
 
 def true_pose_calibration(sim: SimulatedStudio) -> Calibration:
@@ -36,18 +37,14 @@ def simulated_session(
 ) -> Any:
     """One fast, headless session of a routine given as TOML, in the four-sensor studio
     calibrated by ``calibration``, stored in ``data_dir``: ``train_once``'s result."""
-    from trainer.commands.train import train_once
+    from trainer.session.service import train_once
 
     routines = data_dir / "content" / "routines"
     routines.mkdir(parents=True, exist_ok=True)
     (routines / f"{routine_id}.toml").write_text(routine_toml)
     return train_once(
-        student="Kim",
-        routine_id=routine_id,
-        data_dir=data_dir,
-        layout_name="four",
-        calibration_file=calibration,
-        fast=True,
+        TrainRequest("Kim", routine_id, data_dir, calibration_file=calibration),
+        SimulatedStudioOptions("four"),
         log=lambda _text: None,
         **kw,
     )

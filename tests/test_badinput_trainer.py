@@ -27,10 +27,10 @@ from expert_db import store as store_module
 from expert_db.bvh_export import IDENTITY_JOINT_MAP, write_bvh
 from expert_db.store import ClipStore, StoreError
 from trainer.cli import main
-from trainer.commands.imu import FootImus
-from trainer.commands.train import check_imu_ports, imu_end_line, train_once
 from trainer.errors import UserError
 from trainer.library import open_store
+from trainer.session.imus import FootImus
+from trainer.session.service import TrainRequest, check_imu_ports, imu_end_line, train_once
 from trainer.session.setup import (
     calibration_mismatch,
     check_output_folder,
@@ -155,13 +155,7 @@ def test_frames_dir_that_is_a_file_is_refused_before_the_session(
         check_output_folder(a_file / "below", "--frames-dir")
     logged: list[str] = []
     with pytest.raises(UserError, match="--frames-dir"):
-        train_once(
-            student="Kim",
-            routine_id="my-kick",
-            data_dir=data,
-            frames_dir=a_file,
-            log=logged.append,
-        )
+        train_once(TrainRequest("Kim", "my-kick", data, frames_dir=a_file), log=logged.append)
     assert logged == [] and a_file.read_text() == "keep"
     check_output_folder(tmp_path / "new" / "frames", "--frames-dir")  # a new folder is fine
 

@@ -17,8 +17,8 @@ from imu_helpers import simulated_take
 from capture.clip import MotionClip
 from capture.imu.protocol import DeviceInfo, ImuSample, encode_info, encode_sample
 from trainer.cli import main
-from trainer.commands.imu import FootImus, parse_imu_spec
 from trainer.errors import UserError
+from trainer.session.imus import FootImus, parse_imu_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 needs_pty = pytest.mark.skipif(sys.platform == "win32", reason="pseudo-terminals are POSIX")

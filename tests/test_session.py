@@ -17,11 +17,11 @@ from capture.frames import SkeletonFrame
 from capture.poses import standing_pose, t_pose_joints
 from content.model import Routine, Segment
 from trainer.cli import main
-from trainer.commands.train import session_path, train_once
 from trainer.progress.store import ProgressStore
 from trainer.session.engine import SessionEngine, SessionPlan, live_capture
 from trainer.session.file import read_session
 from trainer.session.run import RunOptions, run_session
+from trainer.session.service import SimulatedStudioOptions, TrainRequest, session_path, train_once
 from trainer.session.setup import (
     load_routine,
     routine_clips,
@@ -233,13 +233,14 @@ def test_train_and_replay_commands(
 ) -> None:
     frames = tmp_path / "frames"
     result = train_once(
-        student="Kim Lee",
-        routine_id="test-one-kick",
-        data_dir=data_dir,
-        layout_name="four",
-        calibration_file=four_calibration,
-        frames_dir=frames,
-        fast=True,
+        TrainRequest(
+            "Kim Lee",
+            "test-one-kick",
+            data_dir,
+            calibration_file=four_calibration,
+            frames_dir=frames,
+        ),
+        SimulatedStudioOptions("four"),
         log=lambda _text: None,
     )
     assert result.outcome.complete and result.recording is not None
@@ -316,7 +317,7 @@ def test_a_session_over_the_network_with_four_node_processes(
 
     from capture.layout import load_layout
     from capture.net.studio_file import NodeEntry, ServerConfig, StudioFile
-    from trainer.commands.train import train_networked_once
+    from trainer.session.service import train_networked_once
 
     layout = load_layout("four")
     studio = StudioFile(
@@ -360,11 +361,8 @@ def test_a_session_over_the_network_with_four_node_processes(
 
     try:
         result = train_networked_once(
-            student="Kim",
-            routine_id="test-one-kick",
-            data_dir=data_dir,
-            studio_file=studio,
-            calibration_file=four_calibration,
+            TrainRequest("Kim", "test-one-kick", data_dir, calibration_file=four_calibration),
+            studio,
             window=ScriptedScreen(),
             on_listening=start_nodes,
             wait_for_nodes_s=15.0,
@@ -388,7 +386,7 @@ def test_foot_imus_in_a_session_correct_the_kick(data_dir: Path, four_calibratio
     """Simulated boards strapped to the simulated student, read over ptys by the real
     driver at real-time pace: the kick is found and the kicking leg's ankle and foot are
     replaced for the final score."""
-    from trainer.commands.train import foot_imu_setup
+    from trainer.session.service import foot_imu_setup
     from trainer.session.setup import prepare_simulated_session
 
     prep = prepare_simulated_session(
@@ -410,7 +408,7 @@ def test_foot_imus_in_a_session_correct_the_kick(data_dir: Path, four_calibratio
     assert any(k.side == "right" for k in engine.imu_kicks)  # a front right kick
     assert engine.imu_corrected_frames > 10
     with pytest.raises(Exception, match="real-time pace"):
-        train_once(student="Kim", routine_id="test-one-kick", data_dir=data_dir, imu="left=sim")
+        train_once(TrainRequest("Kim", "test-one-kick", data_dir, imu="left=sim"))
     with pytest.raises(Exception, match="not a foot"):
         foot_imu_setup("middle=sim", prep.capture, 0)
 
@@ -419,11 +417,8 @@ def test_report_of_a_session_by_its_recording(
     data_dir: Path, four_calibration: Path, tmp_path: Path, capsys
 ) -> None:
     result = train_once(
-        student="Kim",
-        routine_id="test-one-kick",
-        data_dir=data_dir,
-        layout_name="four",
-        calibration_file=four_calibration,
+        TrainRequest("Kim", "test-one-kick", data_dir, calibration_file=four_calibration),
+        SimulatedStudioOptions("four"),
         log=lambda _text: None,
     )
     capsys.readouterr()

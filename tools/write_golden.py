@@ -76,7 +76,6 @@ from scoring.features import SCORING_FPS
 from scoring.scorers import scorer_named
 from trainer.cli import main as dojo
 from trainer.commands.studio import simulate_to_file
-from trainer.commands.train import session_entry
 from trainer.progress.store import (
     DB_NAME,
     MoveRecord,
@@ -87,6 +86,7 @@ from trainer.progress.store import (
 from trainer.session.engine import LIVE_WINDOW_S, SessionOutcome, SessionPlan
 from trainer.session.file import SessionWriter
 from trainer.session.moves import Move, session_verdicts
+from trainer.session.service import session_entry
 from trainer.session.timeline import Timeline
 from trainer.ui.snapshots import MomentView
 

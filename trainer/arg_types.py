@@ -81,3 +81,23 @@ def add_scorer_argument(parser: argparse.ArgumentParser, what: str = "score") ->
         help=f"the scorer that makes the {what} (default {DEFAULT_SCORER}; {described}; "
         "docs/scoring.md)",
     )
+
+
+# --fps overrides a motion file's frame rate: mocap systems record at up to a few hundred
+# frames per second; beyond this range the value is a typo, not a capture rate.
+MIN_MOTION_FPS = 1.0
+MAX_MOTION_FPS = 1000.0
+FPS_HELP = (
+    f"override the motion file's frame rate ({MIN_MOTION_FPS:g} to {MAX_MOTION_FPS:g} "
+    "frames per second)"
+)
+
+
+def motion_fps(text: str) -> float:
+    """An argparse type: a motion frame rate within MIN_MOTION_FPS..MAX_MOTION_FPS."""
+    value = positive_float(text)
+    if not MIN_MOTION_FPS <= value <= MAX_MOTION_FPS:
+        raise argparse.ArgumentTypeError(
+            f"expected a frame rate from {MIN_MOTION_FPS:g} to {MAX_MOTION_FPS:g}, got {text!r}"
+        )
+    return value

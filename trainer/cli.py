@@ -71,10 +71,10 @@ def build_parser() -> argparse.ArgumentParser:
     from trainer.commands.report import add_report_commands  # report, progress, dashboard
 
     add_report_commands(sub)
-    from trainer.commands.train import add_train_commands  # train, replay
+    from trainer.commands.train import add_train_commands
 
     add_train_commands(sub)
-    from trainer.commands.imu import add_imu_commands  # imu list, monitor, simulate
+    from trainer.commands.imu import add_imu_commands
 
     add_imu_commands(sub)
 

@@ -86,6 +86,9 @@ LIBRARY: Final = "dojo-studio capture.recording"  # MCAP header library string
 
 
 PARTIAL_SUFFIX: Final = ".partial"
+# A fused skeleton is stored as one "sensor" with this id whose camera space is the world
+# frame (``dojo reconstruct``, sessions, the studio server's --record).
+FUSED_SENSOR_ID: Final = "fused"
 
 
 # Chunks end at 1 MiB (mcap's default) or after 1 s of log time, whichever comes first, so a

@@ -8,9 +8,6 @@ plain file write of the same bytes for MCAP).
 from __future__ import annotations
 
 import argparse
-import os
-import platform
-import shlex
 import statistics
 import sys
 import tempfile
@@ -27,11 +24,14 @@ from capture.recording.writer import RecordingWriter
 from capture.sim.body import body_capsules
 from capture.sim.depth import Room, apply_kinect_noise, render_depth
 from capture.sim.studio import SimulatedStudio, SimulationConfig
+from trainer.bench.writer import add_bench_parser, write_bench_section
 from trainer.errors import UserError
 from trainer.motion_input import load_motion
 from trainer.paths import DEMO_CLIP, DEMO_CLIP_FPS, SHARED_DATA
 
 REAL_TIME_SKELETON_FPS = 8 * 30.0  # eight sensors at 30 fps
+
+
 DEPTH_TARGET_FPS = 5.0  # per sensor, enough for calibration (the required figure)
 
 
@@ -76,25 +76,6 @@ def add_bench_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         ),
     ):
         add_bench_parser(sub, name, help_text, func)
-
-
-def add_bench_parser(
-    sub: argparse._SubParsersAction[argparse.ArgumentParser],
-    name: str,
-    help_text: str,
-    func: Callable[[argparse.Namespace], int],
-) -> argparse.ArgumentParser:
-    """A ``dojo bench NAME`` command with the options every benchmark shares."""
-    parser = sub.add_parser(name, help=help_text)
-    parser.add_argument(
-        "--repeats", type=int, default=5, help="runs per figure; the median is kept"
-    )
-    parser.add_argument("--doc", default="BENCHMARKS.md", help="benchmark document to update")
-    parser.add_argument(
-        "--no-doc", action="store_true", help="print only; leave the document alone"
-    )
-    parser.set_defaults(func=func)
-    return parser
 
 
 def _median_time(fn: Callable[[], object], repeats: int) -> float:
@@ -200,34 +181,6 @@ def format_results(r: dict[str, Any]) -> str:
     )
 
 
-def write_bench_section(doc: Path, name: str, title: str, text: str) -> None:
-    """Record ``dojo bench NAME``'s figures, with the command, machine and date, in the doc."""
-    machine = f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
-    body = (
-        f"## {title} (`dojo bench {name}`)\n\n"
-        f"Command: `{shlex.join(['dojo', *sys.argv[1:]])}`  \n"
-        f"Machine: {machine}  \nDate: {time.strftime('%Y-%m-%d')}\n\n```\n{text}\n```"
-    )
-    update_doc(doc, body, section=f"bench {name}")
-    print(f"updated {doc}", file=sys.stderr)
-
-
-def update_doc(doc: Path, text: str, section: str = "bench studio") -> None:
-    """Replace one command's section of the benchmark document (or append it)."""
-    start, end = f"<!-- {section}: start -->", f"<!-- {section}: end -->"
-    block = f"{start}\n{text}\n{end}"
-    old = doc.read_text(encoding="utf-8") if doc.exists() else "# Benchmarks\n"
-    if start in old and end in old:
-        head, rest = old.split(start, 1)
-        tail = rest.split(end, 1)[1]
-        new = head + block + tail
-    else:
-        new = old.rstrip("\n") + "\n\n" + block + "\n"
-    tmp = doc.with_suffix(doc.suffix + ".tmp")
-    tmp.write_text(new, encoding="utf-8")
-    os.replace(tmp, doc)
-
-
 def run_bench_studio(args: argparse.Namespace) -> int:
     print(
         f"benchmarking the simulated studio ({args.repeats} runs per figure) ...", file=sys.stderr
@@ -241,7 +194,11 @@ def run_bench_studio(args: argparse.Namespace) -> int:
 
 
 RECONSTRUCT_LIVE_TARGET_US = 500.0  # robust, one frame from 8 sensors, live
+
+
 RECONSTRUCT_BATCH_TARGET_US = 50.0  # robust, per frame over a whole recording
+
+
 PAPER_REPORTED_US = 5000.0  # the paper: under 5 ms per reconstructed frame
 
 
@@ -289,7 +246,11 @@ def run_bench_reconstruct(args: argparse.Namespace) -> int:
 
 
 IMPORT_BVH_TARGET_S = 0.3  # a 2,500-frame BVH
+
+
 IMPORT_ALL_TARGET_S = 20.0  # the whole of ../shared/data
+
+
 # The 2,500-frame file: the longest real BVH here, salsa take 09 (2,575 frames).
 IMPORT_BVH_FILE = SHARED_DATA / "cmu_salsa" / "61_09_scaled.bvh"
 

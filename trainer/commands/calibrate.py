@@ -44,7 +44,7 @@ def add_calibrate_command(sub: argparse._SubParsersAction[argparse.ArgumentParse
         + VERDICT_RULE,
     )
     cal.add_argument("recording", nargs="?", help="an MCAP recording with the wand phase in depth")
-    from trainer.commands.node import add_network_calibrate_arguments
+    from trainer.studio_network import add_network_calibrate_arguments
 
     add_network_calibrate_arguments(cal)  # --studio: record the wand from the nodes first
     cal.add_argument("--out", required=True, help="calibration file to write (.toml)")
@@ -159,7 +159,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
     if out.exists() and not args.force:
         raise UserError(f"{out} exists; pass --force to replace it")
     if args.studio:
-        from trainer.commands.node import gather_wand_recording
+        from trainer.studio_network import gather_wand_recording
 
         args.recording = str(gather_wand_recording(args))
     elif args.recording is None:

@@ -21,12 +21,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from trainer.commands.train import train_once
 from trainer.errors import UserError
 from trainer.progress.dashboard import write_dashboard
 from trainer.progress.progress_page import write_progress_report
 from trainer.progress.session_page import write_session_report
 from trainer.progress.store import ProgressStore
+from trainer.session.service import SimulatedStudioOptions, TrainRequest, train_once
 from trainer.session.setup import simulated_calibration, studio_layout
 
 DEMO_SESSIONS = (
@@ -78,17 +78,15 @@ def run_demo(args: argparse.Namespace) -> int:
     with Window(headless=headless) as window:
         for step, (student, routine) in enumerate(DEMO_SESSIONS, start=2):
             _say(f"\n{step}. {student} practises '{routine}' (the simulated studio, eight sensors)")
-            result = train_once(
-                student=student,
-                routine_id=routine,
-                data_dir=data_dir,
-                layout_name=DEMO_LAYOUT,
+            request = TrainRequest(
+                student,
+                routine,
+                data_dir,
                 calibration_file=cal.path,
                 frames_dir=frames_dir / routine,
-                fast=headless,
-                window=window,
-                log=_say,
             )
+            studio = SimulatedStudioOptions(DEMO_LAYOUT, fast=headless)
+            result = train_once(request, studio, window=window, log=_say)
             results.append((student, result))
     _say("\n4. reports, progress pages and the instructor's dashboard ...")
     reports = folder / "reports"

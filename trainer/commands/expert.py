@@ -16,11 +16,7 @@ from pathlib import Path
 
 from capture.recording.format import RecordingError
 from expert_db.errors import ClipReadError, UnknownSkeletonError
-from expert_db.importer import (
-    ImportSummary,
-    import_file,
-    import_folder,
-)
+from expert_db.importer import ImportSummary, import_file, import_folder
 from expert_db.store import (
     STYLES,
     ClipInfo,

@@ -22,6 +22,7 @@ from typing import Any
 
 from trainer.arg_types import non_negative_float, non_negative_int, positive_float, positive_int
 from trainer.errors import UserError, call_command
+from trainer.studio_network import claim_output, open_studio
 
 DRIVER_HELP = "sim:K (sensor K of the simulated studio), replay:FILE, kinect2 or orbbec"
 
@@ -41,9 +42,6 @@ def server_endpoint(text: str) -> str:
     if parts.path or parts.query or parts.fragment:
         raise argparse.ArgumentTypeError(expected)
     return text
-
-
-# --- dojo node -------------------------------------------------------------------------------
 
 
 def add_node_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -225,9 +223,6 @@ def run_node(args: argparse.Namespace) -> int:
     return 0
 
 
-# --- dojo studio keys / serve ----------------------------------------------------------------
-
-
 def add_studio_network_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from capture.reconstruct import METHODS
 
@@ -329,20 +324,6 @@ def run_keys(args: argparse.Namespace) -> int:
     return 0
 
 
-def _open_studio(path: str, bind: str | None, wait_s: float) -> Any:
-    from capture.net.keys import KeyFileError
-    from capture.net.server import NetworkError, NetworkStudio
-    from capture.net.studio_file import StudioFileError, load_studio_file
-
-    try:
-        studio_file = load_studio_file(path)
-        studio = NetworkStudio(studio_file, bind=bind, wait_for_nodes_s=wait_s)
-        studio.start()
-    except (StudioFileError, NetworkError, KeyFileError) as exc:
-        raise UserError(str(exc)) from exc
-    return studio
-
-
 def _fusion_for(studio: Any, calibration: str | None, method: str) -> Any:
     from capture.calibration.file import CalibrationFileError, load_calibration
     from capture.net.live_fusion import LiveFusion
@@ -367,18 +348,6 @@ def fused_skeleton_frame(sensor_id: str, index: int, t_ns: int, fused: Any) -> A
     tracking = np.where(np.isfinite(joints).all(axis=1), fused.tracking, 0).astype(np.uint8)
     joints[tracking == 0] = np.nan
     return SkeletonFrame(sensor_id, index, t_ns, t_ns, bool((tracking > 0).any()), joints, tracking)
-
-
-def claim_output(path: Path, flag: str, replace_flag: str, replace: bool) -> None:
-    """Check that an output file may be written: nothing of the user's is lost."""
-    from capture.recording.paths import OutputPathError, check_output_path
-
-    if path.is_file() and not replace:
-        raise UserError(f"{path} exists; choose another {flag} or pass {replace_flag}")
-    try:
-        check_output_path(path)
-    except OutputPathError as exc:
-        raise UserError(f"{flag} {exc}") from exc
 
 
 class _Outputs:
@@ -413,8 +382,8 @@ class _Outputs:
 
     def _open(self, studio: Any) -> None:
         from capture.frames import KINECT_V2_DEPTH, SensorInfo
+        from capture.recording.format import FUSED_SENSOR_ID
         from capture.recording.writer import RecordingWriter
-        from trainer.commands.reconstruct import FUSED_SENSOR_ID
 
         meta = {"kind": "network", "studio": str(self.args.studio), "command": shlex.join(sys.argv)}
         meta["reference_sensor"] = studio.studio.layout.reference_sensor
@@ -431,7 +400,7 @@ class _Outputs:
             )
 
     def write_fused(self, result: Any) -> None:
-        from trainer.commands.reconstruct import FUSED_SENSOR_ID
+        from capture.recording.format import FUSED_SENSOR_ID
 
         if self.fused is not None:
             self.fused.write(
@@ -491,7 +460,7 @@ def run_serve(args: argparse.Namespace) -> int:
     outputs = _Outputs(args)
     stop = threading.Event()
     _stop_on_signals(stop)
-    studio = _open_studio(args.studio, args.bind, args.wait_for_nodes)
+    studio = open_studio(args.studio, args.bind, args.wait_for_nodes)
     view = None
     try:
         fusion = _fusion_for(studio, args.calibration, args.method)
@@ -550,9 +519,6 @@ def open_view_for(args: argparse.Namespace, studio: Any, fusion: Any) -> Any:
         raise UserError(str(exc)) from exc
 
 
-# --- module entry: a node with nothing else imported -------------------------------------------
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="dojo")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -564,15 +530,17 @@ if __name__ == "__main__":
     sys.exit(main())
 
 
-# --- dojo bench network ----------------------------------------------------------------------
-
 BENCH_SIM_SECONDS = 20.0  # each simulated node loops a 20 s take (T-pose first)
+
+
 BENCH_RING_SECONDS = 12.0
+
+
 BENCH_STEPS = "8,16,24,32,48,64"
 
 
 def add_bench_network(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    from trainer.commands.bench import add_bench_parser
+    from trainer.bench.writer import add_bench_parser
 
     bench = add_bench_parser(
         sub,
@@ -695,7 +663,7 @@ def network_text(eight: list[Any], ring: list[Any], seconds: float) -> str:
 def run_bench_network(args: argparse.Namespace) -> int:
     import tempfile
 
-    from trainer.commands.bench import write_bench_section
+    from trainer.bench.writer import write_bench_section
 
     steps: list[int] = args.steps
     print(
@@ -716,105 +684,3 @@ def run_bench_network(args: argparse.Namespace) -> int:
     if not args.no_doc:
         write_bench_section(Path(args.doc), "network", "Studio network", text)
     return 0
-
-
-# --- dojo calibrate --studio ------------------------------------------------------------------
-
-# Depth frames per second asked of each node while the wand is waved: the wand samples are
-# taken every 50 ms (the paper), so 20 per second keeps one per sample.
-CALIBRATION_DEPTH_FPS = 20.0
-
-
-def add_network_calibrate_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--studio",
-        help="record the wand from this studio's nodes (studio file), then calibrate; the room "
-        "must be empty when it starts (each node's first depth frame is its background)",
-    )
-    parser.add_argument(
-        "--record-seconds",
-        type=positive_float,
-        default=18.0,
-        help="with --studio: seconds to record (default 18: the 16 s wand phase and a margin)",
-    )
-    parser.add_argument(
-        "--save-recording",
-        help="with --studio: keep the wand recording here (default: beside --out)",
-    )
-    parser.add_argument(
-        "--wait-for-nodes",
-        type=positive_float,
-        default=30.0,
-        metavar="SECONDS",
-        help="with --studio: wait this long for every node to connect (default 30); with "
-        "none connected by then it stops",
-    )
-
-
-def gather_wand_recording(args: argparse.Namespace) -> Path:
-    """Record skeletons and depth from the studio's nodes for ``--record-seconds``."""
-    from capture.frames import DepthFrame
-    from capture.recording.format import RecordingError
-    from capture.recording.writer import RecordingWriter
-
-    out = Path(args.out)
-    path = (
-        Path(args.save_recording) if args.save_recording else out.with_name(out.stem + "-wand.mcap")
-    )
-    claim_output(path, "--save-recording", "--force", args.force)
-    studio = _open_studio(args.studio, None, args.wait_for_nodes)
-    try:
-        # Asked before the session starts, so every node's welcome already asks for depth.
-        studio.request_streams(depth=True, depth_fps=CALIBRATION_DEPTH_FPS)
-        print(f"waiting for the nodes on {studio.endpoint} ...", file=sys.stderr)
-        deadline = time.monotonic() + args.wait_for_nodes + 5
-        # A node welcomed before the others starts streaming at once, its empty-room frame
-        # first: kept, and written at the recording's start (the calibration needs it).
-        backgrounds: dict[str, DepthFrame] = {}
-        while not studio.started and time.monotonic() < deadline:
-            for frame in studio.poll(0.1):
-                if isinstance(frame, DepthFrame) and frame.is_background:
-                    backgrounds[frame.sensor_id] = frame
-        if not studio.started or all(n.state == "waiting" for n in studio.status().nodes):
-            raise UserError(
-                f"no node connected within {args.wait_for_nodes:g} s; start the nodes with "
-                f"'dojo node --driver ... --server {studio.endpoint}' (one per sensor PC), "
-                "then run this again"
-            )
-        missing = studio.missing()
-        if missing:
-            print(f"  not connected: {', '.join(missing)}", file=sys.stderr)
-        meta = {
-            "kind": "network wand",
-            "studio": str(args.studio),
-            "reference_sensor": studio.studio.layout.reference_sensor,
-            "command": shlex.join(sys.argv),
-        }
-        depth: dict[str, int] = {}
-        start = time.monotonic()
-        report = start
-        with RecordingWriter(path, studio.sensors(), metadata=meta, overwrite=args.force) as writer:
-            for frame in backgrounds.values():
-                writer.write(frame)
-                depth[frame.sensor_id] = 1
-            while time.monotonic() - start < args.record_seconds:
-                for frame in studio.poll(0.05):
-                    writer.write(frame)
-                    if isinstance(frame, DepthFrame):
-                        depth[frame.sensor_id] = depth.get(frame.sensor_id, 0) + 1
-                if time.monotonic() - report > 2.0:
-                    report = time.monotonic()
-                    counts = ", ".join(f"{s} {depth.get(s, 0)}" for s in studio.studio.node_ids)
-                    print(
-                        f"  {report - start:4.0f} s: depth frames {counts}"
-                        + (f"; missing: {', '.join(studio.missing())}" if studio.missing() else ""),
-                        file=sys.stderr,
-                    )
-        studio.request_streams(depth=False)
-    except RecordingError as exc:
-        raise UserError(str(exc)) from exc
-    finally:
-        time.sleep(0.05)  # let the stop request reach the nodes
-        studio.close()
-    print(f"recorded {path} ({args.record_seconds:g} s from the studio's nodes)", file=sys.stderr)
-    return path

@@ -22,15 +22,12 @@ from capture.reconstruct import (
     streams_from_frames,
     to_world,
 )
-from capture.recording.format import RecordingError
+from capture.recording.format import FUSED_SENSOR_ID, RecordingError
 from capture.recording.paths import check_output_path
 from capture.recording.reader import Recording
 from capture.recording.writer import RecordingWriter
 from capture.sync import SensorStream, SyncError
 from trainer.errors import UserError
-
-# The fused skeleton is stored as one "sensor" whose camera space is the world frame.
-FUSED_SENSOR_ID = "fused"
 
 
 def add_reconstruct_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

@@ -18,13 +18,12 @@ import numpy as np
 
 from capture.clip import ClipError, ClipMetadata, MotionClip
 from capture.frames import SkeletonFrame
-from capture.recording.format import RecordingError
+from capture.recording.format import FUSED_SENSOR_ID, RecordingError
 from capture.recording.reader import Recording
 from expert_db.clip_file import ClipFileError, is_clip_file, read_clip_file
 from expert_db.store import StoreError
 from trainer.arg_types import add_scorer_argument
-from trainer.commands.bench import write_bench_section
-from trainer.commands.reconstruct import FUSED_SENSOR_ID
+from trainer.bench.writer import write_bench_section
 from trainer.errors import UserError
 from trainer.library import open_store
 from trainer.motion_input import load_motion

@@ -24,30 +24,18 @@ from capture.sim.studio import (
     SimulationConfig,
     SimulationError,
 )
-from trainer.arg_types import non_negative_float, non_negative_int, positive_float
+from trainer.arg_types import (
+    FPS_HELP,
+    motion_fps,
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+)
 from trainer.errors import UserError
 from trainer.motion_input import load_motion
 
 # Progress lines at most this often while depth images are rendered (slow work).
 PROGRESS_INTERVAL_S = 2.0
-# --fps overrides a motion file's frame rate: mocap systems record at up to a few hundred
-# frames per second; beyond this range the value is a typo, not a capture rate.
-MIN_MOTION_FPS = 1.0
-MAX_MOTION_FPS = 1000.0
-FPS_HELP = (
-    f"override the motion file's frame rate ({MIN_MOTION_FPS:g} to {MAX_MOTION_FPS:g} "
-    "frames per second)"
-)
-
-
-def motion_fps(text: str) -> float:
-    """An argparse type: a motion frame rate within MIN_MOTION_FPS..MAX_MOTION_FPS."""
-    value = positive_float(text)
-    if not MIN_MOTION_FPS <= value <= MAX_MOTION_FPS:
-        raise argparse.ArgumentTypeError(
-            f"expected a frame rate from {MIN_MOTION_FPS:g} to {MAX_MOTION_FPS:g}, got {text!r}"
-        )
-    return value
 
 
 def add_studio_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

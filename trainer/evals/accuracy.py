@@ -36,8 +36,7 @@ from capture.reconstruct import (
 from capture.sim.studio import SimulatedStudio, SimulationConfig
 from capture.skeleton import Joint as J
 from scoring.accuracy import joint_errors_mm, limb_accuracies
-from trainer.arg_types import non_negative_int, positive_float
-from trainer.commands.studio import FPS_HELP, motion_fps
+from trainer.arg_types import FPS_HELP, motion_fps, non_negative_int, positive_float
 from trainer.errors import UserError
 from trainer.motion_input import load_motion
 from trainer.paths import SHARED_DATA, WAND_CLIP

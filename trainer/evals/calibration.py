@@ -24,7 +24,7 @@ from capture.frames import DepthFrame, SkeletonFrame
 from capture.layout import load_layout
 from capture.sim.studio import SimulatedStudio, SimulationConfig
 from trainer.arg_types import seed_list
-from trainer.commands.bench import write_bench_section
+from trainer.bench.writer import write_bench_section
 from trainer.errors import UserError
 from trainer.motion_input import load_motion
 from trainer.paths import WAND_CLIP

@@ -29,7 +29,7 @@ import numpy.typing as npt
 
 from capture.clip import MotionClip, clip_from_positions
 from capture.frames import KINECT_V2_DEPTH, SensorInfo, SkeletonFrame
-from capture.recording.format import RecordingError
+from capture.recording.format import FUSED_SENSOR_ID, RecordingError
 from capture.recording.reader import Recording
 from capture.recording.writer import RecordingWriter
 
@@ -37,7 +37,6 @@ INFO_TOPIC = "/session/info"
 EXPERT_TOPIC = "/session/expert"
 LIVE_TOPIC = "/session/live"
 RESULT_TOPIC = "/session/result"
-FUSED_SENSOR_ID = "fused"
 SESSION_FORMAT = 1
 
 
