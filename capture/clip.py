@@ -8,10 +8,11 @@ import numpy as np
 import numpy.typing as npt
 
 from capture.arrays import F32Array, StateArray
+from capture.errors import CaptureError
 from capture.skeleton import JOINT_COUNT, TRACKED
 
 
-class ClipError(ValueError):
+class ClipError(CaptureError, ValueError):
     """A clip's arrays do not have the shapes or values a clip must have."""
 
 

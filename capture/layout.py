@@ -9,13 +9,14 @@ import numpy as np
 import numpy.typing as npt
 
 from assets import ASSETS_DIR
+from capture.errors import CaptureError
 from capture.frames import KINECT_V2_DEPTH, Intrinsics
 from capture.toml_file import TomlFileError, read_toml_file, unknown_key_message
 
 LAYOUTS_DIR = ASSETS_DIR / "studios"
 
 
-class LayoutError(ValueError):
+class LayoutError(CaptureError, ValueError):
     """A studio layout file is missing a field or has a bad value."""
 
 

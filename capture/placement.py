@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from capture.clip import MotionClip
+from capture.errors import CaptureError
 from capture.geometry import facing_direction, yaw_of, yaw_rotation
 from capture.skeleton import Joint as J
 
@@ -14,7 +15,7 @@ FACING_WINDOW_S = 0.25
 FOOT_JOINTS = (J.AnkleLeft, J.AnkleRight, J.FootLeft, J.FootRight)
 
 
-class PlacementError(ValueError):
+class PlacementError(CaptureError, ValueError):
     """The clip has no frame from which a facing and a centre can be measured."""
 
 

@@ -15,6 +15,7 @@ import numpy.typing as npt
 
 from capture.arrays import FloatArray
 from capture.calibration.file import Calibration
+from capture.errors import CaptureError
 from capture.frames import SkeletonFrame
 from capture.fusion.cross_sensor_bones import cross_sensor_bone_lengths
 from capture.fusion.model import Fuser, MeanFuser, ReferenceModel, SensorView, SingleSensorFuser
@@ -41,7 +42,7 @@ _SHORT_BONES = np.array(
 METHODS = ("single", "mean", "paper", "robust")
 
 
-class ReconstructionError(ValueError):
+class ReconstructionError(CaptureError, ValueError):
     """The frames and the calibration do not fit together, or no reference can be found."""
 
 

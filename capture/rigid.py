@@ -6,9 +6,10 @@ import numpy as np
 import numpy.typing as npt
 
 from capture.arrays import FloatArray
+from capture.errors import CaptureError
 
 
-class DegenerateGeometryError(ValueError):
+class DegenerateGeometryError(CaptureError, ValueError):
     """The points do not fix a rigid transform (too few, or all on a line)."""
 
 

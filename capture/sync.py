@@ -30,6 +30,7 @@ import numpy.typing as npt
 
 from capture.arrays import FloatArray, IntArray
 from capture.clock_fit import ClockMap, fit_clock
+from capture.errors import CaptureError
 from capture.frames import SkeletonFrame
 from capture.skeleton import JOINT_COUNT, NOT_TRACKED
 
@@ -47,7 +48,7 @@ LIVE_BUFFER_FRAMES = 60
 LIVE_REFIT_EVERY = 15
 
 
-class SyncError(ValueError):
+class SyncError(CaptureError, ValueError):
     """Sensors that cannot be brought to common times (no frames, no overlap)."""
 
 

@@ -8,8 +8,10 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from capture.errors import CaptureError
 
-class TomlFileError(ValueError):
+
+class TomlFileError(CaptureError, ValueError):
     """The file cannot be read as TOML; the message names the file (callers re-raise it as
     their own error type)."""
 

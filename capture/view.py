@@ -29,6 +29,7 @@ import rerun as rr
 
 from capture.arrays import FloatArray
 from capture.calibration.file import Calibration
+from capture.errors import CaptureError
 from capture.frames import Intrinsics
 from capture.layout import StudioLayout
 from capture.net.live_fusion import LiveResult
@@ -57,7 +58,7 @@ FUSED_RADIUS_M = 0.03
 POINT_RADIUS_M = 0.004
 
 
-class ViewError(RuntimeError):
+class ViewError(CaptureError, RuntimeError):
     """The view cannot be shown (no display and no file to save to)."""
 
 

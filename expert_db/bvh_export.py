@@ -68,6 +68,7 @@ from capture.rigid import kabsch
 from capture.skeleton import BONES, JOINT_COUNT, JOINT_NAMES, PARENTS, bone_lengths
 from capture.skeleton import Joint as J
 from expert_db.bvh import BvhFile, bvh_to_text
+from expert_db.errors import ExpertDbError
 
 F64 = npt.NDArray[np.float64]
 ROOT_JOINT = int(J.SpineBase)
@@ -125,7 +126,7 @@ LEAF_JOINTS: tuple[int, ...] = tuple(j for j in FILE_ORDER if not CHILDREN[j])
 BRANCH_JOINTS: tuple[int, ...] = tuple(j for j in FILE_ORDER if len(CHILDREN[j]) > 1)
 
 
-class BvhExportError(ValueError):
+class BvhExportError(ExpertDbError, ValueError):
     """The clip cannot be written as BVH (no frames, or joints never seen)."""
 
 

@@ -34,6 +34,7 @@ from capture.clip import MotionClip
 from capture.skeleton import NOT_TRACKED
 from capture.skeleton import Joint as J
 from expert_db.bvh_export import write_text_safely
+from expert_db.errors import ExpertDbError
 from expert_db.kinect_csv import KINECT_TICK_NS
 
 F64 = npt.NDArray[np.float64]
@@ -48,7 +49,7 @@ TICKS_PER_SECOND = 1_000_000_000 // KINECT_TICK_NS
 DECIMALS = 6  # micrometres, beyond the sensor's precision
 
 
-class CsvExportError(ValueError):
+class CsvExportError(ExpertDbError, ValueError):
     """The clip cannot be written as a Kinect CSV (no frames, no body)."""
 
 

@@ -1,4 +1,4 @@
-"""Exceptions raised when an expert clip file cannot be read.
+"""The expert library's error root, and the exceptions raised when a clip file cannot be read.
 
 Every message starts with the file (and the line where one applies), then says what was
 found and what was expected, so it can be shown to an instructor as it is.
@@ -10,7 +10,12 @@ from collections.abc import Iterable
 from pathlib import Path
 
 
-class ClipReadError(ValueError):
+class ExpertDbError(Exception):
+    """The root of every error the expert library raises at its boundary (reading, storing,
+    exporting clips)."""
+
+
+class ClipReadError(ExpertDbError, ValueError):
     """A clip file could not be read into a :class:`capture.clip.MotionClip`."""
 
     def __init__(self, path: str | Path, message: str, *, line: int | None = None) -> None:

@@ -45,6 +45,7 @@ from expert_db.clip_file import (
     read_clip_file,
     write_clip_file,
 )
+from expert_db.errors import ExpertDbError
 from expert_db.private_paths import create_private_file, make_private_folder
 from expert_db.transactions import write_transaction
 
@@ -68,7 +69,7 @@ _STANDARD_ATOL_M = 1e-6
 _FRAME_TOLERANCE = 0.5
 
 
-class StoreError(Exception):
+class StoreError(ExpertDbError):
     """The library cannot do what was asked; the message says why."""
 
 

@@ -25,7 +25,8 @@ import numpy as np
 from scipy.fft import irfft, next_fast_len, rfft
 
 from capture.arrays import FloatArray, IntArray
-from scoring.features import ScoringError, flat_series
+from scoring.errors import ScoringError
+from scoring.features import flat_series
 from scoring.similarity import eq10
 
 # The constant lag is searched within this many seconds either way: a student following

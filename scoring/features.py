@@ -41,10 +41,6 @@ FACING_WINDOW_S = 0.5
 MIN_SEGMENT_M = 1e-6
 
 
-class ScoringError(ValueError):
-    """Two clips cannot be scored against each other (no body, no overlap)."""
-
-
 def feature_vectors(positions: npt.ArrayLike) -> FloatArray:
     """Unit vectors of the five scoring segments, ``(T, 5, 3)``, in ``FEATURE_NAMES`` order.
 

@@ -28,7 +28,8 @@ import numpy as np
 from capture.arrays import FloatArray
 from capture.clip import MotionClip
 from scoring.alignment import warp_path
-from scoring.features import FEATURE_NAMES, SCORING_FPS, ScoringError
+from scoring.errors import ScoringError
+from scoring.features import FEATURE_NAMES, SCORING_FPS
 from scoring.pose import body_size_m, limb_distances, motion_spread, pose_points
 from scoring.scale import score_of
 from scoring.session import SessionScore, SpanScore, align_start, span_frames, timing_of

@@ -19,7 +19,7 @@ from typing import Protocol
 import numpy.typing as npt
 
 from capture.clip import MotionClip
-from scoring.features import ScoringError
+from scoring.errors import ScoringError
 from scoring.live import LiveScore, LiveScorer
 from scoring.pose_live import PoseLiveScorer
 from scoring.pose_session import POSE_SCORER, POSE_SCORER_VERSION, score_pose_session

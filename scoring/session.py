@@ -17,9 +17,9 @@ import numpy.typing as npt
 
 from capture.clip import MotionClip
 from scoring.alignment import estimate_lag, timing_score, warp
+from scoring.errors import ScoringError
 from scoring.features import (
     SCORING_FPS,
-    ScoringError,
     at_scoring_rate,
     facing_alignment,
     feature_vectors,

@@ -575,10 +575,10 @@ def test_cli_check_programs_catalogs_and_bad_files(
 
     bad = tmp_path / "bad.toml"
     bad.write_text(GOOD_ROUTINE.replace("tempo = 0.75", "tempo = 1.5"), "utf-8")
-    with pytest.raises(UserError) as caught:
+    with pytest.raises(ContentError) as caught:  # the CLI prints it as one line
         _run(["content", "check", str(bad), "--data-dir", str(tmp_path)])
     assert str(caught.value) == f"{bad}: segment[1].tempo: expected a number in 0.5..1.0, got 1.5"
-    with pytest.raises(UserError, match="no such file"):
+    with pytest.raises(ContentError, match="no such file"):
         _run(["content", "check", str(tmp_path / "missing.toml"), "--data-dir", str(tmp_path)])
 
 

@@ -8,7 +8,8 @@ import pytest
 from capture.clip import MotionClip, clip_from_positions
 from capture.geometry import yaw_rotation
 from capture.skeleton import Joint as J
-from scoring.features import FEATURE_NAMES, ScoringError
+from scoring.errors import ScoringError
+from scoring.features import FEATURE_NAMES
 from scoring.pose import POINT_COUNT, frame_pose_points, pose_points
 from scoring.pose_live import PoseLiveScorer
 from scoring.pose_session import compare_poses, move_scores, move_windows, score_pose_session

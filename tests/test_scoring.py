@@ -18,7 +18,8 @@ from capture.skeleton import Joint as J
 from expert_db.readers import read_clip
 from scoring.alignment import timing_score
 from scoring.bench import time_scorers
-from scoring.features import FEATURE_NAMES, ScoringError, feature_vectors
+from scoring.errors import ScoringError
+from scoring.features import FEATURE_NAMES, feature_vectors
 from scoring.live import LiveScorer
 from scoring.mirror import mirrored
 from scoring.session import SessionScore, score_session

@@ -1,23 +1,37 @@
-"""Errors the command line reports as a message rather than a traceback."""
+"""The trainer's error root, and the one place where the command line turns any package's
+error into a one-line message rather than a traceback."""
 
 from __future__ import annotations
 
 import argparse
 import os
 import sys
+from typing import Final
 
+from capture.errors import CaptureError
+from content.errors import ContentError
+from expert_db.errors import ExpertDbError
+from scoring.errors import ScoringError
 from trainer.extras import missing_extra_message
 
 
-class UserError(Exception):
+class TrainerError(Exception):
+    """The root of the trainer's own errors (sessions, the progress store, session files)."""
+
+
+class UserError(TrainerError):
     """Something the user can fix: a bad file, a bad flag, a missing input."""
+
+
+# What the command line reports as one ``dojo: error:`` line: each package's error root.
+ERROR_ROOTS: Final = (TrainerError, CaptureError, ExpertDbError, ContentError, ScoringError)
 
 
 def call_command(args: argparse.Namespace) -> int:
     """Run the parsed command; what the user can fix becomes one ``dojo: error:`` line."""
     try:
         code: int = args.func(args)
-    except UserError as exc:
+    except ERROR_ROOTS as exc:
         print(f"dojo: error: {exc}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as exc:

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from capture.errors import CaptureError
 from capture.toml_file import TomlFileError, read_toml_file
 
 FORMAT_NAME = "dojo-calibration"
@@ -21,7 +22,7 @@ FORMAT_VERSION = 1
 ORTHONORMAL_TOLERANCE = 1e-6
 
 
-class CalibrationFileError(ValueError):
+class CalibrationFileError(CaptureError, ValueError):
     """A calibration file is missing, malformed, or holds an impossible transform."""
 
 

@@ -10,12 +10,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
+from capture.errors import CaptureError
 from capture.frames import DepthFrame, SensorInfo, SkeletonFrame
 
 Capture = SkeletonFrame | DepthFrame
 
 
-class DriverError(RuntimeError):
+class DriverError(CaptureError, RuntimeError):
     """A driver cannot run: its SDK is missing (the message says what to install), no
     device is attached, or its input is unusable."""
 

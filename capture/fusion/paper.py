@@ -77,6 +77,7 @@ import numpy as np
 import numpy.typing as npt
 
 from capture.arrays import FloatArray
+from capture.errors import CaptureError
 from capture.fusion.model import FusedFrame, ReferenceModel, SensorView, empty_frame
 from capture.skeleton import INFERRED, JOINT_COUNT, PARENTS, RECONSTRUCTION_JOINTS, TRACKED
 from capture.skeleton import Joint as J
@@ -105,7 +106,7 @@ BLEND_MAX_TIME_RATIO = 2.0
 MIN_NORM_M = 1e-9
 
 
-class PaperFuserError(RuntimeError):
+class PaperFuserError(CaptureError, RuntimeError):
     """The fuser was used out of order (a step before any reset)."""
 
 

@@ -48,6 +48,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from capture.errors import CaptureError
 from capture.fusion.model import Array, FusedFrame, ReferenceModel, SensorView, empty_frame
 from capture.skeleton import (
     BONES,
@@ -361,7 +362,7 @@ def _facing_of(left_minus_right: Array) -> tuple[float, float] | None:
     return (fx / n, fz / n) if n > 1e-6 else None
 
 
-class RobustFuserError(RuntimeError):
+class RobustFuserError(CaptureError, RuntimeError):
     """The fuser was used out of order or given arrays of the wrong shape."""
 
 

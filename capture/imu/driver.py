@@ -23,6 +23,7 @@ from typing import Any, Protocol
 
 import serial
 
+from capture.errors import CaptureError
 from capture.imu.clock import DeviceClock
 from capture.imu.protocol import (
     SEQ_MODULO,
@@ -60,7 +61,7 @@ class SerialPort(Protocol):
 Opener = Callable[..., Any]
 
 
-class ImuDriverError(RuntimeError):
+class ImuDriverError(CaptureError, RuntimeError):
     """The port cannot be used at all (a bad URL); a device that is unplugged is no error."""
 
 

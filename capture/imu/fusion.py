@@ -44,6 +44,7 @@ import numpy as np
 import numpy.typing as npt
 
 from capture.arrays import FloatArray
+from capture.errors import CaptureError
 from capture.fusion.model import ReferenceModel
 from capture.geometry import facing_direction
 from capture.imu.kicks import Kick, detect_kicks
@@ -150,7 +151,7 @@ class ImuCorrection:
     tracks: dict[str, FootTrack] = field(default_factory=dict)
 
 
-class ImuFusionError(ValueError):
+class ImuFusionError(CaptureError, ValueError):
     """The IMUs and the skeleton cannot be brought together (no overlap, no still start)."""
 
 

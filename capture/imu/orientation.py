@@ -20,6 +20,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation, Slerp
 
 from capture.arrays import FloatArray
+from capture.errors import CaptureError
 from capture.imu.series import GRAVITY_M_S2, ImuSeries
 
 UP = np.array([0.0, 1.0, 0.0])
@@ -42,7 +43,7 @@ LAG_STEP_S = 0.005
 DIRECTION_SCALE = 0.17
 
 
-class OrientationError(ValueError):
+class OrientationError(CaptureError, ValueError):
     """The IMU series is too short or never still enough to start from."""
 
 

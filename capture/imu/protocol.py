@@ -37,6 +37,8 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass, field
 
+from capture.errors import CaptureError
+
 SYNC = b"\xa5\x5a"
 TYPE_SAMPLE = 0x01
 TYPE_SAMPLE_QUAT = 0x02
@@ -66,7 +68,7 @@ DEFAULT_GYRO_RANGE_DPS = 2000
 COMMANDS = ("MODE BIN", "MODE TEXT", "INFO", "START", "STOP")
 
 
-class ProtocolError(ValueError):
+class ProtocolError(CaptureError, ValueError):
     """A message that cannot be encoded (a field out of range)."""
 
 

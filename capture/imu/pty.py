@@ -21,6 +21,8 @@ import tty
 from collections.abc import Iterable
 from pathlib import Path
 
+from capture.errors import CaptureError
+
 # Where pseudo-terminals live: Linux /dev/pts/N, macOS /dev/ttysNNN.
 PTY_PREFIXES = ("/dev/pts/", "/dev/ttys")
 # How long a frame the pty took in part may wait for the reader to take the rest (s):
@@ -28,7 +30,7 @@ PTY_PREFIXES = ("/dev/pts/", "/dev/ttys")
 PARTIAL_FRAME_WAIT_S = 0.05
 
 
-class PtyLinkError(ValueError):
+class PtyLinkError(CaptureError, ValueError):
     """A link path that cannot be the device's port; the message names it."""
 
 

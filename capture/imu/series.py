@@ -8,13 +8,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from capture.arrays import FloatArray
+from capture.errors import CaptureError
 from capture.imu.driver import TimedSample
 
 GRAVITY_M_S2 = 9.80665
 SIDES = ("left", "right")
 
 
-class ImuSeriesError(ValueError):
+class ImuSeriesError(CaptureError, ValueError):
     """Samples that cannot form a series (none, or times that go backwards)."""
 
 

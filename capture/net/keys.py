@@ -20,6 +20,8 @@ import zmq
 import zmq.auth
 from zmq.utils import z85
 
+from capture.errors import CaptureError
+
 SERVER_KEY_NAME = "server"
 PUBLIC_SUFFIX = ".key"
 SECRET_SUFFIX = ".key_secret"
@@ -29,7 +31,7 @@ ZAP_DOMAIN = b"dojo"
 _NODE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
 
-class KeyFileError(ValueError):
+class KeyFileError(CaptureError, ValueError):
     """A key file or key text that cannot be used; the message names it."""
 
 

@@ -38,6 +38,7 @@ from types import TracebackType
 import numpy as np
 import zmq
 
+from capture.errors import CaptureError
 from capture.frames import DepthFrame, SensorFrame, SensorInfo, SkeletonFrame
 from capture.net.clock import ClockOffsetEstimator
 from capture.net.keys import (
@@ -101,7 +102,7 @@ NOT_READING_FOR_NS = 5_000_000_000
 WAITING, ALIVE, MISSING, LEFT = "waiting", "alive", "missing", "left"
 
 
-class NetworkError(RuntimeError):
+class NetworkError(CaptureError, RuntimeError):
     """The server cannot run (its socket, its keys) or its thread stopped on an error."""
 
 

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import urlsplit
 
+from capture.errors import CaptureError
 from capture.layout import LayoutError, StudioLayout, layout_to_toml, load_layout, parse_layout
 from capture.net.keys import KeyFileError, check_node_id, check_z85_key
 from capture.toml_file import TomlFileError, read_toml_file, unknown_key_message
@@ -36,7 +37,7 @@ DEFAULT_HEARTBEAT_TIMEOUT_S = 1.0
 LOOPBACK_NAMES = ("localhost",)
 
 
-class StudioFileError(ValueError):
+class StudioFileError(CaptureError, ValueError):
     """A studio file that cannot be used; the message names the file and the field."""
 
 

@@ -21,6 +21,7 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
+from capture.errors import CaptureError
 from capture.frames import DepthFrame, Intrinsics, SensorInfo, SkeletonFrame
 from capture.recording.format import decode_depth, decode_skeleton, encode_depth, encode_skeleton
 from capture.skeleton import NOT_TRACKED
@@ -77,7 +78,7 @@ class MessageType(IntEnum):
     BYE = 10  # node -> server: stopping cleanly
 
 
-class WireError(ValueError):
+class WireError(CaptureError, ValueError):
     """A message that does not follow the wire format; the text says what was wrong."""
 
 

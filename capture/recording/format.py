@@ -21,6 +21,7 @@ import lz4.frame
 import numpy as np
 import numpy.typing as npt
 
+from capture.errors import CaptureError
 from capture.frames import (
     DepthFrame,
     Intrinsics,
@@ -160,7 +161,7 @@ class DepthCodec(IntEnum):
 DEFAULT_DEPTH_CODEC: Final = DepthCodec.LZ4_PLANES
 
 
-class RecordingError(Exception):
+class RecordingError(CaptureError):
     """A recording cannot be written or read; the message names the file and what was wrong."""
 
 
@@ -168,7 +169,7 @@ class RecordingWarning(UserWarning):
     """A recording is incomplete: its writer was killed, or an error ended the recording."""
 
 
-class MessageDecodeError(ValueError):
+class MessageDecodeError(CaptureError, ValueError):
     """A message does not match its layout (wrapped into RecordingError with file and channel)."""
 
 

@@ -22,6 +22,7 @@ from scipy.spatial.transform import Rotation
 
 from capture.arrays import FloatArray
 from capture.clip import MotionClip
+from capture.errors import CaptureError
 from capture.frames import DepthFrame, SensorFrame, SensorInfo, SkeletonFrame, TruthFrame
 from capture.geometry import invert_pose
 from capture.layout import StudioLayout
@@ -57,7 +58,7 @@ TPOSE_BLEND_S = 0.5
 TRUTH_FPS = 60.0
 
 
-class SimulationError(ValueError):
+class SimulationError(CaptureError, ValueError):
     """A simulation that cannot run: a bad configuration value, or too little time."""
 
 

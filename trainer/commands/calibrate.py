@@ -22,7 +22,6 @@ from capture.calibration.solve import (
 from capture.calibration.truth import errors_against_truth
 from capture.errors import CalibrationError
 from capture.frames import DepthFrame, SkeletonFrame
-from capture.recording.format import RecordingError
 from capture.recording.paths import check_output_path
 from capture.recording.reader import Recording
 from trainer.errors import UserError
@@ -65,10 +64,7 @@ def calibrate_recording(
 ) -> tuple[CalibrationOutcome, Recording, float]:
     """Read, detect and solve; returns the outcome, the recording and the total seconds."""
     start = time.perf_counter()
-    try:
-        rec = Recording(path)
-    except RecordingError as exc:
-        raise UserError(str(exc)) from exc
+    rec = Recording(path)
     ref = reference or rec.metadata.get("reference_sensor") or rec.sensor_ids[0]
     sensors = [(s.sensor_id, s.intrinsics) for s in rec.sensors]
     skeletons = (f for f in rec.frames(kinds={"skeleton"}) if isinstance(f, SkeletonFrame))
@@ -151,11 +147,7 @@ def report_text(report: dict[str, Any]) -> str:
 
 def run_calibrate(args: argparse.Namespace) -> int:
     inputs = [] if args.recording is None else [Path(args.recording)]
-    try:
-        # Before the recording is read and calibrated: that takes a while.
-        out = check_output_path(args.out, suffix=".toml", inputs=inputs)
-    except RecordingError as exc:
-        raise UserError(str(exc)) from exc
+    out = check_output_path(args.out, suffix=".toml", inputs=inputs)
     if out.exists() and not args.force:
         raise UserError(f"{out} exists; pass --force to replace it")
     if args.studio:

@@ -363,19 +363,16 @@ def program_text(report: dict[str, Any]) -> str:
 def run_check(args: argparse.Namespace) -> int:
     path = Path(args.file)
     data_dir = data_dir_from(args)
-    try:
-        data, source = read_toml(path)
-        if "day" in data:
-            problems, summary, note = _check_program(program_from_data(data, source), data_dir)
-        elif "clip" in data:
-            catalog = catalog_from_data(data, source, path.resolve().parent.parent)
-            problems = catalog.missing_files()
-            summary = f"catalog: {len(catalog.clips)} clips"
-            note = f"files checked under {catalog.assets_dir}"
-        else:
-            problems, summary, note = _check_routine(routine_from_data(data, source), data_dir)
-    except ContentError as exc:
-        raise UserError(str(exc)) from exc
+    data, source = read_toml(path)
+    if "day" in data:
+        problems, summary, note = _check_program(program_from_data(data, source), data_dir)
+    elif "clip" in data:
+        catalog = catalog_from_data(data, source, path.resolve().parent.parent)
+        problems = catalog.missing_files()
+        summary = f"catalog: {len(catalog.clips)} clips"
+        note = f"files checked under {catalog.assets_dir}"
+    else:
+        problems, summary, note = _check_routine(routine_from_data(data, source), data_dir)
     for problem in problems:
         print(problem)
     verdict = f"{len(problems)} problem{'s' if len(problems) != 1 else ''}" if problems else "ok"

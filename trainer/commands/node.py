@@ -93,31 +93,27 @@ def add_node_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -
 
 def open_driver(args: argparse.Namespace) -> Any:
     """The driver a ``--driver`` spec names (SDKs imported only here, only when named)."""
-    from capture.drivers.base import DriverError
 
     spec: str = args.driver
     kind, _, rest = spec.partition(":")
-    try:
-        if kind == "sim":
-            return _sim_driver(args, rest)
-        if kind == "replay":
-            if not rest:
-                raise UserError("--driver replay:FILE needs the recording's path")
-            from capture.drivers.replay import ReplayDriver
+    if kind == "sim":
+        return _sim_driver(args, rest)
+    if kind == "replay":
+        if not rest:
+            raise UserError("--driver replay:FILE needs the recording's path")
+        from capture.drivers.replay import ReplayDriver
 
-            if args.id is None:
-                _one_sensor_of(rest)
-            return ReplayDriver(rest, args.id, loop=args.loop)
-        if kind == "kinect2":
-            from capture.drivers.kinect2 import Kinect2Driver
+        if args.id is None:
+            _one_sensor_of(rest)
+        return ReplayDriver(rest, args.id, loop=args.loop)
+    if kind == "kinect2":
+        from capture.drivers.kinect2 import Kinect2Driver
 
-            return Kinect2Driver(args.id or "kinect2")
-        if kind == "orbbec":
-            from capture.drivers.orbbec import OrbbecDriver
+        return Kinect2Driver(args.id or "kinect2")
+    if kind == "orbbec":
+        from capture.drivers.orbbec import OrbbecDriver
 
-            return OrbbecDriver(args.id or "orbbec", device_index=args.device)
-    except DriverError as exc:
-        raise UserError(str(exc)) from exc
+        return OrbbecDriver(args.id or "orbbec", device_index=args.device)
     raise UserError(f"unknown driver {spec!r}; use {DRIVER_HELP}")
 
 
@@ -125,21 +121,17 @@ def _one_sensor_of(path: str) -> None:
     """A recording replayed without ``--id`` must hold one sensor only."""
     import warnings
 
-    from capture.recording.format import RecordingError
     from capture.recording.reader import Recording
 
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # the driver's own reading warns once
-            ids = Recording(path).sensor_ids
-    except RecordingError as exc:
-        raise UserError(str(exc)) from exc
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the driver's own reading warns once
+        ids = Recording(path).sensor_ids
     if len(ids) != 1:
         raise UserError(f"{path} holds sensors {list(ids)}; pick one with --id")
 
 
 def _sim_driver(args: argparse.Namespace, sensor: str) -> Any:
-    from capture.layout import LayoutError, load_layout
+    from capture.layout import load_layout
     from capture.sim.driver import SimDriver
     from capture.sim.studio import WAND_SECONDS, SimulatedStudio, SimulationConfig
     from trainer.motion_input import load_motion
@@ -152,10 +144,7 @@ def _sim_driver(args: argparse.Namespace, sensor: str) -> Any:
         clip = load_motion(DEMO_CLIP, args.fps or DEMO_CLIP_FPS)
     else:
         clip = load_motion(args.motion, args.fps)
-    try:
-        layout = load_layout(args.layout)
-    except LayoutError as exc:
-        raise UserError(str(exc)) from exc
+    layout = load_layout(args.layout)
     config = SimulationConfig(
         seconds=args.seconds,
         seed=args.seed,
@@ -185,27 +174,20 @@ def _stop_on_signals(stop: threading.Event) -> None:
 
 
 def run_node(args: argparse.Namespace) -> int:
-    from capture.drivers.base import DriverError
-    from capture.net.keys import KeyFileError, check_node_id, load_public_key, load_secret_pair
+    from capture.net.keys import check_node_id, load_public_key, load_secret_pair
     from capture.net.node import CaptureNode, NodeLink
 
     _setup_logging(args.verbose)
     driver = open_driver(args)
-    try:
-        info = driver.open()
-    except DriverError as exc:
-        raise UserError(str(exc)) from exc
+    info = driver.open()
     node_id = args.id or getattr(driver, "sensor_id", None)
     if node_id is None:
         raise UserError("give this node an --id")
-    try:
-        check_node_id(node_id)
-        if (args.keys is None) != (args.server_key is None):
-            raise UserError("CURVE needs both --keys (this node's) and --server-key (the server's)")
-        keys = None if args.keys is None else load_secret_pair(args.keys)
-        server_key = None if args.server_key is None else load_public_key(args.server_key)
-    except KeyFileError as exc:
-        raise UserError(str(exc)) from exc
+    check_node_id(node_id)
+    if (args.keys is None) != (args.server_key is None):
+        raise UserError("CURVE needs both --keys (this node's) and --server-key (the server's)")
+    keys = None if args.keys is None else load_secret_pair(args.keys)
+    server_key = None if args.server_key is None else load_public_key(args.server_key)
     stop = threading.Event()
     _stop_on_signals(stop)
     link = NodeLink(args.server, node_id, keys=keys, server_key=server_key)
@@ -298,14 +280,11 @@ def add_view_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_keys(args: argparse.Namespace) -> int:
-    from capture.layout import LayoutError, load_layout
+    from capture.layout import load_layout
     from capture.net.keys import KeyFileError, generate_studio_keys
 
     if args.layout:
-        try:
-            ids = list(load_layout(args.layout).sensor_ids)
-        except LayoutError as exc:
-            raise UserError(str(exc)) from exc
+        ids = list(load_layout(args.layout).sensor_ids)
     else:
         ids = [n.strip() for n in args.nodes.split(",")]
         if not args.nodes.strip() or not all(ids):
@@ -325,17 +304,13 @@ def run_keys(args: argparse.Namespace) -> int:
 
 
 def _fusion_for(studio: Any, calibration: str | None, method: str) -> Any:
-    from capture.calibration.file import CalibrationFileError, load_calibration
+    from capture.calibration.file import load_calibration
     from capture.net.live_fusion import LiveFusion
-    from capture.reconstruct import ReconstructionError
 
     path = calibration or studio.studio.calibration
     if path is None:
         return None
-    try:
-        return LiveFusion(load_calibration(path), studio.studio.node_ids, method=method)
-    except (CalibrationFileError, ReconstructionError) as exc:
-        raise UserError(str(exc)) from exc
+    return LiveFusion(load_calibration(path), studio.studio.node_ids, method=method)
 
 
 def fused_skeleton_frame(sensor_id: str, index: int, t_ns: int, fused: Any) -> Any:
@@ -373,12 +348,8 @@ class _Outputs:
                     )
 
     def open(self, studio: Any) -> None:
-        from capture.recording.format import RecordingError
 
-        try:
-            self._open(studio)
-        except RecordingError as exc:
-            raise UserError(str(exc)) from exc
+        self._open(studio)
 
     def _open(self, studio: Any) -> None:
         from capture.frames import KINECT_V2_DEPTH, SensorInfo
@@ -504,19 +475,16 @@ def open_view_for(args: argparse.Namespace, studio: Any, fusion: Any) -> Any:
     """A :class:`~capture.view.StudioView` for ``--view`` / ``--view-save``, or ``None``."""
     if not (args.view or args.view_save):
         return None
-    from capture.recording.paths import OutputPathError, make_parent_folders
-    from capture.view import ViewError, open_studio_view
+    from capture.recording.paths import make_parent_folders
+    from capture.view import open_studio_view
 
-    try:
-        if args.view_save:
-            make_parent_folders(Path(args.view_save))
-        return open_studio_view(
-            studio.studio.layout,
-            None if fusion is None else fusion.calibration,
-            save_path=args.view_save,
-        )
-    except (ViewError, OutputPathError) as exc:
-        raise UserError(str(exc)) from exc
+    if args.view_save:
+        make_parent_folders(Path(args.view_save))
+    return open_studio_view(
+        studio.studio.layout,
+        None if fusion is None else fusion.calibration,
+        save_path=args.view_save,
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

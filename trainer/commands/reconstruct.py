@@ -70,12 +70,9 @@ def _world(
 
 
 def run_reconstruct(args: argparse.Namespace) -> int:
-    try:
-        out = check_output_path(
-            args.out, suffix=".mcap", inputs=[Path(args.recording), Path(args.calibration)]
-        )
-    except RecordingError as exc:
-        raise UserError(str(exc)) from exc
+    out = check_output_path(
+        args.out, suffix=".mcap", inputs=[Path(args.recording), Path(args.calibration)]
+    )
     if out.exists() and not args.overwrite:
         raise UserError(f"{out} exists; choose another --out or pass --overwrite")
     start = time.perf_counter()

@@ -18,9 +18,9 @@ import numpy as np
 
 from capture.clip import ClipError, ClipMetadata, MotionClip
 from capture.frames import SkeletonFrame
-from capture.recording.format import FUSED_SENSOR_ID, RecordingError
+from capture.recording.format import FUSED_SENSOR_ID
 from capture.recording.reader import Recording
-from expert_db.clip_file import ClipFileError, is_clip_file, read_clip_file
+from expert_db.clip_file import is_clip_file, read_clip_file
 from expert_db.store import StoreError
 from trainer.arg_types import add_scorer_argument
 from trainer.bench.writer import write_bench_section
@@ -138,20 +138,17 @@ def clip_from_fused_recording(path: Path) -> MotionClip:
     frame (a dropped reference frame) is left missing rather than squeezed out, so the
     clip's time stays the recording's.
     """
-    try:
-        rec = Recording(path)
-        if FUSED_SENSOR_ID not in rec.sensor_ids:
-            raise UserError(
-                f"{path}: not a fused recording (sensors {', '.join(rec.sensor_ids) or 'none'}); "
-                f"run 'dojo reconstruct' on it first"
-            )
-        frames = [
-            f
-            for f in rec.frames(kinds={"skeleton"}, sensor_ids={FUSED_SENSOR_ID})
-            if isinstance(f, SkeletonFrame)
-        ]
-    except RecordingError as exc:
-        raise UserError(str(exc)) from exc
+    rec = Recording(path)
+    if FUSED_SENSOR_ID not in rec.sensor_ids:
+        raise UserError(
+            f"{path}: not a fused recording (sensors {', '.join(rec.sensor_ids) or 'none'}); "
+            f"run 'dojo reconstruct' on it first"
+        )
+    frames = [
+        f
+        for f in rec.frames(kinds={"skeleton"}, sensor_ids={FUSED_SENSOR_ID})
+        if isinstance(f, SkeletonFrame)
+    ]
     if len(frames) < MIN_RECORDING_FRAMES:
         raise UserError(f"{path}: the fused recording holds {len(frames)} frames; nothing to score")
     times_ns = np.array([f.host_time_ns for f in frames], dtype=np.int64)
@@ -218,10 +215,7 @@ def load_score_input(
                     "whose frames carry their own times"
                 )
             if is_clip_file(path):
-                try:
-                    return ScoreInput(read_clip_file(path).clip, "library clip file", str(path))
-                except ClipFileError as exc:
-                    raise UserError(str(exc)) from exc
+                return ScoreInput(read_clip_file(path).clip, "library clip file", str(path))
             return ScoreInput(clip_from_fused_recording(path), "fused recording", str(path))
         not_mcap = _not_mcap_error(path)
         if not_mcap is not None:

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from capture.frames import DepthFrame
-from capture.layout import LayoutError, load_layout
+from capture.layout import load_layout
 from capture.recording.format import RecordingError
 from capture.recording.paths import check_output_path
 from capture.recording.summary import inspect_recording
@@ -137,10 +137,7 @@ def add_studio_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]
 
 
 def _layout(name: str) -> Any:
-    try:
-        return load_layout(name)
-    except LayoutError as exc:
-        raise UserError(str(exc)) from exc
+    return load_layout(name)
 
 
 def _studio(clip: Any, layout: Any, config: dict[str, Any], motion: str) -> SimulatedStudio:
@@ -191,12 +188,9 @@ def _layout_inputs(layout: str) -> list[Path]:
 def run_simulate(args: argparse.Namespace) -> int:
     if args.wand_seconds is not None and not args.wand:
         raise UserError("--wand-seconds needs --wand")
-    try:
-        out = check_output_path(
-            args.out, suffix=".mcap", inputs=[Path(args.motion), *_layout_inputs(args.layout)]
-        )
-    except RecordingError as exc:
-        raise UserError(str(exc)) from exc
+    out = check_output_path(
+        args.out, suffix=".mcap", inputs=[Path(args.motion), *_layout_inputs(args.layout)]
+    )
     if out.exists() and not args.overwrite:
         raise UserError(f"{out} exists; choose another --out or pass --overwrite")
     clip = load_motion(args.motion, args.fps)
@@ -235,10 +229,7 @@ def run_simulate(args: argparse.Namespace) -> int:
 
 
 def run_inspect(args: argparse.Namespace) -> int:
-    try:
-        summary = inspect_recording(Path(args.recording))
-    except RecordingError as exc:
-        raise UserError(str(exc)) from exc
+    summary = inspect_recording(Path(args.recording))
     print(json.dumps(summary.to_dict(), indent=2) if args.json else summary.to_text())
     return 0
 

@@ -28,7 +28,7 @@ from trainer.session.engine import (
     SessionPlan,
     live_capture,
 )
-from trainer.session.file import SessionFileError, read_session
+from trainer.session.file import read_session
 from trainer.session.moves import Move
 from trainer.session.run import RunOptions, run_session
 from trainer.session.service import (
@@ -327,10 +327,7 @@ def run_replay(args: argparse.Namespace) -> int:
 
     frames_dir = Path(args.frames_dir) if args.frames_dir else None
     check_output_folder(frames_dir, "--frames-dir")
-    try:
-        session = read_session(args.session)
-    except SessionFileError as exc:
-        raise UserError(str(exc)) from exc
+    session = read_session(args.session)
     info = session.info
     try:
         calibration = parse_calibration(

@@ -41,7 +41,7 @@ from expert_db.private_paths import FILE_MODE, create_private_file, make_private
 from expert_db.store import default_data_dir
 from expert_db.transactions import write_transaction
 from scoring.features import FEATURE_NAMES
-from trainer.errors import UserError
+from trainer.errors import TrainerError
 
 DB_NAME = "progress.sqlite"
 # Layout version of the database (PRAGMA user_version). Version 2 added each session's
@@ -58,7 +58,7 @@ LIMBS: tuple[str, ...] = FEATURE_NAMES
 _BIDI_CONTROLS = frozenset("\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069")
 
 
-class ProgressError(UserError):
+class ProgressError(TrainerError):
     """The progress store cannot do what was asked; the message says why."""
 
 

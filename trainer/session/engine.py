@@ -33,10 +33,11 @@ from capture.frames import SkeletonFrame
 from capture.live import LiveCapture, WorldInstant
 from capture.reconstruct import ReconstructionError
 from capture.skeleton import BONES, JOINT_COUNT, Joint
-from scoring.features import FEATURE_NAMES, SCORING_FPS, ScoringError
+from scoring.errors import ScoringError
+from scoring.features import FEATURE_NAMES, SCORING_FPS
 from scoring.scorers import DEFAULT_SCORER, scorer_named
 from scoring.session import SessionScore
-from trainer.errors import UserError
+from trainer.errors import TrainerError
 from trainer.session.file import SessionWriter
 from trainer.session.moves import MOVE_MARGIN_S, MoveVerdict, live_verdict, session_verdicts
 from trainer.session.timeline import Timeline
@@ -75,7 +76,7 @@ def live_capture(calibration: Calibration, method: str = "robust") -> LiveCaptur
     return LiveCapture(calibration, method, SYNC_WAIT_S)
 
 
-class SessionError(UserError):
+class SessionError(TrainerError):
     """The session cannot go on (no T-pose seen, no frames)."""
 
 

@@ -32,6 +32,7 @@ from capture.frames import KINECT_V2_DEPTH, SensorInfo, SkeletonFrame
 from capture.recording.format import FUSED_SENSOR_ID, RecordingError
 from capture.recording.reader import Recording
 from capture.recording.writer import RecordingWriter
+from trainer.errors import TrainerError
 
 INFO_TOPIC = "/session/info"
 EXPERT_TOPIC = "/session/expert"
@@ -40,7 +41,7 @@ RESULT_TOPIC = "/session/result"
 SESSION_FORMAT = 1
 
 
-class SessionFileError(ValueError):
+class SessionFileError(TrainerError, ValueError):
     """A file is not a readable session recording."""
 
 

@@ -27,7 +27,8 @@ import numpy as np
 
 from capture.clip import MotionClip
 from content.model import Segment
-from scoring.features import FEATURE_NAMES, ScoringError
+from scoring.errors import ScoringError
+from scoring.features import FEATURE_NAMES
 from scoring.scorers import Scorer
 from scoring.session import SessionScore, SpanScore
 

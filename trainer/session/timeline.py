@@ -20,6 +20,7 @@ from capture.clip import MotionClip, clip_from_positions
 from content.model import Routine, Segment
 from scoring.features import SCORING_FPS
 from scoring.mirror import mirrored
+from trainer.errors import TrainerError
 from trainer.session.moves import Move, segment_moves
 
 # The join between two repetitions: long enough that the step back to the start is a
@@ -31,7 +32,7 @@ PRACTICE_TEMPO_MIN = 0.5
 PRACTICE_TEMPO_MAX = 1.0
 
 
-class TimelineError(ValueError):
+class TimelineError(TrainerError, ValueError):
     """A routine cannot be played out (a clip missing, a stretch outside its clip)."""
 
 
