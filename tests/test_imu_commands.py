@@ -102,7 +102,7 @@ def test_simulate_and_monitor_as_processes(tmp_path: Path) -> None:
         first = sim.stdout.readline()
         assert str(link) in first and "simulated left foot IMU" in first
         mon = subprocess.run(
-            [*dojo, "monitor", str(link), "--seconds", "1.5", "--no-config"],
+            [*dojo, "monitor", str(link), "--seconds", "4", "--no-config"],
             cwd=ROOT, capture_output=True, text=True, timeout=60,
         )  # fmt: skip
     finally:
@@ -111,7 +111,7 @@ def test_simulate_and_monitor_as_processes(tmp_path: Path) -> None:
     assert mon.returncode == 0, mon.stderr
     last = mon.stdout.strip().splitlines()[-1]
     assert "device sim-left at 200 Hz" in last
-    # Samples crossed between the processes (1.5 s at 4x real time is ~1,200 on a quiet
+    # Samples crossed between the processes (4 s at 4x real time is ~3,200 on a quiet
     # machine; a loaded one delivers fewer, and speed is the benchmarks' job, not a test's).
     assert int(last.split(": ")[1].split()[0]) > 50
 
