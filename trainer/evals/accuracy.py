@@ -169,7 +169,8 @@ def _parse_methods(text: str) -> list[str]:
 def table_text(layout: str, rows: list[tuple[str, dict[str, Any]]], methods: list[str]) -> str:
     lines = [
         f"layout {layout}: eq. 10 accuracy (%) RHand / LHand / RFoot / LFoot / average; "
-        "joint error mean / p95 (mm, 19 joints); wrong-side frames",
+        "joint error mean / p95 (mm, 19 joints); wrong-side frames; every method in its live "
+        "form (frame by frame, as a session fuses)",
     ]
     head = f"{'clip':26s}{'frames':>7s}  {'method':7s}{'RHand':>7s}{'LHand':>7s}{'RFoot':>7s}"
     head += f"{'LFoot':>7s}{'avg':>7s}{'mean':>8s}{'p95':>8s}{'wrong':>8s}"

@@ -33,7 +33,14 @@ from capture.imu.kicks import Kick
 from capture.imu.protocol import ImuSample, StreamDecoder
 from capture.imu.series import ImuSeries
 from capture.imu.sim import byte_stream, simulate_foot_imu
-from capture.reconstruct import fuse_recording, reference_for, streams_from_frames, to_world
+from capture.reconstruct import (
+    fuse_recording,
+    fuse_sequence,
+    make_fuser,
+    reference_for,
+    streams_from_frames,
+    to_world,
+)
 from capture.sim.studio import SimulatedStudio, SimulationConfig
 from capture.skeleton import Joint as J
 from expert_db.errors import ClipReadError
@@ -131,7 +138,11 @@ def _errors_mm(truth: np.ndarray, est: np.ndarray, joints: tuple[J, ...]) -> np.
 
 
 def evaluate_take(
-    studio: Studio, clip: MotionClip, seed: int, settings_list: dict[str, FusionSettings]
+    studio: Studio,
+    clip: MotionClip,
+    seed: int,
+    settings_list: dict[str, FusionSettings],
+    fusion: str = "live",
 ) -> dict[str, Any]:
     config = SimulationConfig(
         seed=seed, placement_seed=studio.placement_seed, tpose_seconds=TPOSE_SECONDS
@@ -140,7 +151,10 @@ def evaluate_take(
     frames = [f for f in sim.frames(("skeleton",)) if isinstance(f, SkeletonFrame)]
     sequence = to_world(streams_from_frames(frames), studio.calibration)
     reference = reference_for("robust", sequence)
-    fused, _ = fuse_recording(sequence, "robust", reference)
+    if fusion == "live":  # frame by frame, as a session fuses
+        fused, _ = fuse_sequence(sequence, make_fuser("robust"), reference)
+    else:  # the whole take at once, as dojo reconstruct does
+        fused, _ = fuse_recording(sequence, "robust", reference)
     times_s = sequence.times_ns / 1e9
     title = clip.metadata.title or Path(clip.metadata.source_path).stem
     rng = np.random.default_rng([seed, IMU_STREAM, zlib.crc32(title.encode())])
@@ -276,7 +290,7 @@ VARIANT_TEXT = {
 def summary_text(layout: str, s: dict[str, Any], variants: list[str]) -> str:
     lines = [
         f"layout {layout}: {s['takes']} PRECOG takes, {s['kick_frames']} skeleton frames in "
-        "labelled kicks",
+        f"labelled kicks ({s['fusion']} fusion)",
         f"  ankle + foot error during kicks, without IMUs: {s['without_mm']:6.1f} mm "
         f"(kicking leg {s['kicking_leg_without_mm']:.1f} mm)",
     ]
@@ -313,13 +327,20 @@ def run_eval_imu(args: argparse.Namespace) -> int:
                 rows.append(
                     (
                         name,
-                        evaluate_take(studio, clip, args.seed, {v: settings[v] for v in variants}),
+                        evaluate_take(
+                            studio,
+                            clip,
+                            args.seed,
+                            {v: settings[v] for v in variants},
+                            args.fusion,
+                        ),
                     )
                 )
             except ImuFusionError as exc:
                 raise UserError(f"{name}: {exc}") from exc
             print(f"  {layout}: {name} done", file=sys.stderr)
         summary = summarize(rows, variants)
+        summary["fusion"] = args.fusion
         summary["seconds"] = round(time.perf_counter() - start, 1)
         report[layout] = {"summary": summary, "takes": dict(rows)}
         if not args.json:
@@ -349,6 +370,13 @@ def add_eval_imu(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         "--limit", type=positive_int, metavar="N", help="only the first N takes (default all)"
     )
     p.add_argument("--live", action="store_true", help="also the forward-pass-only figures")
+    p.add_argument(
+        "--fusion",
+        default="live",
+        choices=("live", "batch"),
+        help="the skeleton fusion's form: live, frame by frame as in a session (default), or "
+        "batch, the whole take at once as dojo reconstruct",
+    )
     p.add_argument(
         "--seed", type=non_negative_int, default=0, help="studio and simulation seed (default 0)"
     )

@@ -38,7 +38,14 @@ import numpy as np
 
 from capture.clip import ClipMetadata, MotionClip, clip_from_positions
 from capture.frames import SkeletonFrame
-from capture.reconstruct import fuse_recording, reference_for, streams_from_frames, to_world
+from capture.reconstruct import (
+    fuse_recording,
+    fuse_sequence,
+    make_fuser,
+    reference_for,
+    streams_from_frames,
+    to_world,
+)
 from capture.sim.studio import SimulatedStudio, SimulationConfig
 from expert_db.errors import ClipReadWarning
 from trainer.errors import UserError
@@ -138,6 +145,9 @@ CAPTURE_SEED = 0
 CAPTURE_SECONDS = 20.0
 CAPTURE_SECONDS_QUICK = 4.0
 CAPTURE_METHOD = "robust"
+# The fusion's two forms: frame by frame as in a session (``live``), and the whole take at
+# once (``batch``, what ``dojo reconstruct`` and library imports of a recording use).
+FUSION_FORMS = ("live", "batch")
 # (name, expert file, student file); seconds capped at CAPTURE_SECONDS.
 CAPTURE_PAIRS = (
     ("PRECOG Seq1 performer 3 -> 5", "precog_fight/Seq1_3.csv", "precog_fight/Seq1_5.csv"),
@@ -453,19 +463,23 @@ def salsa_check(scorer: Scorer, pairs: Sequence[tuple[str, str]], seconds: float
 
 
 def captured_student(
-    studio: Studio, student: MotionClip, seed: int
+    studio: Studio, student: MotionClip, seed: int, form: str = "live"
 ) -> tuple[MotionClip, MotionClip]:
-    """The student captured, synced, mapped and fused; and the ground truth at the same
-    instants. Both from the moment the clip starts (after the T-pose lead-in)."""
+    """The student captured, synced, mapped and fused (by the fusion's ``form``: ``live``,
+    frame by frame as in a session, or ``batch``, the whole take at once as ``dojo
+    reconstruct`` does); and the ground truth at the same instants. Both from the moment the
+    clip starts (after the T-pose lead-in)."""
     config = SimulationConfig(
         seed=seed, placement_seed=studio.placement_seed, tpose_seconds=TPOSE_SECONDS
     )
     sim = SimulatedStudio(student, studio.layout, config)
     frames = [f for f in sim.frames(("skeleton",)) if isinstance(f, SkeletonFrame)]
     sequence = to_world(streams_from_frames(frames), studio.calibration)
-    fused, states = fuse_recording(
-        sequence, CAPTURE_METHOD, reference_for(CAPTURE_METHOD, sequence)
-    )
+    reference = reference_for(CAPTURE_METHOD, sequence)
+    if form == "live":
+        fused, states = fuse_sequence(sequence, make_fuser(CAPTURE_METHOD), reference)
+    else:
+        fused, states = fuse_recording(sequence, CAPTURE_METHOD, reference)
     # The fused frames' common time is the reference sensor's host clock, later than the
     # capture instant by its latency (known to the simulator only: used for the truth).
     ref_latency_s = sim.runs[studio.layout.reference_sensor].clock.latency_s
@@ -486,15 +500,16 @@ def capture_check(
     pairs: Sequence[tuple[str, str, str]],
     seconds: float,
     seed: int,
+    form: str = "live",
 ) -> dict[str, dict[str, Any]]:
-    """Per scorer: each pair's student through the capture stack against the truth (the
-    capture is made once and scored by every scorer)."""
+    """Per scorer: each pair's student through the capture stack (the fusion's ``form``)
+    against the truth (the capture is made once and scored by every scorer)."""
     captured = []
     for name, expert_rel, student_rel in pairs:
         expert = head(_load(SHARED_DATA / expert_rel), seconds)
         student = head(_load(SHARED_DATA / student_rel), seconds)
-        captured.append((name, expert, *captured_student(studio, student, seed)))
-    return {s.name: _capture_rows(s, studio, captured, seconds) for s in scorers}
+        captured.append((name, expert, *captured_student(studio, student, seed, form)))
+    return {s.name: _capture_rows(s, studio, captured, seconds, form) for s in scorers}
 
 
 def _capture_rows(
@@ -502,6 +517,7 @@ def _capture_rows(
     studio: Studio,
     captured: list[tuple[str, MotionClip, MotionClip, MotionClip]],
     seconds: float,
+    form: str,
 ) -> dict[str, Any]:
     max_diff = TARGETS[scorer.name].capture_max_diff_pts
     rows = []
@@ -529,6 +545,7 @@ def _capture_rows(
         "max_diff_pts": max_diff,
         "layout": studio.layout.name,
         "method": CAPTURE_METHOD,
+        "form": form,
         "seconds": seconds,
         "pairs": rows,
         "pass": all(r["pass"] for r in rows),
@@ -688,11 +705,20 @@ def evaluate(
             file=sys.stderr,
         )
         studio = calibrated_studio(plan.capture_layout, seed)
-    print("capturing students through the simulated studio ...", file=sys.stderr)
-    capture = capture_check(scorers, studio, plan.capture_pairs, plan.capture_seconds, seed)
+    # Both forms of the fusion: the live one students train against (it must pass), the
+    # batch one that dojo reconstruct writes (shown beside it).
+    captures = {}
+    for form in FUSION_FORMS:
+        print(
+            f"capturing students through the simulated studio ({form} fusion) ...", file=sys.stderr
+        )
+        captures[form] = capture_check(
+            scorers, studio, plan.capture_pairs, plan.capture_seconds, seed, form
+        )
     for scorer in scorers:
         r = by[scorer.name]
-        r["capture"] = capture[scorer.name]
+        r["capture"] = captures["live"][scorer.name]
+        r["capture_batch"] = captures["batch"][scorer.name]
         r["pass"] = bool(all(_checks(r, TARGETS[scorer.name])))
     report: dict[str, Any] = {"scorers": [s.name for s in scorers], "by_scorer": by}
     choosing = [p for p in plan.performers if p in CHOOSING_PERFORMERS]
@@ -849,17 +875,20 @@ def report_text(report: dict[str, Any]) -> str:
     lines += [
         "",
         f"through the capture stack ('{c0['layout']}' studio calibrated from its wand phase, "
-        f"'{c0['method']}' fusion, up to {c0['seconds']:g} s)",
-        f"  {'':8s}{'pair':32s}{'frames':>7s}{'truth':>9s}{'captured':>10s}{'diff':>8s}",
+        f"'{c0['method']}' fusion, up to {c0['seconds']:g} s; live: frame by frame as in a "
+        "session, checked; batch: the whole take, as dojo reconstruct, shown)",
+        f"  {'':8s}{'form':7s}{'pair':32s}{'frames':>7s}{'truth':>9s}{'captured':>10s}{'diff':>8s}",
     ]
     for n in names:
-        c = by[n]["capture"]
-        for r in c["pairs"]:
-            lines.append(
-                f"  {n:8s}{r['pair']:32s}{r['frames']:7d}{r['truth_pct']:8.1f} %"
-                f"{r['captured_pct']:9.1f} %{r['diff_pts']:+8.2f}  (<= {c['max_diff_pts']:g})  "
-                f"{_verdict(r['pass'])}"
-            )
+        for key in ("capture", "capture_batch"):
+            c = by[n][key]
+            for r in c["pairs"]:
+                check = f"  (<= {c['max_diff_pts']:g})  {_verdict(r['pass'])}"
+                lines.append(
+                    f"  {n:8s}{c['form']:7s}{r['pair']:32s}{r['frames']:7d}"
+                    f"{r['truth_pct']:8.1f} %{r['captured_pct']:9.1f} %{r['diff_pts']:+8.2f}"
+                    + (check if key == "capture" else "")
+                )
     lines.append("")
     lines += [f"{by[n]['label']}: {_verdict(by[n]['pass'])}" for n in names]
     lines.append(f"overall: {_verdict(report['pass'])}   ({report['seconds_taken']:.0f} s)")
