@@ -50,8 +50,6 @@ the identity map (:data:`IDENTITY_JOINT_MAP`) to :func:`expert_db.readers.read_c
 
 from __future__ import annotations
 
-import os
-import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,6 +59,7 @@ import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
 from capture.arrays import BoolArray
+from capture.atomic import write_text_atomically
 from capture.clip import MotionClip
 from capture.placement import complete_skeleton
 from capture.poses import t_pose_with_bones
@@ -491,21 +490,7 @@ def write_text_safely(target: Path, text: str, *, overwrite: bool) -> Path:
     """
     if target.exists() and not overwrite:
         raise FileExistsError(f"{target}: exists; pass overwrite (--force) to replace it")
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-        if overwrite:
-            os.replace(tmp, target)
-        else:
-            # A hard link fails if the name appeared meanwhile, so nothing is replaced.
-            os.link(tmp, target)
-            os.unlink(tmp)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return target
+    return write_text_atomically(target, text, overwrite=overwrite)
 
 
 __all__ = [

@@ -32,7 +32,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import secrets
 import struct
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -44,6 +43,7 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
+from capture.atomic import write_atomically
 from capture.clip import ClipError, ClipMetadata, MotionClip
 from capture.skeleton import JOINT_COUNT
 from expert_db.errors import ClipReadError
@@ -202,11 +202,6 @@ def _fsync_folder(folder: Path) -> None:
         os.close(fd)
 
 
-def temp_path_for(path: Path) -> Path:
-    """A fresh hidden temporary name next to ``path``."""
-    return path.with_name(f"{TEMP_PREFIX}{path.name}.{secrets.token_hex(6)}{TEMP_SUFFIX}")
-
-
 def is_temp_name(name: str) -> bool:
     """Whether a file name is one of this module's temporary names."""
     return name.startswith(TEMP_PREFIX) and name.endswith(TEMP_SUFFIX)
@@ -252,21 +247,16 @@ def write_clip_file(
         raise ClipFileError(target, f"extra must map strings to strings; bad keys {bad}")
     if not overwrite and target.exists():
         raise ClipFileError(target, "already exists; pass overwrite=True to replace it")
-    tmp = temp_path_for(target)
     try:
-        with open(tmp, "xb") as f:
-            _write_mcap(f, clip, extra, source)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, target)
+        write_atomically(
+            target,
+            lambda f: _write_mcap(f, clip, extra, source),
+            durable=True,
+            temp_prefix=TEMP_PREFIX,
+            temp_suffix=TEMP_SUFFIX,
+        )
     except OSError as exc:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
         raise ClipFileError(target, f"cannot write the clip file: {exc}") from exc
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
     _fsync_folder(target.parent)
 
 

@@ -10,8 +10,6 @@ renderer: no display needed).
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -19,6 +17,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from capture.atomic import write_atomically
 from capture.clip import MotionClip
 from capture.skeleton import (
     BONES,
@@ -400,19 +399,7 @@ def render_preview(
                 if col == 0:
                     ax.set_ylabel(label)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".png", dir=target.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, format="png")
-        if overwrite:
-            os.replace(tmp, target)
-        else:
-            os.link(tmp, target)  # fails if the name appeared meanwhile
-            os.unlink(tmp)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_atomically(target, lambda fh: fig.savefig(fh, format="png"), overwrite=overwrite)
     return target
 
 

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from capture.atomic import write_text_atomically
 from capture.errors import CaptureError
 from capture.toml_file import TomlFileError, read_toml_file
 
@@ -95,14 +94,10 @@ def write_calibration(cal: Calibration, path: Path, force: bool = False) -> None
         raise CalibrationFileError(f"{path}: is a folder; give a file name")
     if path.exists() and not force:
         raise FileExistsError(f"{path} exists; pass --force to replace it")
-    tmp = path.with_name(path.name + ".tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(calibration_to_toml(cal), encoding="utf-8")
-        os.replace(tmp, path)
+        write_text_atomically(path, calibration_to_toml(cal))
     except OSError as exc:
-        with contextlib.suppress(OSError):  # nothing to remove where it could not be made
-            tmp.unlink()
         raise CalibrationFileError(f"{path}: cannot write ({exc.strerror or exc})") from exc
 
 

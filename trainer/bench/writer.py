@@ -14,6 +14,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from capture.atomic import write_text_atomically
+
 
 def add_bench_parser(
     sub: argparse._SubParsersAction[argparse.ArgumentParser],
@@ -57,6 +59,4 @@ def update_doc(doc: Path, text: str, section: str = "bench studio") -> None:
         new = head + block + tail
     else:
         new = old.rstrip("\n") + "\n\n" + block + "\n"
-    tmp = doc.with_suffix(doc.suffix + ".tmp")
-    tmp.write_text(new, encoding="utf-8")
-    os.replace(tmp, doc)
+    write_text_atomically(doc, new)

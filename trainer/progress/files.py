@@ -19,6 +19,7 @@ import unicodedata
 from collections.abc import Iterator
 from pathlib import Path
 
+from capture.atomic import write_text_atomically
 from expert_db.store import default_data_dir
 from trainer.errors import UserError
 
@@ -85,8 +86,4 @@ def report_folder(out_dir: Path, name: str) -> Iterator[Path]:
 
 def write_page(folder: Path, text: str) -> Path:
     """Write ``index.html`` (last, through a temporary name) and return its path."""
-    path = folder / PAGE_NAME
-    tmp = folder / f".{PAGE_NAME}.tmp"
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-    return path
+    return write_text_atomically(folder / PAGE_NAME, text)
