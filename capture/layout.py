@@ -182,7 +182,8 @@ LAYOUT_KEYS = ("name", "description", "reference_sensor", "nominal_fps", "sensor
 SENSOR_KEYS = ("id", "position_m", "target_m", "roll_deg")
 
 
-def _check_keys(raw: dict[str, object], known: tuple[str, ...], where: str) -> None:
+def _check_keys(raw: dict[str, object], known: tuple[str, ...], where: str) -> dict[str, object]:
     message = unknown_key_message(raw, known, where)
     if message:
         raise LayoutError(message)
+    return raw

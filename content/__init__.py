@@ -1,7 +1,7 @@
 """Training content: routines and programs as data files.
 
 Pure data and its loader; imports nothing else of the project. Routines refer to clips by
-stable names that the clip library resolves (``check_routine`` takes the resolver), and
+stable names that the clip library resolves (``routine_problems`` takes the resolver), and
 ``content.catalog`` lists the bundled clips a fresh library is seeded from.
 """
 
@@ -13,7 +13,7 @@ from content.catalog import (
     load_catalog,
     parse_catalog,
 )
-from content.check import ClipResolver, Problem, check_program, check_routine
+from content.check import ClipResolver, Problem, program_problems, routine_problems
 from content.errors import ContentError
 from content.formats import (
     load_program,
@@ -53,8 +53,6 @@ __all__ = [
     "Routine",
     "Segment",
     "catalog_to_toml",
-    "check_program",
-    "check_routine",
     "load_catalog",
     "load_folders",
     "load_program",
@@ -62,6 +60,8 @@ __all__ = [
     "parse_catalog",
     "parse_program",
     "parse_routine",
+    "program_problems",
     "program_to_toml",
+    "routine_problems",
     "routine_to_toml",
 ]

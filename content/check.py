@@ -1,6 +1,6 @@
 """Checks that need more than one file: clip names a routine uses, routines a program uses.
 
-The clip library is not imported here: ``check_routine`` takes a resolver, a callable from a
+The clip library is not imported here: ``routine_problems`` takes a resolver, a callable from a
 clip name to the clip's duration in seconds (None for a name the library does not have).
 ``Catalog.resolver()`` gives one for the bundled clips; the library gives one for every clip
 it holds.
@@ -28,7 +28,7 @@ class Problem:
         return f"{self.source}: {self.field}: {self.message}"
 
 
-def check_routine(routine: Routine, resolve: ClipResolver) -> list[Problem]:
+def routine_problems(routine: Routine, resolve: ClipResolver) -> list[Problem]:
     """Segments naming clips the resolver does not know, or reaching past a clip's end."""
     problems: list[Problem] = []
     durations: dict[str, float | None] = {}
@@ -54,7 +54,7 @@ def check_routine(routine: Routine, resolve: ClipResolver) -> list[Problem]:
     return problems
 
 
-def check_program(program: Program, routine_ids: Collection[str]) -> list[Problem]:
+def program_problems(program: Program, routine_ids: Collection[str]) -> list[Problem]:
     """Days naming routines that are not in ``routine_ids``."""
     return [
         Problem(program.source, f"day[{i}].routines[{k}]", f"no routine named {rid!r}")

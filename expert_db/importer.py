@@ -263,7 +263,7 @@ class ImportResult:
         )
 
 
-def _check_options(path: Path, style: str, fps: float | None) -> None:
+def _require_valid_options(path: Path, style: str, fps: float | None) -> None:
     if style not in STYLES:
         raise ClipImportError(path, f"style {style!r} is not one of {', '.join(STYLES)}")
     if fps is not None and not (math.isfinite(fps) and fps > 0):
@@ -299,7 +299,7 @@ def import_file(
     stored again: its result has status ``'duplicate'`` and the existing id.
     """
     p = Path(path)
-    _check_options(p, style, fps)
+    _require_valid_options(p, style, fps)
     loaded = load_source(p, fps=fps, joint_map=joint_map)
     clip = loaded.clip
     if clip.tracked_frame_count == 0:
@@ -476,7 +476,7 @@ def import_folder(
     root = Path(folder)
     if not root.is_dir():
         raise ClipImportError(root, "is not a folder")
-    _check_options(root, style, fps)
+    _require_valid_options(root, style, fps)
     files = supported_files(root)
     summary = ImportSummary(empty_folder=None if files else root)
     for done, p in enumerate(files, 1):

@@ -378,9 +378,10 @@ def _now() -> str:
     return datetime.now(UTC).isoformat(timespec="seconds")
 
 
-def _check_style(style: str) -> None:
+def _check_style(style: str) -> str:
     if style not in STYLES:
         raise StoreError(f"style {style!r} is not one of {', '.join(STYLES)}")
+    return style
 
 
 def _extra_for(info: ClipInfo) -> dict[str, str]:
@@ -434,7 +435,7 @@ class ClipStore:
         except (OSError, sqlite3.Error) as exc:
             raise StoreError(f"{self.data_dir}: cannot open the clip library ({exc})") from exc
         try:
-            self._check_version()
+            self._refuse_a_newer_index()
             try:
                 self._prepare_index()
             except StoreError as exc:
@@ -443,7 +444,7 @@ class ClipStore:
                 self._db.close()
                 self._db = _connect(self.index_path, read_only=True)
                 self.read_only = True
-                self._check_version()
+                self._refuse_a_newer_index()
                 self._db.execute("SELECT count(*) FROM clips").fetchone()
         except sqlite3.DatabaseError as exc:
             self._db.close()
@@ -452,7 +453,7 @@ class ClipStore:
             self._db.close()
             raise
 
-    def _check_version(self) -> None:
+    def _refuse_a_newer_index(self) -> None:
         version = int(self._db.execute("PRAGMA user_version").fetchone()[0])
         if version > INDEX_VERSION:
             raise StoreError(

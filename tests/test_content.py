@@ -24,8 +24,6 @@ from content import (
     Routine,
     Segment,
     catalog_to_toml,
-    check_program,
-    check_routine,
     load_catalog,
     load_folders,
     load_program,
@@ -33,7 +31,9 @@ from content import (
     parse_catalog,
     parse_program,
     parse_routine,
+    program_problems,
     program_to_toml,
+    routine_problems,
     routine_to_toml,
 )
 from content.model import TEMPO_MAX, TEMPO_MIN, TIME_TOLERANCE_S
@@ -85,7 +85,7 @@ def test_every_bundled_routine_and_program_loads_and_checks_clean() -> None:
     for routine in content.routines:
         assert routine.style in STYLES and routine.level in LEVELS
         assert routine.description
-        assert check_routine(routine, resolve) == [], routine.id
+        assert routine_problems(routine, resolve) == [], routine.id
     assert {r.level for r in content.routines} == set(LEVELS)
     slow = content.routine("salsa-basic-slow")
     assert slow is not None and min(s.tempo for s in slow.segments) == TEMPO_MIN
@@ -101,7 +101,7 @@ def test_every_bundled_routine_and_program_loads_and_checks_clean() -> None:
 
     assert len(content.programs) >= 1
     for program in content.programs:
-        assert check_program(program, content.routine_ids) == [], program.id
+        assert program_problems(program, content.routine_ids) == [], program.id
         # The paper's study: five days, five to ten sessions a day.
         assert len(program.days) == 5
         assert all(5 <= d.sessions <= 10 for d in program.days)
@@ -346,7 +346,7 @@ def test_check_reports_unknown_clips_and_segments_past_the_end() -> None:
         ),
         source="routines/r.toml",
     )
-    problems = check_routine(routine, resolve)
+    problems = routine_problems(routine, resolve)
     assert [(p.source, p.field) for p in problems] == [
         ("routines/r.toml", "segment[2].clip"),
         ("routines/r.toml", "segment[3].end_s"),
@@ -359,7 +359,7 @@ def test_check_reports_unknown_clips_and_segments_past_the_end() -> None:
 
 def test_check_program_reports_unknown_routines() -> None:
     program = parse_program(GOOD_PROGRAM, "programs/week.toml")
-    problems = check_program(program, {"salsa-basic"})
+    problems = program_problems(program, {"salsa-basic"})
     assert [str(p) for p in problems] == [
         "programs/week.toml: day[1].routines[1]: no routine named 'styled-walk'"
     ]

@@ -25,11 +25,11 @@ from tools.check_lock import (
     LockFileError,
     RequiresOf,
     all_extras,
-    check_lock,
     compare_installed,
     compare_locks,
     declared,
     installed_requires,
+    lock_problems,
     needed,
     read_lock,
 )
@@ -73,8 +73,8 @@ EDGES = {"alpha": ["gamma>=1", "delta; extra == 'fast'"], "beta": ["alpha[fast]"
 def test_the_committed_locks_agree_with_pyproject() -> None:
     extras = all_extras(PYPROJECT)
     assert {"trainer", "viewer", "dev"} <= set(extras)
-    assert check_lock(ALL_LOCK, declared(PYPROJECT, extras, BUILD_IN), installed_requires) == []
-    assert check_lock(NODE_LOCK, declared(PYPROJECT, [], BUILD_IN), installed_requires) == []
+    assert lock_problems(ALL_LOCK, declared(PYPROJECT, extras, BUILD_IN), installed_requires) == []
+    assert lock_problems(NODE_LOCK, declared(PYPROJECT, [], BUILD_IN), installed_requires) == []
     assert compare_locks(ALL_LOCK, NODE_LOCK) == []
 
 
@@ -89,14 +89,14 @@ def test_a_consistent_lock_passes(project: Path) -> None:
     lock = project / "lock.txt"
     lock.write_text(lock_text("alpha==1.5", "beta==2.0", "gamma==1.0", "delta==3", "pip==26"))
     direct = declared(project / "pyproject.toml", ["extra"], project / "build.in")
-    assert check_lock(lock, direct, graph(EDGES)) == []
+    assert lock_problems(lock, direct, graph(EDGES)) == []
 
 
 def test_a_dependency_added_to_pyproject_only_is_reported(project: Path) -> None:
     lock = project / "lock.txt"
     lock.write_text(lock_text("alpha==1.5", "gamma==1.0", "pip==26"))
     direct = declared(project / "pyproject.toml", ["extra"], project / "build.in")
-    problems = check_lock(lock, direct, graph(EDGES))
+    problems = lock_problems(lock, direct, graph(EDGES))
     assert len(problems) == 1
     assert problems[0].startswith("lock.txt: beta>=2 is declared but not locked")
 
@@ -105,7 +105,7 @@ def test_a_package_added_to_the_lock_only_is_reported(project: Path) -> None:
     lock = project / "lock.txt"
     lock.write_text(lock_text("alpha==1.5", "gamma==1.0", "pip==26", "stray==0.1"))
     direct = declared(project / "pyproject.toml", [], project / "build.in")
-    problems = check_lock(lock, direct, graph(EDGES))
+    problems = lock_problems(lock, direct, graph(EDGES))
     assert problems == ["lock.txt:10: stray is locked but nothing declared needs it: run make lock"]
 
 
@@ -113,7 +113,7 @@ def test_an_extra_of_a_dependency_is_followed_and_only_when_asked(project: Path)
     lock = project / "lock.txt"
     lock.write_text(lock_text("alpha==1.5", "gamma==1.0", "delta==3", "pip==26"))
     direct = declared(project / "pyproject.toml", [], project / "build.in")
-    problems = check_lock(lock, direct, graph(EDGES))
+    problems = lock_problems(lock, direct, graph(EDGES))
     assert [p.split(": ")[1] for p in problems] == ["delta is locked but nothing declared needs it"]
     found = needed([Requirement("beta")], graph(EDGES))
     assert found == {"beta", "alpha", "gamma", "delta"}
@@ -123,7 +123,7 @@ def test_a_pin_outside_the_declared_range_is_reported(project: Path) -> None:
     lock = project / "lock.txt"
     lock.write_text(lock_text("alpha==2.0", "gamma==1.0", "pip==26"))
     direct = declared(project / "pyproject.toml", [], project / "build.in")
-    problems = check_lock(lock, direct, graph(EDGES))
+    problems = lock_problems(lock, direct, graph(EDGES))
     assert problems == ["lock.txt:1: alpha==2.0 is outside the declared alpha<2,>=1: run make lock"]
 
 
@@ -132,7 +132,7 @@ def test_a_pin_for_another_platform_is_not_required_here(project: Path) -> None:
     other = "sys_platform == 'no-such-platform'"
     lock.write_text(lock_text("alpha==1.5", "gamma==1.0", "pip==26", f"winonly==1 ; {other}"))
     direct = declared(project / "pyproject.toml", [], project / "build.in")
-    assert check_lock(lock, direct, graph(EDGES)) == []
+    assert lock_problems(lock, direct, graph(EDGES)) == []
 
 
 @pytest.mark.parametrize(

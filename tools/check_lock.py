@@ -147,7 +147,7 @@ def needed(direct: Iterable[Requirement], requires_of: RequiresOf) -> set[str]:
     return found
 
 
-def check_lock(lock: Path, direct: list[Requirement], requires_of: RequiresOf) -> list[str]:
+def lock_problems(lock: Path, direct: list[Requirement], requires_of: RequiresOf) -> list[str]:
     """Disagreements between ``direct`` (what is declared) and ``lock``, one line each."""
     pins = applicable(read_lock(lock))
     problems: list[str] = []
@@ -222,8 +222,10 @@ def compare_locks(full: Path, part: Path) -> list[str]:
 def main() -> int:
     try:
         extras = all_extras(PYPROJECT)
-        problems = check_lock(ALL_LOCK, declared(PYPROJECT, extras, BUILD_IN), installed_requires)
-        problems += check_lock(NODE_LOCK, declared(PYPROJECT, [], BUILD_IN), installed_requires)
+        problems = lock_problems(
+            ALL_LOCK, declared(PYPROJECT, extras, BUILD_IN), installed_requires
+        )
+        problems += lock_problems(NODE_LOCK, declared(PYPROJECT, [], BUILD_IN), installed_requires)
         problems += compare_locks(ALL_LOCK, NODE_LOCK)
         problems += compare_installed(ALL_LOCK, freeze())
     except (LockFileError, OSError) as exc:

@@ -148,7 +148,9 @@ def _format_m(value: float) -> str:
     return f"{value * 100:.0f} cm" if value >= 0.01 else f"{value * 1000:.0f} mm"
 
 
-def check_path_spread(sensor_id: str, points_in_sensor: npt.ArrayLike, against: str) -> None:
+def check_path_spread(
+    sensor_id: str, points_in_sensor: npt.ArrayLike, against: str
+) -> npt.ArrayLike:
     """Raise :class:`CalibrationError` when the wand path seen by ``sensor_id`` (paired
     with ``against``) is nearly a line or a plane."""
     extents, axes = path_spread_m(points_in_sensor)
@@ -166,6 +168,7 @@ def check_path_spread(sensor_id: str, points_in_sensor: npt.ArrayLike, against: 
             f"plane (spread {spread}); expected at least {_format_m(MIN_PATH_THICKNESS_M)} "
             f"of thickness: wave the wand {_direction_words(axes[:, 2])} as well"
         )
+    return points_in_sensor
 
 
 def trimmed_kabsch(

@@ -157,7 +157,7 @@ def generate_studio_keys(
     )
 
 
-def _check_folder(out: Path) -> None:
+def _check_folder(out: Path) -> Path:
     """``out`` is a folder, or can become one (no file in the way)."""
     for place in (out, *out.parents):
         if place.is_dir():
@@ -165,6 +165,7 @@ def _check_folder(out: Path) -> None:
         if place.exists():
             what = "is a file" if place == out else f"lies under {place}, a file"
             raise KeyFileError(f"{out}: {what}; --out needs a folder for the key files")
+    return out
 
 
 class ZapHandler:

@@ -125,10 +125,11 @@ NODE_KEYS = ("id", "public_key", "host")
 SENSOR_KEYS = ("id", "position_m", "target_m", "roll_deg")
 
 
-def _check_keys(raw: dict[str, object], known: tuple[str, ...], where: str) -> None:
+def _check_keys(raw: dict[str, object], known: tuple[str, ...], where: str) -> dict[str, object]:
     message = unknown_key_message(raw, known, where)
     if message:
         raise StudioFileError(message)
+    return raw
 
 
 def _str(raw: dict[str, object], key: str, where: str) -> str | None:

@@ -209,17 +209,19 @@ def _schema_data(name: str) -> bytes:
     return json.dumps(doc, sort_keys=True).encode()
 
 
-def _check_version(kind: str, version: int) -> None:
+def _check_version(kind: str, version: int) -> int:
     expected = SCHEMA_VERSIONS[kind]
     if version != expected:
         raise MessageDecodeError(
             f"{kind} message has layout version {version}; this program reads version {expected}"
         )
+    return version
 
 
-def _check_size(kind: str, data: bytes, expected: int) -> None:
+def _check_size(kind: str, data: bytes, expected: int) -> bytes:
     if len(data) != expected:
         raise MessageDecodeError(f"{kind} message is {len(data)} bytes, its layout says {expected}")
+    return data
 
 
 def _unpack_header(kind: str, header: struct.Struct, data: bytes) -> tuple[Any, ...]:

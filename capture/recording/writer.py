@@ -58,9 +58,10 @@ from capture.recording.format import (
 from capture.recording.paths import OutputPathError, make_parent_folders, partial_path_for
 
 
-def _check_sensor_id(sensor_id: str) -> None:
+def _check_sensor_id(sensor_id: str) -> str:
     if not isinstance(sensor_id, str) or not sensor_id or "/" in sensor_id:
         raise RecordingError(f"sensor id {sensor_id!r} must be a non-empty string without '/'")
+    return sensor_id
 
 
 class RecordingWriter:
@@ -93,7 +94,7 @@ class RecordingWriter:
         self._sensors = tuple(sensors)
         self._overwrite = overwrite
         self._depth_codec = DepthCodec(depth_codec)
-        self._check_arguments(metadata, true_sensor_poses)
+        self._require_valid_arguments(metadata, true_sensor_poses)
         self._poses = (
             None
             if true_sensor_poses is None
@@ -140,7 +141,7 @@ class RecordingWriter:
         self._own_topics: set[str] = set()  # add_channel's
         self._mcap.add_metadata(METADATA_NAME, dict(metadata or {}))
 
-    def _check_arguments(
+    def _require_valid_arguments(
         self,
         metadata: Mapping[str, str] | None,
         poses: Mapping[str, npt.NDArray[np.float64]] | None,
@@ -223,7 +224,7 @@ class RecordingWriter:
         """Append one ground-truth frame (its ``time_ns`` is the MCAP log time)."""
         data = encode_truth(frame)
         if self._truth_channel is None:
-            self._check_open()
+            self._require_open()
             self._truth_channel = self._channel(TRUTH_JOINTS_TOPIC, TRUTH_SCHEMA, {})
         self._add(self._truth_channel, int(frame.time_ns), int(frame.time_ns), data, 0)
 
@@ -231,7 +232,7 @@ class RecordingWriter:
         """A channel of the caller's own (scores, an expert clip): its id for
         :meth:`write_message`. Readers of studio recordings skip it; :meth:`Recording.raw_messages`
         gives its messages back."""
-        self._check_open()
+        self._require_open()
         if topic in self._own_topics or not topic.startswith("/session/"):
             raise RecordingError(
                 f"{self.path}: channel {topic!r} exists already or is not under /session/"
@@ -242,7 +243,7 @@ class RecordingWriter:
 
     def write_message(self, channel: int, log_ns: int, data: bytes) -> None:
         """One message on a channel made by :meth:`add_channel`."""
-        self._check_open()
+        self._require_open()
         self._add(channel, log_ns, log_ns, data, 0)
 
     def _sensor_info(self, sensor_id: str) -> SensorInfo:
@@ -251,12 +252,12 @@ class RecordingWriter:
                 return s
         raise RecordingError(f"{self.path}: frame of unknown sensor {sensor_id!r}")
 
-    def _check_open(self) -> None:
+    def _require_open(self) -> None:
         if self._closed:
             raise RecordingError(f"{self.path}: the recording is already closed")
 
     def _add(self, channel: int, log_ns: int, publish_ns: int, data: bytes, seq: int) -> None:
-        self._check_open()
+        self._require_open()
         if not 0 <= log_ns <= U64_MASK:
             raise RecordingError(f"{self.path}: log time {log_ns} ns is outside 0..2^64-1")
         if not self._preamble_done:

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from content.catalog import Catalog, catalog_from_data, load_catalog
-from content.check import Problem, check_program, check_routine
+from content.check import Problem, program_problems, routine_problems
 from content.errors import ContentError
 from content.fields import read_toml
 from content.formats import program_from_data, routine_from_data
@@ -365,14 +365,14 @@ def run_check(args: argparse.Namespace) -> int:
     data_dir = data_dir_from(args)
     data, source = read_toml(path)
     if "day" in data:
-        problems, summary, note = _check_program(program_from_data(data, source), data_dir)
+        problems, summary, note = _program_findings(program_from_data(data, source), data_dir)
     elif "clip" in data:
         catalog = catalog_from_data(data, source, path.resolve().parent.parent)
         problems = catalog.missing_files()
         summary = f"catalog: {len(catalog.clips)} clips"
         note = f"files checked under {catalog.assets_dir}"
     else:
-        problems, summary, note = _check_routine(routine_from_data(data, source), data_dir)
+        problems, summary, note = _routine_findings(routine_from_data(data, source), data_dir)
     for problem in problems:
         print(problem)
     verdict = f"{len(problems)} problem{'s' if len(problems) != 1 else ''}" if problems else "ok"
@@ -380,9 +380,9 @@ def run_check(args: argparse.Namespace) -> int:
     return 1 if problems else 0
 
 
-def _check_routine(routine: Routine, data_dir: Path) -> tuple[list[str], str, str]:
+def _routine_findings(routine: Routine, data_dir: Path) -> tuple[list[str], str, str]:
     resolver, note = library_resolver(data_dir)
-    found: list[Problem] = check_routine(routine, resolver) if resolver else []
+    found: list[Problem] = routine_problems(routine, resolver) if resolver else []
     summary = (
         f"routine {routine.id!r}: {len(routine.segments)} segments, "
         f"{routine.duration_s:.1f} s of practice"
@@ -390,9 +390,9 @@ def _check_routine(routine: Routine, data_dir: Path) -> tuple[list[str], str, st
     return [str(p) for p in found], summary, note
 
 
-def _check_program(program: Program, data_dir: Path) -> tuple[list[str], str, str]:
+def _program_findings(program: Program, data_dir: Path) -> tuple[list[str], str, str]:
     content, user = _content(data_dir)
-    found = check_program(program, content.routine_ids)
+    found = program_problems(program, content.routine_ids)
     summary = f"program {program.id!r}: {len(program.days)} days, {program.total_sessions} sessions"
     note = f"routine ids checked against {BUNDLED_CONTENT} and {user}"
     return [str(p) for p in found], summary, note

@@ -593,7 +593,7 @@ class ProgressStore:
         store = cls(folder, db, warnings)
         try:
             db.execute("PRAGMA foreign_keys = ON")
-            store._check_schema()
+            store._open_schema()
         except sqlite3.DatabaseError as exc:
             db.close()
             raise ProgressError(f"{path}: is not a usable progress store ({exc})") from exc
@@ -615,7 +615,7 @@ class ProgressStore:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _check_schema(self) -> None:
+    def _open_schema(self) -> None:
         with self._write():
             version = int(self._db.execute("PRAGMA user_version").fetchone()[0])
             if version == STORE_VERSION:

@@ -251,10 +251,10 @@ def is_port_path(port: str) -> bool:
     return "://" not in port and ("/" in port or "\\" in port)
 
 
-def check_imu_ports(spec: str | None) -> None:
+def check_imu_ports(spec: str | None) -> str | None:
     """Refuse, before the session starts, ``--imu`` ports that are paths to nothing."""
     if not spec:
-        return
+        return spec
     from trainer.session.imus import parse_imu_spec
 
     items = [i.strip() for i in spec.split(",") if i.strip()]
@@ -265,6 +265,7 @@ def check_imu_ports(spec: str | None) -> None:
                 f"--imu {side}={port}: no such port (nothing at that path; is the board "
                 "plugged in? 'dojo imu list' shows the serial ports)"
             )
+    return spec
 
 
 def imu_end_line(kicks: int, corrected_frames: int, live: Any) -> str:

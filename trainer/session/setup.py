@@ -215,17 +215,18 @@ def calibration_mismatch(calibration: Calibration, layout_name: str, studio_seed
     )
 
 
-def check_output_folder(path: Path | None, flag: str) -> None:
+def check_output_folder(path: Path | None, flag: str) -> Path | None:
     """Refuse, before anything runs, a folder to write into that cannot be one: an existing
     file, or a path through a file."""
     if path is None:
-        return
+        return path
     for p in (path, *path.parents):
         if p.exists():
             if not p.is_dir():
                 what = "" if p == path else f" ({p} is a file)"
                 raise UserError(f"{flag} {path}: exists and is not a folder{what}")
-            return
+            return path
+    return path
 
 
 @dataclass

@@ -95,12 +95,13 @@ def transition(
     return np.asarray((1.0 - w) * a + w * b)
 
 
-def check_segment(segment: Segment, clip: MotionClip, index: int) -> None:
+def check_segment(segment: Segment, clip: MotionClip, index: int) -> Segment:
     if segment.end_s > clip.duration_s + 1.0 / clip.fps + 1e-6:
         raise TimelineError(
             f"segment {index + 1} (clip {segment.clip!r}) ends at {segment.end_s:.3f} s, but "
             f"the clip lasts {clip.duration_s:.3f} s"
         )
+    return segment
 
 
 def build_timeline(
