@@ -140,6 +140,61 @@ def test_each_library_is_imported_only_in_its_home(library: str, homes: tuple[st
     assert [m for m in users if not _within(m, homes)] == []
 
 
+# Within capture and trainer: (sub-package, what it may import of its own package besides
+# itself); "capture" and "trainer" stand for the package's top-level modules (ARCHITECTURE.md).
+SUB_PACKAGES = [
+    ("capture.calibration", {"capture"}),
+    ("capture.fusion", {"capture"}),
+    ("capture.recording", {"capture"}),
+    ("capture.drivers", {"capture", "capture.recording"}),
+    ("capture.imu", {"capture", "capture.fusion"}),
+    ("capture.net", {"capture", "capture.calibration", "capture.drivers", "capture.fusion",
+                     "capture.recording"}),
+    ("trainer.progress", {"trainer"}),
+    ("trainer.ui", {"trainer"}),
+    ("trainer.session", {"trainer", "trainer.progress", "trainer.ui"}),
+    ("trainer.evals", {"trainer", "trainer.session", "trainer.bench"}),
+    ("trainer.bench", {"trainer", "trainer.session", "trainer.ui"}),
+]  # fmt: skip
+
+
+def _home(module: str) -> str:
+    """The sub-package a module of capture or trainer is in, or its package's name for a
+    top-level module."""
+    parts = module.split(".")
+    package = ".".join(parts[:2])
+    path = modules().get(package)
+    return package if path is not None and path.name == "__init__.py" else parts[0]
+
+
+@pytest.mark.parametrize(("sub_package", "allowed"), SUB_PACKAGES)
+def test_sub_packages_import_only_what_the_architecture_allows(
+    sub_package: str, allowed: set[str]
+) -> None:
+    ours, _ = imports()
+    top = sub_package.split(".")[0]
+    found = sorted(
+        f"{m} imports {t}"
+        for m in _in(sub_package)
+        for t in ours[m]
+        if t.split(".")[0] == top and _home(t) not in allowed | {sub_package}
+    )
+    assert found == []
+
+
+def test_only_the_cli_imports_the_trainer_sub_packages() -> None:
+    ours, _ = imports()
+    top_level = [m for m in _in("trainer") if _home(m) == "trainer" and m != "trainer.cli"]
+    assert len(top_level) > 5
+    found = sorted(
+        f"{m} imports {t}"
+        for m in top_level
+        for t in ours[m]
+        if t.startswith("trainer.") and _home(t) != "trainer"
+    )
+    assert found == []
+
+
 def test_no_command_module_imports_another() -> None:
     commands = _in("trainer.commands")
     assert len(commands) > 10

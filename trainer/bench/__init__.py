@@ -1,1 +1,1 @@
-"""bench."""
+"""The trainer's benchmarks (the live session loop) and the one BENCHMARKS.md writer."""
