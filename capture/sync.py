@@ -4,7 +4,7 @@ Sensors are free-running (30 fps each, their own phase), stamp frames with their
 device clocks, and reach the host after different latencies. Sync therefore:
 
 1. maps each sensor's device clock to the host clock with a robust line fit
-   (:func:`capture.calibration.wand_sync.fit_clock`: estimated from the frames, never assumed);
+   (:func:`capture.clock_fit.fit_clock`: estimated from the frames, never assumed);
 2. removes the sensor's latency relative to the reference, which no timestamp reveals but
    the wand calibration measured (``time_offset_ms`` of the calibration file);
 3. interpolates each sensor's joints at the common instants with cubic Hermite curves

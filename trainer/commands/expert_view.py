@@ -6,8 +6,7 @@ asymmetry, glitches; :mod:`expert_db.clip_report`), optionally with a PNG of key
 animation tools; :mod:`expert_db.bvh_export`) or as a Kinect v2 CSV
 (:mod:`expert_db.csv_export`). Neither replaces an existing file without ``--force``.
 
-The library (``expert_db.store.ClipStore``) and ``trainer.commands.expert.open_store`` are
-imported when a command runs, so this module imports without them.
+Both open the library with ``trainer.library.open_store``.
 """
 
 from __future__ import annotations

@@ -165,7 +165,7 @@ class SessionEngine:
         self.live_moves: list[MoveVerdict] = []
         self._next_move = 0
         self._shown_move: tuple[MoveVerdict, float] | None = None
-        # Foot IMUs (``trainer.commands.imu.FootImus``), when the session has them: every
+        # Foot IMUs (``trainer.session.imus.FootImus``), when the session has them: every
         # instant goes to them on the host's monotonic clock (``host_offset_s`` is set by
         # the loop from the first frame it releases), and the final score uses their
         # whole-session correction of the ankles and feet.

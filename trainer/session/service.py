@@ -231,7 +231,7 @@ class TrainResult:
 class FootImuSetup:
     """The session's foot IMUs: the live readers, and the simulated boards feeding ptys."""
 
-    live: Any  # trainer.commands.imu.FootImus
+    live: Any  # trainer.session.imus.FootImus
     simulated: Any = None  # trainer.session.setup.SimulatedFootImus
 
     def start(self) -> None:
