@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from conftest import ASSETS
 
+from capture import atomic
 from capture.calibration.file import (
     Calibration,
     CalibrationFileError,
@@ -204,9 +205,17 @@ def test_calibration_output_folders_are_made_and_an_unwritable_place_is_named(
     def refuse(*args: object, **kwargs: object) -> None:
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(Path, "write_text", refuse)
-    with pytest.raises(CalibrationFileError, match=r"cannot write \(Permission denied\)"):
-        write_calibration(_calibration(), tmp_path / "ro.toml")
+    # A folder that refuses new files (root ignores modes, so the refusal is made), and one
+    # that refuses the rename at the end: named, and nothing left behind.
+    with monkeypatch.context() as m:
+        m.setattr(atomic.tempfile, "mkstemp", refuse)
+        with pytest.raises(CalibrationFileError, match=r"cannot write \(Permission denied\)"):
+            write_calibration(_calibration(), tmp_path / "ro.toml")
+    with monkeypatch.context() as m:
+        m.setattr(atomic.os, "replace", refuse)
+        with pytest.raises(CalibrationFileError, match=r"cannot write \(Permission denied\)"):
+            write_calibration(_calibration(), tmp_path / "ro.toml")
+    assert not (tmp_path / "ro.toml").exists()
     assert _leftovers(tmp_path) == []
 
 
