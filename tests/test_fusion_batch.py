@@ -20,10 +20,11 @@ from fusion_helpers import (
 from capture.bench.fusion import bench_fusion
 from capture.bench.naive_fusion import NaiveRobustFuser
 from capture.clip import MotionClip
-from capture.fusion.batch import fuse_robust_batch, weighted_median
+from capture.fusion.batch import fuse_robust_batch
 from capture.fusion.model import MeanFuser, ReferenceModel, SensorView
 from capture.fusion.paper import PaperFuser
-from capture.fusion.robust import LOST_S, RobustFuser, RobustFuserError
+from capture.fusion.robust import RobustFuser
+from capture.fusion.robust_core import LOST_S, RobustFuserError, weighted_median
 from capture.geometry import facing_direction
 from capture.layout import load_layout
 from capture.poses import standing_pose
@@ -370,13 +371,14 @@ def test_weighted_median_matches_a_sorted_reference() -> None:
         values = rng.normal(0.0, 2.0, (n, 500))
         weights = rng.random((n, 500)) * (rng.random((n, 500)) > 0.2)
         weights[:, 0] = 0.0  # no weight at all: the smallest value
-        got = weighted_median(values, weights)
+        # The core's layout: one frame, n candidates, 500 "joints" of one coordinate.
+        got = weighted_median(values[None, :, :, None], weights[None])[0, :, 0]
         order = np.argsort(values, axis=0)
         cols = np.arange(values.shape[1])
         cum = np.cumsum(weights[order, cols], axis=0)
         first = np.argmax(2.0 * cum >= cum[-1], axis=0)
         want = values[order[first, cols], cols]
-        np.testing.assert_allclose(got, want, atol=1e-6)
+        np.testing.assert_array_equal(got, want)  # exact: the same sort and sums
 
 
 # --- the naive baseline and the benchmark -------------------------------------------------

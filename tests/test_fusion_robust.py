@@ -18,7 +18,8 @@ from fusion_helpers import (
 
 from capture.clip import MotionClip
 from capture.fusion.model import MeanFuser, ReferenceModel, SensorView
-from capture.fusion.robust import LOST_S, RobustFuser, RobustFuserError
+from capture.fusion.robust import RobustFuser
+from capture.fusion.robust_core import LOST_S, RobustFuserError
 from capture.geometry import facing_direction
 from capture.layout import load_layout
 from capture.poses import standing_pose

@@ -7,7 +7,7 @@ from conftest import ASSETS
 from studio_helpers import true_pose_calibration
 
 from capture.frames import SkeletonFrame
-from capture.fusion.robust import GUARD_FLIP_M, start_sign_evidence
+from capture.fusion.robust_core import GUARD_FLIP_M, start_sign_evidence
 from capture.geometry import facing_direction
 from capture.layout import load_layout
 from capture.reconstruct import (

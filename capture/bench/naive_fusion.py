@@ -19,25 +19,26 @@ import numpy as np
 
 from capture.fusion.model import FusedFrame, ReferenceModel, SensorView, empty_frame
 from capture.fusion.robust import (
-    _CUE,
-    _PAIR_LEFT,
-    _PAIR_RIGHT,
-    _PAIRED,
+    BODY_COAST_VELOCITY_KEEP_PER_S,
+    COAST_VELOCITY_KEEP_PER_S,
+    GUARD_TIME_S,
+    INITIAL_VELOCITY_VAR,
+    PREDICTION_MEDIAN_SHARE,
+    SWAP_FACING_LOGIT,
+)
+from capture.fusion.robust_core import (
     ACCEL_Q,
     BACK_VIEW_EXTRA,
-    BODY_COAST_VELOCITY_KEEP_PER_S,
     BONE_CHECK_C,
     BONE_ITERATIONS,
     BONE_RELAXATION,
-    COAST_VELOCITY_KEEP_PER_S,
     DEFAULT_DT_S,
     DISTANCE_GAIN_PER_M,
     FACING_LINE_SCALE_M,
+    FORWARD_CUE,
     FORWARD_CUE_CLIP_M,
     GUARD_FLIP_M,
-    GUARD_TIME_S,
     INFERRED_WEIGHT,
-    INITIAL_VELOCITY_VAR,
     LOST_S,
     MANOEUVRE_GAIN,
     MANOEUVRE_NIS,
@@ -45,14 +46,15 @@ from capture.fusion.robust import (
     MIN_BONE_VAR_M2,
     MIN_DISTANCE_GAIN,
     MIN_SCALE_M,
-    PREDICTION_MEDIAN_SHARE,
+    PAIR_LEFT,
+    PAIR_RIGHT,
+    PAIRED_JOINTS,
     REACQUIRE_S,
     REFERENCE_DISTANCE_M,
     ROBUST_ITERATIONS,
     SIGMA_M,
     SWAP_COST_CLIP,
     SWAP_COST_LOGIT,
-    SWAP_FACING_LOGIT,
     SWAP_MID_DEG,
     SWAP_STICKY_LOGIT,
     SWAP_WIDTH_DEG,
@@ -76,14 +78,14 @@ Vec = list[float]
 
 _SIGMA: list[float] = [float(s) for s in SIGMA_M]
 _ACCEL_Q: list[float] = [float(q) for q in ACCEL_Q]
-_PAIRED_JOINTS: list[int] = [int(j) for j in _PAIRED]
+_PAIRED_JOINTS: list[int] = [int(j) for j in PAIRED_JOINTS]
 _LEFT_PAIRS: list[tuple[int, int]] = [
-    (int(a), int(b)) for a, b in zip(_PAIR_LEFT, _PAIR_RIGHT, strict=True)
+    (int(a), int(b)) for a, b in zip(PAIR_LEFT, PAIR_RIGHT, strict=True)
 ]
 # The four forward-cue vectors as (joint, coefficient) lists (foot - ankle, knee - the
 # hip/ankle midpoint, per side): the live method's cue matrix, read row by row.
 _CUE_TERMS: list[list[tuple[int, float]]] = [
-    [(j, float(c)) for j, c in enumerate(row) if c != 0.0] for row in _CUE
+    [(j, float(c)) for j, c in enumerate(row) if c != 0.0] for row in FORWARD_CUE
 ]
 # Joints in an order where every parent comes before its children (for the walk).
 _TREE_ORDER: list[int] = []

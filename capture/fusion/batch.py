@@ -1,56 +1,57 @@
 """Robust fusion of a whole recording at once (the ``robust`` method, vectorized over frames).
 
 :func:`fuse_robust_batch` reconstructs every frame of a synchronized, calibrated recording
-with the rules of :class:`capture.fusion.robust.RobustFuser` (``docs/fusion_robust.md``),
-but computes each rule for all frames in one array operation instead of frame by frame.
-The rules and their constants are the live method's, imported from
-``capture.fusion.robust``; what changes is where the live method leans on its own previous
-output, which a batch computation does not have before it is done:
+with the rules of :class:`capture.fusion.robust.RobustFuser` (``docs/fusion_robust.md``).
+The rules that need no past (weights, the bone check, the weighted median and Tukey
+rounds, the swap evidence terms, the forward cue, the bone projection) and their
+constants are :mod:`capture.fusion.robust_core`'s, the same functions the live method
+calls with one frame, called here with all frames at once. What is the batch form's own
+is where the live method leans on its previous output, which a batch computation does
+not have before it is done:
 
-1. **Facing** comes from the sensors in every frame: a sign-free consensus of the
-   shoulder and hip lines, followed continuously through the take, signed by the
-   label-free forward cue of the feet and knees (each cue vector weighted by its joints'
-   tracking states). The live method signs it with a guard that averages the cue over
-   half a second; here the whole take is at hand, so the sign is the most likely sequence
-   over the take (:func:`_sign_path`): changing it costs :data:`SIGN_CHANGE_M_S` of cue,
-   a take starts facing the reference sensor unless its first frame's cue is clear by the
-   live rule (``start_sign_evidence``), and a body reacquired after a gap faces as it
-   did. A wrong stretch is thus undone where it began, and half a second of noisy feet
-   no longer turns the body round. This is the one rule that looks further ahead than
-   the next frame.
+1. **Facing** comes from the sensors in every frame: the sign-free consensus of the
+   shoulder and hip lines (``core.line_consensus``), followed continuously through the
+   take, signed by the label-free forward cue of the feet and knees (each cue vector
+   weighted by its joints' tracking states). The live method signs it with a guard that
+   averages the cue over half a second; here the whole take is at hand, so the sign is
+   the most likely sequence over the take (:func:`_sign_path`): changing it costs
+   :data:`SIGN_CHANGE_M_S` of cue, a take starts facing the reference sensor unless its
+   first frame's cue is clear by the live rule (``core.start_sign_evidence``), and a body
+   reacquired after a gap faces as it did. A wrong stretch is thus undone where it began,
+   and half a second of noisy feet no longer turns the body round. This is the one rule
+   that looks further ahead than the next frame.
 2. **Swaps.** The live method judges a sensor's labels against the filter's prediction,
    which follows from the previous frames' decisions. Here the same log-odds are summed
    from what needs no previous output: the angle prior; the sensor's own facing against
-   the consensus (first pass, :data:`FIRST_PASS_FACING_LOGIT`) or the live paired-joint
-   label cost against the first pass's fused pose of the same frame (second pass); the
-   live hysteresis bonus (:data:`SWAP_STICKY_LOGIT`); and, standing in for the
-   prediction's continuity, the live label cost of the sensor's labels against its own
-   previous frame put right by its previous decision (a tracker that flips its labels
-   shows it as a jump of every paired joint to the other side). Given the evidence, each
-   frame maps the previous decision to the next one by one of four rules (swapped, not
-   swapped, keep, invert), so the whole sequence is a cumulative count between the frames
-   that decide on their own, with no loop over frames. Frames whose decisions changed in
-   the second pass are fused again.
-3. **Weights, robust median, Tukey reweighting and the bone check** are the live rules,
-   applied to all frames at once. The prediction does not join the median (there is none);
-   the weighted median is found with a sorting network over the sensors.
+   the consensus (first pass, :data:`FIRST_PASS_FACING_LOGIT`) or the paired-joint label
+   cost against the first pass's fused pose of the same frame (second pass); the
+   hysteresis bonus (``core.SWAP_STICKY_LOGIT``); and, standing in for the prediction's
+   continuity, the label cost of the sensor's labels against its own previous frame put
+   right by its previous decision (a tracker that flips its labels shows it as a jump of
+   every paired joint to the other side). Given the evidence, each frame maps the
+   previous decision to the next one by one of four rules (swapped, not swapped, keep,
+   invert), so the whole sequence is a cumulative count between the frames that decide
+   on their own, with no loop over frames. Frames whose decisions changed in the second
+   pass are fused again.
+3. **Weights, the bone check, the weighted median and the Tukey rounds**:
+   ``core.fuse_candidates`` over all frames. The prediction does not join the median
+   (there is none).
 4. **Temporal filter**: per joint and axis, a weighted straight-line fit through the fused
    joint at frames t-1, t and t+1 (one frame of delay), evaluated at t. Each frame counts
    with the fused joint's inverse variance (the live measurement variance), the two
    neighbours also with the constant-velocity model's process noise over their time step
-   (the live :data:`ACCEL_Q`), and after a manoeuvre (the second difference far beyond its
-   expected size, the live :data:`MANOEUVRE_NIS` rule) the neighbours count less. A line
-   fit follows constant velocity without lag whatever the weights.
+   (``core.ACCEL_Q``), and after a manoeuvre (the second difference far beyond its
+   expected size, the ``core.MANOEUVRE_NIS`` rule) the neighbours count less. A line fit
+   follows constant velocity without lag whatever the weights.
 5. **Joints nobody sees** keep their last seen offset from their parent (the live method
    lets their velocity relax to the parent's); with no body in any sensor the whole pose
-   is held for up to :data:`LOST_S`, then the take is lost (NaN, state 0) until the body
+   is held for up to ``core.LOST_S``, then the take is lost (NaN, state 0) until the body
    is seen again.
-6. **Bone lengths**: the live rounds of variance-shared distance-constraint projection and
-   the walk from SpineBase, as matrix products over all frames at once; every bone ends at
-   the reference length.
+6. **Bone lengths**: ``core.bone_projection`` over all frames; every bone ends at the
+   reference length.
 
 Measured (``capture.bench.fusion``, salsa clip, 300 frames, a shared 2-core machine):
-about 30 us per frame with eight sensors and 20 with four, a tenth of the live method.
+about a tenth of the live method's time per frame.
 """
 
 from __future__ import annotations
@@ -60,106 +61,44 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from capture.fusion import robust_core as core
 from capture.fusion.model import Array, ReferenceModel
-from capture.fusion.robust import (
-    _BONE_CHILDREN,
-    _BONE_DIFF,
-    _BONE_INV_SIGMA,
-    _BONE_PARENTS,
-    _CUE,
-    _CUE_NEEDS,
-    _INCIDENCE_CHILD,
-    _INCIDENCE_PARENT,
-    _INCIDENT,
-    _MIRROR,
-    _PAIR_LEFT,
-    _PAIR_RIGHT,
-    _PAIRED,
-    _PAIRED_INV_SIGMA,
-    _PAIRED_MIRROR,
-    _PATHS,
-    _STATE_WEIGHT,
+from capture.fusion.robust_core import (
     ACCEL_Q,
-    BACK_VIEW_EXTRA,
-    BONE_CHECK_C,
-    BONE_ITERATIONS,
+    BONE_CHILDREN,
+    BONE_PARENTS,
     DEFAULT_DT_S,
-    DISTANCE_GAIN_PER_M,
-    FACING_LINE_SCALE_M,
-    FORWARD_CUE_CLIP_M,
     GUARD_FLIP_M,
     LOST_S,
     MANOEUVRE_GAIN,
     MANOEUVRE_NIS,
     MAX_DT_S,
     MIN_BONE_VAR_M2,
-    MIN_DISTANCE_GAIN,
-    MIN_SCALE_M,
     REACQUIRE_S,
-    REFERENCE_DISTANCE_M,
-    ROBUST_ITERATIONS,
+    ROOT_PATHS,
     SIGMA_M,
-    SWAP_COST_CLIP,
-    SWAP_COST_LOGIT,
-    SWAP_MID_DEG,
     SWAP_STICKY_LOGIT,
-    SWAP_WIDTH_DEG,
-    TUKEY_C,
     UNKNOWN_BONE_VAR_M2,
+    WEIGHT_SEEN,
+    BoolArray,
+    IndexArray,
     RobustFuserError,
-    reference_bone_lengths,
-    start_sign_evidence,
-    toward_reference,
+    StateArray,
 )
-from capture.skeleton import (
-    BONES,
-    INFERRED,
-    JOINT_COUNT,
-    NOT_TRACKED,
-    TRACKED,
-    J,
-)
-
-BoolArray = npt.NDArray[np.bool_]
-IndexArray = npt.NDArray[np.intp]
-StateArray = npt.NDArray[np.uint8]
-F32Array = npt.NDArray[np.float32]
+from capture.skeleton import BONES, INFERRED, JOINT_COUNT, NOT_TRACKED, TRACKED, J
 
 # First-pass swap evidence: log-odds for a sensor's own facing (from its labels) against
-# the consensus, at full strength once its shoulder + hip line is FACING_LINE_SCALE_M
-# long. Larger than the live first-frame SWAP_FACING_LOGIT (6): it must outweigh the angle
-# prior at its extremes (-10.5 at 0 degrees, +7.5 at 180) plus the hysteresis bonus, so
-# that a front sensor reporting swapped labels is undone in the first pass too. The
-# paired-joint label costs (+-40 in a clear case: against the first pass's fused pose in
-# the second pass, against the sensor's own previous frame in both) outweigh it.
+# the consensus (core.facing_agreement). Larger than the live first-frame logit (6): it
+# must outweigh the angle prior at its extremes (-10.5 at 0 degrees, +7.5 at 180) plus
+# the hysteresis bonus, so that a front sensor reporting swapped labels is undone in the
+# first pass too. The paired-joint label costs (+-40 in a clear case: against the first
+# pass's fused pose in the second pass, against the sensor's own previous frame in both)
+# outweigh it.
 FIRST_PASS_FACING_LOGIT = 15.0
-# The weighted median packs each candidate into one 64-bit integer key: its coordinate in
-# micrometres (far below any tracker error; the median only starts the Tukey rounds,
-# whose means use the exact coordinates) above WEIGHT_BITS bits of its median weight
-# (in [0, 1], to one part in a million). A network of min/max operations then sorts the
-# keys, and each sorted key still carries its weight.
-MEDIAN_KEY_PER_M = 1e6
-WEIGHT_BITS = 20
-WEIGHT_LEVELS = (1 << WEIGHT_BITS) - 1
-# Above every key: coordinates within COORD_LIMIT_M give keys below 2^54, and a key plus
-# this still fits in 63 bits.
-KEY_CEILING = 1 << 62
-# Coordinates are clipped to this (m) before the invalid ones are zeroed, so that a NaN or
-# an infinity from a sensor cannot leak into the sums; far beyond any studio.
-COORD_LIMIT_M = 1e4
-# Residual given to a bone that is not complete (its joints not both reported): larger
-# than any real residual, so the bone check ignores it.
-NO_BONE = 1e6
-# Floors that keep divisions finite (weights, lengths); far below any real value. A joint
-# counts as seen when its summed final weight exceeds WEIGHT_SEEN (the live threshold).
+# Floor that keeps the filter's divisions finite (inverse variances, spans); far below any
+# real value.
 TINY = 1e-12
-WEIGHT_SEEN = 1e-9
 _CUBE_THIRD = 1.0 / 3.0  # white-acceleration position variance over tau: q tau^3 / 3
-_JOINT_INV_TUKEY2 = (1.0 / (TUKEY_C * SIGMA_M) ** 2).astype(np.float32)
-_MAX_INV_TUKEY2 = np.float32(1.0 / (TUKEY_C * MIN_SCALE_M) ** 2)
-_BONE_INV_SIGMA32 = _BONE_INV_SIGMA.astype(np.float32)
-_CUE_T = np.ascontiguousarray(_CUE.T, dtype=np.float32)  # (25, 4)
-_CUE_NEEDS32 = _CUE_NEEDS.astype(np.float32)
 # The facing's sign over a take (offline, so every frame's cue counts): changing it costs
 # as much forward cue as 1.5 s at the live guard's threshold (GUARD_FLIP_M per vector)
 # against the sign held. Noise in the feet of four sensors (an ankle's error is 7 cm, a foot
@@ -173,66 +112,7 @@ SIGN_CHANGE_M_S = GUARD_FLIP_M * 1.5
 SIGN_START_PRIOR_M_S = SIGN_CHANGE_M_S / 4
 
 
-# --- helpers --------------------------------------------------------------------------------
-
-
-def _sorting_network(n: int) -> list[tuple[int, int]]:
-    """Compare-exchange pairs ``(i, j)``, ``i < j``, that sort ``n`` values (Batcher's
-    odd-even merge sort, built for the next power of two and pruned to indices below
-    ``n``, as if padded with +inf, which never moves)."""
-    size = 1
-    while size < n:
-        size *= 2
-    pairs: list[tuple[int, int]] = []
-
-    def merge(lo: int, hi: int, r: int) -> None:
-        step = r * 2
-        if step < hi - lo:
-            merge(lo, hi, step)
-            merge(lo + r, hi, step)
-            pairs.extend((i, i + r) for i in range(lo + r, hi - r, step))
-        else:
-            pairs.append((lo, lo + r))
-
-    def sort(lo: int, hi: int) -> None:
-        if hi - lo >= 1:
-            mid = lo + (hi - lo) // 2
-            sort(lo, mid)
-            sort(mid + 1, hi)
-            merge(lo, hi, 1)
-
-    sort(0, size - 1)
-    return [(i, j) for i, j in pairs if j < n]
-
-
-def weighted_median(values: npt.NDArray[np.floating], weights: npt.NDArray[np.floating]) -> Array:
-    """Weighted median over axis 0 of ``values`` ``(S, ...)``; ``weights`` in [0, 1]
-    broadcast to it.
-
-    The lower weighted median: the smallest value whose cumulative weight reaches half the
-    total, to about a micrometre (:data:`MEDIAN_KEY_PER_M`; float32 values above 16 m lose
-    some of it). Where every weight is 0: the smallest value. ``|values|`` must stay
-    within :data:`COORD_LIMIT_M`.
-    """
-    n = values.shape[0]
-    shape = values.shape[1:]
-    coords = np.rint(values * MEDIAN_KEY_PER_M).astype(np.int64)
-    share = np.clip(weights, 0.0, 1.0)
-    levels = np.rint(np.broadcast_to(share, values.shape) * WEIGHT_LEVELS).astype(np.int64)
-    keys = np.left_shift(coords, WEIGHT_BITS) + levels
-    rows = list(keys.reshape(n, -1))
-    for i, j in _sorting_network(n):
-        low = np.minimum(rows[i], rows[j])
-        rows[j] = np.maximum(rows[i], rows[j])
-        rows[i] = low
-    total = levels.reshape(n, -1).sum(axis=0)
-    cum = np.zeros_like(total)
-    chosen = np.full_like(total, KEY_CEILING)
-    for row in rows:
-        cum += row & WEIGHT_LEVELS
-        before = (2 * cum < total).astype(np.int64)
-        chosen = np.minimum(chosen, row + before * KEY_CEILING)
-    return np.asarray(np.right_shift(chosen, WEIGHT_BITS) / MEDIAN_KEY_PER_M).reshape(shape)
+# --- swaps over the take ----------------------------------------------------------------------
 
 
 def _swap_scan(
@@ -271,23 +151,16 @@ def _swap_scan(
     return np.asarray((value ^ odd) & decide)
 
 
-def _label_flip(x: F32Array, valid: F32Array, trust_w: F32Array, times: Array) -> Array:
-    """``(T, S)``: the live label-cost term of each frame's labels against the previous
-    frame of the same sensor (raw labels both): positive where they are mirrored."""
-    n = x.shape[2]
-    out = np.zeros((n, x.shape[0]))
+def _label_flip(x: Array, valid: BoolArray, state_w: Array, times: Array) -> Array:
+    """``(T, S)``: the label cost of each frame's labels against the previous frame of the
+    same sensor (raw labels both): positive where they are mirrored."""
+    n = x.shape[0]
+    out = np.zeros((n, x.shape[1]))
     if n < 2:
         return out
     step = np.diff(times)
-    cand = x[:, :, 1:][..., _PAIRED]  # (S, 3, T-1, 14)
-    prev = x[:, :, :-1]
-    inv_sigma = _PAIRED_INV_SIGMA.astype(np.float32)
-    direct = np.sqrt(np.square(cand - prev[..., _PAIRED]).sum(axis=1)) * inv_sigma
-    crossed = np.sqrt(np.square(cand - prev[..., _PAIRED_MIRROR]).sum(axis=1)) * inv_sigma
-    trust = trust_w[:, 1:, _PAIRED] * valid[:, :-1, _PAIRED] * valid[:, :-1, _PAIRED_MIRROR]
-    margin = np.minimum(direct, SWAP_COST_CLIP) - np.minimum(crossed, SWAP_COST_CLIP)
-    cost = SWAP_COST_LOGIT * (trust * margin).sum(axis=-1)  # (S, T-1)
-    out[1:] = (cost * (step <= MAX_DT_S)).T
+    cost = core.label_cost(x[1:], state_w[1:], x[:-1], valid[:-1])
+    out[1:] = cost * (step <= MAX_DT_S)[:, None]
     return out
 
 
@@ -298,12 +171,7 @@ def _forward_fill_index(have: BoolArray, take_start: IndexArray) -> IndexArray:
     return np.asarray(np.where(last >= take_start[:, None], last, -1))
 
 
-def _mirror(values: npt.NDArray[np.float32], swapped: F32Array) -> F32Array:
-    """Mirror the joint labels (last axis) where ``swapped`` (1.0, broadcast) is set."""
-    return np.asarray(values + swapped * (values[..., _MIRROR] - values), dtype=np.float32)
-
-
-# --- takes, facing, swaps ------------------------------------------------------------------
+# --- takes and facing ---------------------------------------------------------------------
 
 
 def _takes(times: list[float], body: list[bool]) -> tuple[IndexArray, BoolArray, BoolArray]:
@@ -332,16 +200,16 @@ def _takes(times: list[float], body: list[bool]) -> tuple[IndexArray, BoolArray,
 
 
 def _facing(
-    x: F32Array,
-    valid: F32Array,
-    state_w: F32Array,
+    x: Array,
+    valid: BoolArray,
+    state_w: Array,
     times: list[float],
     fresh: BoolArray,
     starts: BoolArray,
     positions: Array,
-) -> tuple[Array, F32Array]:
+) -> tuple[Array, Array]:
     """Facing ``(T, 2)`` (x, z) from the sensors, and each sensor's left-minus-right
-    ``(S, 3, T)`` of its shoulders plus hips (complete pairs only).
+    ``(T, S, 3)`` of its shoulders plus hips (complete pairs only).
 
     The axis is the sign-free consensus of the shoulder and hip lines, followed
     continuously from each fresh frame (a take's start or a reacquired body). Its sign is
@@ -349,27 +217,17 @@ def _facing(
     take starts facing the reference sensor and a reacquired body as it faced before the
     gap, unless the cue says otherwise.
     """
-    pairs = valid[..., _PAIR_LEFT] * valid[..., _PAIR_RIGHT]  # (S, T, 2)
-    lr = (pairs[:, None] * (x[..., _PAIR_LEFT] - x[..., _PAIR_RIGHT])).sum(axis=-1)
-    fx, fz = -lr[:, 2], lr[:, 0]
-    mag = np.maximum(np.hypot(fx, fz), TINY)
-    # Doubled angles (a line and its reverse agree), weighted by the line's length.
-    c2 = ((fz * fz - fx * fx) / mag).sum(axis=0)
-    s2 = (2.0 * fx * fz / mag).sum(axis=0)
+    lr = core.sensor_left_right(x, valid)
+    s2, c2 = core.line_consensus(lr)
     defined = (np.hypot(c2, s2) > TINY).tolist()
     doubled = np.arctan2(s2, c2).tolist()
 
-    # The label-free forward cue of every sensor (the live rule), each vector weighted by
-    # its joints' tracking-state weights (an inferred foot is a guess with 2.5x the error).
-    vectors = np.matmul(x, _CUE_T)  # (S, 3, T, 4)
-    complete = np.matmul(1.0 - valid, _CUE_NEEDS32) == 0  # (S, T, 4)
-    cue_w = complete * np.exp(np.matmul(np.log(np.maximum(state_w, TINY)), _CUE_NEEDS32))
-    length = np.sqrt(np.square(vectors).sum(axis=1))
-    scale = cue_w * np.minimum(1.0, FORWARD_CUE_CLIP_M / np.maximum(length, TINY))
-    cue = np.einsum("stc,sktc->kt", scale, vectors)  # (3, T)
-    weight = cue_w.sum(axis=(0, 2)).tolist()
-    cue_x = cue[0].tolist()
-    cue_z = cue[2].tolist()
+    # The label-free forward cue of every sensor, each vector weighted by its joints'
+    # tracking-state weights (an inferred foot is a guess with 2.5x the error).
+    cue, cue_weight = core.forward_cue(x, valid, state_w)  # (T, 3), (T,)
+    weight = cue_weight.tolist()
+    cue_x = cue[:, 0].tolist()
+    cue_z = cue[:, 2].tolist()
     flags = fresh.tolist()
     begins = starts.tolist()
 
@@ -406,18 +264,17 @@ def _facing(
                 # the first frame's cue is clear and seen by enough sensors. Here that is
                 # a prior, which the rest of the take's cue can still overturn.
                 link[i] = 0.0
-                joints = x[:, :, i].transpose(0, 2, 1).astype(np.float64)  # (S, 25, 3)
-                known = valid[:, i] > 0
-                side = toward_reference((sx, sz), joints, known, positions)
+                known = valid[i]
+                side = core.toward_reference((sx, sz), x[i], known, positions)
                 seen = int(known.any(axis=1).sum())
-                if start_sign_evidence(along, seen, x.shape[0], side) != along:
+                if core.start_sign_evidence(along, seen, x.shape[1], side) != along:
                     evidence[i] += side * SIGN_START_PRIOR_M_S
             elif previous is not None:  # reacquired: facing as it did before the gap
                 link[i] = 1.0 if sx * previous[0] + sz * previous[1] >= 0.0 else -1.0
         dt = times[i] - times[i - 1] if i and times[i] > times[i - 1] else DEFAULT_DT_S
         evidence[i] += along * min(dt, MAX_DT_S)
         previous = (sx, sz)
-    return axis * _sign_path(evidence, link)[:, None], np.asarray(lr, dtype=np.float32)
+    return axis * _sign_path(evidence, link)[:, None], lr
 
 
 def _sign_path(evidence: Array, link: Array) -> Array:
@@ -461,113 +318,17 @@ def _sign_path(evidence: Array, link: Array) -> Array:
     return signs
 
 
-def _cos_view(x: F32Array, valid: F32Array, positions: Array, facing: Array) -> Array:
-    """``(S, T)`` cosine between the facing and the direction to each sensor, seen from the
-    frame's centre (the sensors' mean SpineMid, else their mean joint)."""
-    mid = valid[:, :, J.SpineMid]  # (S, T)
-    n_mid = mid.sum(axis=0)
-    centre_mid = (mid[:, None] * x[..., J.SpineMid]).sum(axis=0) / np.maximum(n_mid, 1.0)
-    centre_all = x.sum(axis=(0, 3)) / np.maximum(valid.sum(axis=(0, 2)), 1.0)
-    centre = np.where(n_mid > 0, centre_mid, centre_all)  # (3, T)
-    to_x = positions[:, 0, None] - centre[None, 0]
-    to_z = positions[:, 2, None] - centre[None, 2]
-    dot = to_x * facing[None, :, 0] + to_z * facing[None, :, 1]
-    return np.asarray(np.clip(dot / np.maximum(np.hypot(to_x, to_z), 1e-9), -1.0, 1.0))
-
-
-def _angle_prior(cos_view: Array) -> Array:
-    """The live angle prior: log-odds that a sensor at this view angle reports swapped."""
-    return np.asarray((np.degrees(np.arccos(cos_view)) - SWAP_MID_DEG) / SWAP_WIDTH_DEG)
-
-
-def _label_cost(x: F32Array, trust_w: F32Array, ref: F32Array, ref_ok: BoolArray) -> Array:
-    """``(S, T)`` the live label-cost term: direct minus crossed distance to ``ref``
-    ``(3, T, 25)``, per paired joint in units of its error, clipped, weighted by trust."""
-    cand = x[..., _PAIRED]  # (S, 3, T, 14)
-    trust = trust_w[..., _PAIRED] * (ref_ok[:, _PAIRED] & ref_ok[:, _PAIRED_MIRROR])
-    inv_sigma = _PAIRED_INV_SIGMA.astype(np.float32)
-    direct = np.sqrt(np.square(cand - ref[..., _PAIRED]).sum(axis=1)) * inv_sigma
-    crossed = np.sqrt(np.square(cand - ref[..., _PAIRED_MIRROR]).sum(axis=1)) * inv_sigma
-    margin = np.minimum(direct, SWAP_COST_CLIP) - np.minimum(crossed, SWAP_COST_CLIP)
-    return np.asarray(SWAP_COST_LOGIT * (trust * margin).sum(axis=-1), dtype=np.float64)
-
-
-# --- fusion of many frames ----------------------------------------------------------------
-
-
-def _fuse_frames(
-    x: F32Array,
-    valid: F32Array,
-    state_w: F32Array,
-    tracked_in: F32Array,
-    positions: Array,
-    cos_view: Array,
-    lengths: Array,
-) -> tuple[F32Array, F32Array, BoolArray]:
-    """Robust location per frame and joint ``(3, T, 25)``, the summed final weights
-    ``(T, 25)`` and whether a tracked report survived ``(T, 25)``.
-
-    ``x`` ``(S, 3, T, 25)`` with labels put right and 0 where not ``valid``; ``valid``,
-    ``state_w`` (the state weight, 0 where not valid) and ``tracked_in`` ``(S, T, 25)``.
-    """
-    # Inverse-variance weights: tracking state, view angle, distance (the live rules).
-    pos = positions.astype(np.float32)
-    off2 = np.square(x[:, 0] - pos[:, 0, None, None])
-    off2 += np.square(x[:, 1] - pos[:, 1, None, None])
-    off2 += np.square(x[:, 2] - pos[:, 2, None, None])
-    dist_gain = np.maximum(
-        np.float32(MIN_DISTANCE_GAIN),
-        np.float32(1.0 - DISTANCE_GAIN_PER_M * REFERENCE_DISTANCE_M)
-        + np.float32(DISTANCE_GAIN_PER_M) * np.sqrt(off2),
-    )
-    view_gain = (1.0 + (0.5 * BACK_VIEW_EXTRA) * (1.0 - cos_view)).astype(np.float32)
-    w = state_w / np.square(view_gain[..., None] * dist_gain)
-
-    # The bone check: a candidate whose every bone misses the reference length gets no
-    # weight in the median (the live rule).
-    vec = x[..., _BONE_CHILDREN] - x[..., _BONE_PARENTS]  # (S, 3, T, 24)
-    complete = valid[..., _BONE_CHILDREN] * valid[..., _BONE_PARENTS]
-    blen = np.sqrt(np.square(vec).sum(axis=1))
-    resid = np.abs(blen - lengths.astype(np.float32)) * _BONE_INV_SIGMA32
-    resid = resid * complete + (1.0 - complete) * np.float32(NO_BONE)
-    padded = np.concatenate([resid, np.full((*resid.shape[:2], 1), NO_BONE, np.float32)], -1)
-    best = padded[..., _INCIDENT[:, 0]]
-    for col in range(1, _INCIDENT.shape[1]):
-        best = np.minimum(best, padded[..., _INCIDENT[:, col]])
-    u = np.minimum(best * np.float32(1.0 / BONE_CHECK_C), np.float32(1.0))
-    plausible = np.square(1.0 - u * u) + (best >= NO_BONE)
-
-    # Weighted coordinate-wise median over the sensors, then Tukey-biweight rounds.
-    centre = weighted_median(x, (state_w * plausible)[:, None]).astype(np.float32)
-    inv_scale2 = np.minimum(w * _JOINT_INV_TUKEY2, _MAX_INV_TUKEY2)
-    robust_w = w
-    total = w.sum(axis=0)
-    for _ in range(ROBUST_ITERATIONS):
-        d2 = np.square(x[:, 0] - centre[0])
-        d2 += np.square(x[:, 1] - centre[1])
-        d2 += np.square(x[:, 2] - centre[2])
-        u2 = np.minimum(d2 * inv_scale2, np.float32(1.0))
-        robust_w = w * np.square(1.0 - u2)
-        total = robust_w.sum(axis=0)
-        has = total > WEIGHT_SEEN
-        inverse = has / np.maximum(total, np.float32(TINY))
-        mean = (robust_w[:, None] * x).sum(axis=0) * inverse
-        centre = mean + (~has) * centre
-    tracked = (tracked_in * robust_w).max(axis=0) > 0
-    return np.asarray(centre, dtype=np.float32), np.asarray(total, dtype=np.float32), tracked
-
-
-# --- the temporal filter and the bones ------------------------------------------------------
+# --- the temporal filter ------------------------------------------------------------------
 
 
 def _line_fit(z: Array, info: Array, times: Array) -> tuple[Array, Array]:
     """Fit a line per joint and axis through frames t-1, t, t+1 and evaluate it at t.
 
-    ``z`` ``(3, T, 25)`` fused joints, ``info`` ``(T, 25)`` their inverse variance per axis
+    ``z`` ``(T, 25, 3)`` fused joints, ``info`` ``(T, 25)`` their inverse variance per axis
     (0 where unseen). Returns the filtered joints and their inverse variance (the fit's
     weights summed).
     """
-    n = z.shape[1]
+    n = z.shape[0]
     if n < 2:
         return z, info
     step = np.diff(times)
@@ -588,17 +349,17 @@ def _line_fit(z: Array, info: Array, times: Array) -> tuple[Array, Array]:
     tau_next[:-1] = step
     z_prev = np.zeros_like(z)
     z_next = np.zeros_like(z)
-    z_prev[:, 1:] = z[:, :-1]
-    z_next[:, :-1] = z[:, 1:]
+    z_prev[1:] = z[:-1]
+    z_next[:-1] = z[1:]
 
     # A manoeuvre: frame t far from the line through its neighbours (the live NIS rule).
     both = (w_prev > 0) & (w_next > 0)
     span = tau_next - tau_prev
     a = (tau_next / np.where(span > 0, span, 1.0))[:, None]  # interpolation weights
     b = 1.0 - a
-    resid = z - (a * z_prev + b * z_next)
+    resid = z - (a[..., None] * z_prev + b[..., None] * z_next)
     expected = var + a * a / np.maximum(w_prev, TINY) + b * b / np.maximum(w_next, TINY)
-    nis = np.square(resid).sum(axis=0) / (3.0 * expected)
+    nis = np.square(resid).sum(axis=-1) / (3.0 * expected)
     damp = 1.0 / (1.0 + MANOEUVRE_GAIN * np.maximum(0.0, nis - MANOEUVRE_NIS) * both)
     w_prev *= damp
     w_next *= damp
@@ -611,8 +372,8 @@ def _line_fit(z: Array, info: Array, times: Array) -> tuple[Array, Array]:
     det = sw * stt - st * st
     line = det > 1e-9 * sw * stt
     inv_det = line / np.where(line, det, 1.0)
-    c_prev = w_prev * (stt - st * tau_prev[:, None]) * inv_det
-    c_next = w_next * (stt - st * tau_next[:, None]) * inv_det
+    c_prev = (w_prev * (stt - st * tau_prev[:, None]) * inv_det)[..., None]
+    c_next = (w_next * (stt - st * tau_next[:, None]) * inv_det)[..., None]
     c_here = 1.0 - c_prev - c_next
     out = c_prev * z_prev + c_here * z + c_next * z_next
     return out, sw * seen
@@ -633,11 +394,11 @@ def _hold_unseen(
     if need.size == 0:
         return y, known
     out = y.copy()
-    bone_seen = seen[:, _BONE_CHILDREN] & seen[:, _BONE_PARENTS]
+    bone_seen = seen[:, BONE_CHILDREN] & seen[:, BONE_PARENTS]
     bone_last = _forward_fill_index(bone_seen, take_start)[need]  # (n, 24)
-    vectors = y[:, _BONE_CHILDREN] - y[:, _BONE_PARENTS]
+    vectors = y[:, BONE_CHILDREN] - y[:, BONE_PARENTS]
     held = vectors[np.maximum(bone_last, 0), np.arange(len(BONES))[None, :]]
-    fallback = (t_pose[_BONE_CHILDREN] - t_pose[_BONE_PARENTS])[None]
+    fallback = (t_pose[BONE_CHILDREN] - t_pose[BONE_PARENTS])[None]
     held = np.where((bone_last >= 0)[..., None], held, fallback)
     root_last = _forward_fill_index(seen[:, [J.SpineBase]], take_start)[need, 0]
     root = y[np.maximum(root_last, 0), J.SpineBase]
@@ -646,40 +407,12 @@ def _hold_unseen(
     any_last = _forward_fill_index(anything, take_start)[need, 0]
     frame = np.maximum(any_last, 0)
     first = np.argmax(seen[frame], axis=1)
-    walked = np.einsum("jb,nbk->njk", _PATHS, held)
+    walked = np.einsum("jb,nbk->njk", ROOT_PATHS, held)
     anchor = y[frame, first] - walked[np.arange(need.size), first]
     root = np.where((root_last >= 0)[:, None], root, anchor)
     walked += root[:, None, :]
     out[need] = np.where(seen[need][..., None], y[need], walked)
     return out, known
-
-
-def _bones(y: Array, var: Array, lengths: Array) -> Array:
-    """All frames at the reference bone lengths: the live projection rounds and the walk.
-
-    ``y`` ``(T, 25, 3)`` finite, ``var`` ``(T, 25)`` each joint's variance (it shares the
-    corrections: the better known joint moves less), ``lengths`` ``(24,)``.
-    """
-    n = y.shape[0]
-    bones = len(BONES)
-    var_child = var[:, _BONE_CHILDREN].T  # (24, T)
-    var_parent = var[:, _BONE_PARENTS].T
-    total = var_child + var_parent
-    share_parent = (var_parent / total)[:, None, :]  # (24, 1, T)
-    share_child = (var_child / total)[:, None, :]
-    target = lengths[:, None]
-    pose = np.ascontiguousarray(y.transpose(1, 2, 0)).reshape(JOINT_COUNT, 3 * n)
-    for _ in range(BONE_ITERATIONS):
-        d = (_BONE_DIFF @ pose).reshape(bones, 3, n)
-        length = np.sqrt(np.square(d).sum(axis=1)) + TINY  # (24, T)
-        corr = (1.0 - target / length)[:, None, :] * d
-        pose = pose + _INCIDENCE_PARENT @ (corr * share_parent).reshape(bones, 3 * n)
-        pose = pose - _INCIDENCE_CHILD @ (corr * share_child).reshape(bones, 3 * n)
-    d = (_BONE_DIFF @ pose).reshape(bones, 3, n)
-    length = np.sqrt(np.square(d).sum(axis=1)) + TINY
-    unit_bones = (d * (target / length)[:, None, :]).reshape(bones, 3 * n)
-    out = (pose[J.SpineBase][None, :] + _PATHS @ unit_bones).reshape(JOINT_COUNT, 3, n)
-    return np.ascontiguousarray(out.transpose(2, 0, 1))
 
 
 # --- the whole recording -------------------------------------------------------------------
@@ -702,31 +435,26 @@ def fuse_robust_batch(
     bone at the reference length, state 2 where a tracked report survived, 1 where inferred
     or held, 0 with NaN before a joint was seen and once the take is lost. Frame t uses
     frames up to t + 1, except for the facing's sign, which weighs the whole take. Raises
-    :class:`~capture.fusion.robust.RobustFuserError` for arrays of the wrong shapes or
+    :class:`~capture.fusion.robust_core.RobustFuserError` for arrays of the wrong shapes or
     states, or a reference without 24 positive bone lengths.
     """
     raw = np.asarray(sequence_joints, dtype=np.float64)
-    states_in = np.asarray(tracking)
+    states = np.asarray(tracking)
     positions = np.asarray(sensor_positions, dtype=np.float64)
     forward = np.asarray(sensor_forward, dtype=np.float64)
     times = np.asarray(times_s, dtype=np.float64)
-    lengths = reference_bone_lengths(reference)
-    _check(raw, states_in, positions, forward, times, lengths)
+    lengths = core.reference_bone_lengths(reference)
+    _check(raw, states, positions, forward, times, lengths)
     n_frames, n_sensors = raw.shape[:2]
     out = np.full((n_frames, JOINT_COUNT, 3), np.nan)
     out_states = np.zeros((n_frames, JOINT_COUNT), dtype=np.uint8)
     if n_frames == 0 or n_sensors == 0:
         return out, out_states
 
-    # Sensor-major arrays: x (S, 3, T, 25), per candidate (S, T, 25).
-    x = np.ascontiguousarray(raw.transpose(1, 3, 0, 2), dtype=np.float32)
-    states = np.ascontiguousarray(states_in.transpose(1, 0, 2)).astype(np.intp)
-    valid_b = (states != NOT_TRACKED) & np.isfinite(x.sum(axis=1))
-    valid = valid_b.astype(np.float32)
-    x = np.fmin(np.fmax(x, -COORD_LIMIT_M), COORD_LIMIT_M) * valid[:, None]
-    state_w = _STATE_WEIGHT.astype(np.float32)[states] * valid
-    tracked_in = (states == TRACKED) * valid
-    body = valid_b.any(axis=2).T  # (T, S)
+    # The core's frames-first layout: x (T, S, 25, 3), per candidate (T, S, 25).
+    x, valid = core.candidates(raw, states)
+    state_w = core.state_weights(states, valid)
+    body = np.any(valid, axis=2)  # (T, S)
     time_list = times.tolist()
     take_start, live, fresh = _takes(time_list, body.any(axis=1).tolist())
     decide = body & live[:, None]
@@ -734,47 +462,43 @@ def fuse_robust_batch(
     # Facing and the first pass of swap decisions, from the sensors alone.
     starts = fresh & (take_start == np.arange(n_frames))
     facing, lr = _facing(x, valid, state_w, time_list, fresh, starts, positions)
-    cos_view = _cos_view(x, valid, positions, facing)
-    prior = _angle_prior(cos_view)
-    own = -lr[:, 2] * facing[None, :, 0] + lr[:, 0] * facing[None, :, 1]
-    first = prior - FIRST_PASS_FACING_LOGIT * np.clip(own / FACING_LINE_SCALE_M, -1.0, 1.0)
+    cos_view = core.view_cosines(core.sensor_centre(x, valid), facing, positions)
+    prior = core.angle_prior(cos_view)
+    first = prior - FIRST_PASS_FACING_LOGIT * core.facing_agreement(lr, facing)
     flip = _label_flip(x, valid, state_w, times)
-    swapped1 = _swap_scan(first.T, flip, decide, take_start)
+    swapped1 = _swap_scan(first, flip, decide, take_start)
 
-    def fuse(
-        frames: IndexArray | slice, swapped: BoolArray
-    ) -> tuple[F32Array, F32Array, BoolArray]:
-        m = swapped.T.astype(np.float32)[..., None]  # (S, T, 1)
-        return _fuse_frames(
-            _mirror(x[:, :, frames], m[:, None]),
-            _mirror(valid[:, frames], m),
-            _mirror(state_w[:, frames], m),
-            _mirror(tracked_in[:, frames], m),
+    def fuse(frames: IndexArray | slice, swapped: BoolArray) -> core.Fused:
+        return core.fuse_candidates(
+            core.mirror_labels(x[frames], swapped),
+            core.mirror_labels(valid[frames], swapped),
+            core.mirror_labels(states[frames], swapped),
             positions,
-            cos_view[:, frames],
+            cos_view[frames],
             lengths,
         )
 
-    fused, weight, tracked = fuse(slice(None), swapped1)
+    fused = fuse(slice(None), swapped1)
+    joints, weight, tracked = fused.joints, fused.weight, fused.tracked
 
-    # Second pass: the live label cost against the first pass's fused pose, same continuity.
-    second = prior + _label_cost(x, state_w, fused, weight > WEIGHT_SEEN)
-    swapped = _swap_scan(second.T, flip, decide, take_start)
+    # Second pass: the label cost against the first pass's fused pose, same continuity.
+    ref_ok = (weight > WEIGHT_SEEN)[:, None]
+    second = prior + core.label_cost(x, state_w, joints[:, None], ref_ok)
+    swapped = _swap_scan(second, flip, decide, take_start)
     redo = np.flatnonzero((swapped != swapped1).any(axis=1))
     if redo.size:
-        fused[:, redo], weight[redo], tracked[redo] = fuse(redo, swapped[redo])
+        again = fuse(redo, swapped[redo])
+        joints[redo], weight[redo], tracked[redo] = again.joints, again.weight, again.tracked
 
     # Temporal filter, joints nobody sees, bones.
     seen = (weight > WEIGHT_SEEN) & live[:, None]
     info = seen * (3.0 * weight / np.square(SIGMA_M))
-    filtered, info_f = _line_fit(fused.astype(np.float64) * seen, info, times)
-    filled, known = _hold_unseen(
-        np.ascontiguousarray(filtered.transpose(1, 2, 0)), seen, live, take_start, reference.t_pose
-    )
+    filtered, info_f = _line_fit(joints * seen[..., None], info, times)
+    filled, known = _hold_unseen(filtered, seen, live, take_start, reference.t_pose)
     var = np.where(
         seen, np.maximum(1.0 / np.maximum(info_f, TINY), MIN_BONE_VAR_M2), UNKNOWN_BONE_VAR_M2
     )
-    constrained = _bones(filled, var, lengths)
+    constrained = core.bone_projection(filled, var, lengths)
 
     show = known & live[:, None]
     out = np.where(show[..., None], constrained, np.nan)
@@ -810,10 +534,6 @@ def _check(
             f"{JOINT_COUNT}), sensor_positions and sensor_forward (S, 3), times_s (T,); got "
             f"{raw.shape}, {states.shape}, {positions.shape}, {forward.shape}, {times.shape}"
         )
-    if states.size and (int(states.max()) > TRACKED or int(states.min()) < NOT_TRACKED):
-        raise RobustFuserError(
-            f"tracking states must be {NOT_TRACKED}, {INFERRED} or {TRACKED} (Kinect SDK); "
-            f"got values from {int(states.min())} to {int(states.max())}"
-        )
+    core.check_states(states)
     if n_frames > 1 and not (np.diff(times) >= 0).all():
         raise RobustFuserError("times_s must not decrease (frames in time order)")

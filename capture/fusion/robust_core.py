@@ -1,0 +1,622 @@
+"""The stateless rules of the robust fusion, written once for one frame or many.
+
+Both forms of the ``robust`` method call these functions: the live form
+(:class:`capture.fusion.robust.RobustFuser`) with one frame at a time, the batch form
+(:func:`capture.fusion.batch.fuse_robust_batch`) with a whole recording. Arrays are
+frames first: ``(F, S, J, 3)`` sensor joints for F frames, S sensors and J = 25 joints,
+``(F, S, J)`` per-candidate values, ``(F, S)`` per-sensor values, ``(F, J, 3)`` fused joints.
+What the two forms do differently (the temporal filter and prediction, how the facing's
+sign and the swap decisions are carried from frame to frame) stays in their modules.
+
+Here: the constants of both forms (the scales of the tracker's errors, the thresholds, the
+filter's noise), the index tables over the skeleton, and the rules: which candidates are
+valid, mirroring a sensor's labels, each sensor's shoulder and hip line and its
+consensus, the label-free forward cue, the body's centre and the view angles, the swap
+evidence terms (angle prior, own facing, paired-joint label cost), the inverse-variance
+weights, the bone check, the weighted median, the Tukey rounds and the bone projection.
+The reasons and the measurements are in ``docs/fusion_robust.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from typing import Any, NamedTuple, TypeVar
+
+import numpy as np
+import numpy.typing as npt
+
+from capture.errors import CaptureError
+from capture.fusion.model import Array, ReferenceModel
+from capture.skeleton import (
+    BONES,
+    INFERRED,
+    JOINT_COUNT,
+    JOINT_GROUPS,
+    LEFT_JOINTS,
+    MIRROR,
+    NOT_TRACKED,
+    PARENTS,
+    RECONSTRUCTION_JOINTS,
+    TRACKED,
+    J,
+)
+
+BoolArray = npt.NDArray[np.bool_]
+IndexArray = npt.NDArray[np.intp]
+StateArray = npt.NDArray[np.uint8]
+# Tracking states as given (any integer type).
+States = npt.NDArray[np.integer[Any]]
+ScalarT = TypeVar("ScalarT", bound=np.generic)
+
+# --- what one sensor's tracker gets wrong (the scales of weights and thresholds) -------
+# Front-view 3-D error (m) per joint group: Kinect v2 joint errors of a few centimetres,
+# torso best, ankles and feet worst (Wang et al. 2015; Otte et al. 2016).
+GROUP_SIGMA_M: dict[str, float] = {
+    "torso": 0.025,
+    "shoulders_hips": 0.035,
+    "elbows_knees": 0.040,
+    "wrists_hands": 0.050,
+    "ankles_feet": 0.070,
+}
+# An inferred (occluded) joint is guessed from the pose prior, with about 2.5 times the
+# error of a tracked one: 1 / 2.5^2 of its inverse-variance weight.
+INFERRED_WEIGHT = 0.16
+# The tracker is trained on front views: its error grows toward the side (about x1.4)
+# and the back (about x1.7) (Wang et al. 2015, three viewpoints). Modelled smoothly as the
+# gain 1 + BACK_VIEW_EXTRA * (1 - cos(angle)) / 2, angle between facing and sensor.
+BACK_VIEW_EXTRA = 0.7
+# Error grows with range (depth noise grows with distance): +15% per metre beyond 2.5 m,
+# never below 0.8 of the reference.
+DISTANCE_GAIN_PER_M = 0.15
+REFERENCE_DISTANCE_M = 2.5
+MIN_DISTANCE_GAIN = 0.8
+
+# --- robust fusion ----------------------------------------------------------------------
+# Tukey biweight cut-off in units of the candidate's expected error: 4.685 keeps 95%
+# efficiency on Gaussian data; farther candidates (a mis-fitted limb's 30 cm outlier, a
+# swap left undone) get no weight.
+TUKEY_C = 4.685
+# Reweighting rounds after the median: two settle the estimate (a third changes the mean
+# error by under 0.1 mm).
+ROBUST_ITERATIONS = 2
+# Floor (m) on a candidate's error scale: sensors whose per-session biases differ by a few
+# centimetres must not reject each other.
+MIN_SCALE_M = 0.03
+# A joint counts as seen when its candidates' summed final weight exceeds this; the floor
+# keeps the weighted mean's division finite.
+WEIGHT_SEEN = 1e-9
+WEIGHT_FLOOR = 1e-12
+
+# A candidate whose own bones (to its parent and children) all miss the reference length
+# by more than this many combined joint errors gets no weight in the median: a single
+# misplaced joint breaks every bone it is in, and the median must not start from it.
+BONE_CHECK_C = 4.0
+
+# --- left/right swaps of sensors that see the back --------------------------------------
+# Logistic prior on the angle between the facing and the direction to the sensor: even
+# odds at SWAP_MID_DEG (between the side and the back), one unit of log-odds per
+# SWAP_WIDTH_DEG. Weak on purpose: the data terms decide in the band in between.
+SWAP_MID_DEG = 105.0
+SWAP_WIDTH_DEG = 10.0
+# The tracker keeps its hypothesis for a while: log-odds bonus for the previous decision.
+SWAP_STICKY_LOGIT = 1.5
+# Log-odds per unit of label-cost margin: the sum over paired joints of distance / sigma
+# to the reference joint, each clipped at SWAP_COST_CLIP so one outlier counts little. A
+# clear case (shoulders 35 cm apart, sigma 3.5 cm) gives about 4 per pair.
+SWAP_COST_LOGIT = 0.4
+SWAP_COST_CLIP = 6.0
+# A sensor's own facing (from its labels) against the consensus counts at full strength
+# once its shoulder + hip line is this long (m).
+FACING_LINE_SCALE_M = 0.15
+
+# A take starts facing the reference sensor (the studio's front, by the screen: the T-pose
+# that measures the performer is done facing it). An ankle's and a foot's tracker error
+# is as large as the foot's forward offset, so the label-free cue of one sensor, or of
+# four in a straight-legged stance, can point either way. At a take's first frame the cue
+# decides the sign only when it is clear (beyond GUARD_FLIP_M per cue vector) and comes
+# from at least this share of the sensors; otherwise the sign that faces the reference
+# sensor is taken.
+START_CUE_SENSOR_SHARE = 0.5
+
+# --- the label-free forward cue -----------------------------------------------------------
+# Each forward-cue vector (foot - ankle, knee - hip/ankle midpoint) is clipped to this
+# length (m), so one outlier cannot dominate.
+FORWARD_CUE_CLIP_M = 0.2
+# The cue (per vector, m, along the facing) that counts as clearly backward: the live
+# guard mirrors the state beyond it, and the batch form's cost of a sign change is made
+# of it.
+GUARD_FLIP_M = 0.02
+
+# --- time ---------------------------------------------------------------------------------
+# White-acceleration spectral density (m^2/s^3) per group: the torso moves smoothly, hands
+# and feet accelerate hard (kicks and punches reach 100 m/s^2 for a few frames).
+GROUP_ACCEL_Q: dict[str, float] = {
+    "torso": 2.0,
+    "shoulders_hips": 4.0,
+    "elbows_knees": 15.0,
+    "wrists_hands": 40.0,
+    "ankles_feet": 40.0,
+}
+# A large innovation means a manoeuvre: the process noise is raised by
+# 1 + MANOEUVRE_GAIN * max(0, nis - MANOEUVRE_NIS) (nis: normalised innovation squared,
+# per axis).
+MANOEUVRE_NIS = 4.0
+MANOEUVRE_GAIN = 1.0
+# After a gap longer than this (s) with no body in any sensor, the past is too old to
+# judge labels by (the performer may have turned): facing and swaps are found again from
+# the sensors, as on a first frame.
+REACQUIRE_S = 0.2
+# With no body in any sensor for longer than this (s) the take is lost: no output, and the
+# facing and swap states start afresh when the body comes back.
+LOST_S = 0.5
+# Time step when the views' times do not advance (s): the Kinect's 30 fps; and the longest
+# step over which one frame is tied to the next.
+DEFAULT_DT_S = 1.0 / 30.0
+MAX_DT_S = 0.2
+
+# --- bone lengths ------------------------------------------------------------------------
+# Rounds of simultaneous distance-constraint projection before the walk. Without them the
+# walk pushes every bone's length error down the chain to the hands and feet; six rounds
+# take most of the gain (more change the result by well under a millimetre).
+BONE_ITERATIONS = 6
+# Each joint moves by the mean of its bones' corrections times this (over-relaxed Jacobi:
+# a joint shared by two bones would otherwise move only half way).
+BONE_RELAXATION = 2.0
+# Variance floor (m^2) when sharing a correction, and the variance given to a joint not
+# seen yet (it follows its bones entirely).
+MIN_BONE_VAR_M2 = 1e-6
+UNKNOWN_BONE_VAR_M2 = 1.0
+# Added to a squared bone length before its root, so a zero-length bone stays finite.
+BONE_LENGTH2_FLOOR = 1e-18
+
+
+class RobustFuserError(CaptureError, RuntimeError):
+    """The fuser was used out of order or given arrays of the wrong shape."""
+
+
+def per_joint(table: dict[str, float]) -> Array:
+    """``(25,)``: each joint's value from a table by joint group."""
+    out = np.zeros(JOINT_COUNT)
+    for group, members in JOINT_GROUPS.items():
+        out[list(members)] = table[group]
+    return out
+
+
+# --- tables over the skeleton --------------------------------------------------------------
+
+SIGMA_M = per_joint(GROUP_SIGMA_M)
+ACCEL_Q = per_joint(GROUP_ACCEL_Q)
+MIRROR_INDEX = np.array(MIRROR)
+IDENTITY_INDEX = np.arange(JOINT_COUNT)
+PARENT_INDEX = np.array([max(p, 0) for p in PARENTS])  # SpineBase: itself
+# The paired (left or right) joints of the reconstruction subset, and their mirrors.
+PAIRED_JOINTS = np.array(
+    sorted(
+        j for j in set(LEFT_JOINTS) | {MIRROR[j] for j in LEFT_JOINTS} if j in RECONSTRUCTION_JOINTS
+    )
+)
+PAIRED_MIRROR = MIRROR_INDEX[PAIRED_JOINTS]
+PAIRED_INV_SIGMA = 1.0 / SIGMA_M[PAIRED_JOINTS]
+# Inverse-variance weight per Kinect tracking state.
+STATE_WEIGHT = np.zeros(max(NOT_TRACKED, INFERRED, TRACKED) + 1)
+STATE_WEIGHT[INFERRED] = INFERRED_WEIGHT
+STATE_WEIGHT[TRACKED] = 1.0
+PAIR_LEFT = np.array([J.ShoulderLeft, J.HipLeft])
+PAIR_RIGHT = np.array([J.ShoulderRight, J.HipRight])
+# Left-minus-right of the shoulders plus the hips, as one weighted sum over joints.
+LEFT_RIGHT = np.zeros(JOINT_COUNT)
+LEFT_RIGHT[PAIR_LEFT] = 1.0
+LEFT_RIGHT[PAIR_RIGHT] = -1.0
+BONE_PARENTS = np.array([p for p, _ in BONES])
+BONE_CHILDREN = np.array([c for _, c in BONES])
+# A bone's length error in units of its two joints' combined error.
+BONE_INV_SIGMA = 1.0 / np.hypot(SIGMA_M[BONE_CHILDREN], SIGMA_M[BONE_PARENTS])
+
+
+def _incidence() -> tuple[Array, Array]:
+    """``(25, 24)`` bone->joint incidence (parent side, child side), Jacobi-averaged."""
+    child = np.zeros((JOINT_COUNT, len(BONES)))
+    parent = np.zeros((JOINT_COUNT, len(BONES)))
+    child[BONE_CHILDREN, np.arange(len(BONES))] = 1.0
+    parent[BONE_PARENTS, np.arange(len(BONES))] = 1.0
+    degree = child.sum(axis=1) + parent.sum(axis=1)
+    scale = BONE_RELAXATION / degree[:, None]
+    return parent * scale, child * scale
+
+
+INCIDENCE_PARENT, INCIDENCE_CHILD = _incidence()
+
+
+def _root_paths() -> Array:
+    """``(25, 24)``: 1 where a bone lies on the path from SpineBase to a joint."""
+    paths = np.zeros((JOINT_COUNT, len(BONES)))
+    bone_of_child = {child: i for i, (_, child) in enumerate(BONES)}
+    for joint in range(JOINT_COUNT):
+        k = joint
+        while PARENTS[k] >= 0:
+            paths[joint, bone_of_child[k]] = 1.0
+            k = PARENTS[k]
+    return paths
+
+
+ROOT_PATHS = _root_paths()
+
+
+def _incident_bones() -> IndexArray:
+    """``(25, k)``: the bones touching each joint, padded with the index ``len(BONES)``."""
+    touching = [[b for b, (p, c) in enumerate(BONES) if j in (p, c)] for j in range(JOINT_COUNT)]
+    width = max(len(t) for t in touching)
+    return np.array([t + [len(BONES)] * (width - len(t)) for t in touching])
+
+
+INCIDENT_BONES = _incident_bones()
+# ``(24, 25)``: bone vectors (child - parent) as one product.
+BONE_DIFF = np.zeros((len(BONES), JOINT_COUNT))
+BONE_DIFF[np.arange(len(BONES)), BONE_CHILDREN] = 1.0
+BONE_DIFF[np.arange(len(BONES)), BONE_PARENTS] = -1.0
+
+
+def _forward_cue_matrix() -> Array:
+    """``(4, 25)``: foot - ankle (left, right), knee - (hip + ankle) / 2 (left, right)."""
+    feet = (J.FootLeft, J.FootRight)
+    ankles = (J.AnkleLeft, J.AnkleRight)
+    knees = (J.KneeLeft, J.KneeRight)
+    hips = (J.HipLeft, J.HipRight)
+    m = np.zeros((4, JOINT_COUNT))
+    for side in range(2):
+        m[side, feet[side]] = 1.0
+        m[side, ankles[side]] = -1.0
+        m[2 + side, knees[side]] = 1.0
+        m[2 + side, hips[side]] = -0.5
+        m[2 + side, ankles[side]] = -0.5
+    return m
+
+
+FORWARD_CUE = _forward_cue_matrix()
+FORWARD_CUE_NEEDS = (FORWARD_CUE != 0).astype(np.float64).T  # (25, 4): joints each needs
+# Tukey scale per joint: inverse squared cut-off distance per unit weight, and its cap.
+_INV_TUKEY2 = 1.0 / (TUKEY_C * SIGMA_M) ** 2
+_MAX_INV_TUKEY2 = 1.0 / (TUKEY_C * MIN_SCALE_M) ** 2
+
+
+def reference_bone_lengths(reference: ReferenceModel) -> npt.NDArray[np.float64]:
+    """The reference's bone lengths, checked: one positive length per bone, in BONES order."""
+    lengths = np.asarray(reference.bone_lengths_m, dtype=np.float64)
+    if lengths.shape != (len(BONES),) or not (np.isfinite(lengths).all() and (lengths > 0).all()):
+        raise RobustFuserError(
+            f"the reference model needs {len(BONES)} positive bone lengths in BONES order, "
+            f"got shape {lengths.shape}; build it with ReferenceModel.from_t_pose"
+        )
+    return lengths
+
+
+def check_states(states: npt.NDArray[np.generic]) -> None:
+    """Raise :class:`RobustFuserError` unless every value is a Kinect tracking state."""
+    if states.size and (int(states.max()) > TRACKED or int(states.min()) < NOT_TRACKED):
+        raise RobustFuserError(
+            f"tracking states must be {NOT_TRACKED}, {INFERRED} or {TRACKED} (Kinect SDK); "
+            f"got values from {int(states.min())} to {int(states.max())}"
+        )
+
+
+def norm(v: Array) -> Array:
+    """Lengths of the vectors along the last axis."""
+    return np.asarray(np.sqrt(np.einsum("...k,...k->...", v, v)))
+
+
+# --- candidates ---------------------------------------------------------------------------
+
+
+def candidates(raw: Array, states: States) -> tuple[Array, BoolArray]:
+    """The usable reports: joints with 0 where not valid, and which are valid.
+
+    ``raw`` ``(F, S, 25, 3)`` (NaN where a sensor has no value), ``states`` ``(F, S, 25)``.
+    A report is valid when it is tracked or inferred and finite.
+    """
+    # A sum is finite exactly when its three terms are (written out: a reduction over a
+    # last axis of 3 is slow on many frames).
+    finite = np.isfinite(raw[..., 0] + raw[..., 1] + raw[..., 2])
+    valid = (states != NOT_TRACKED) & finite
+    return np.where(valid[..., None], raw, 0.0), valid
+
+
+def state_weights(states: States, valid: BoolArray) -> Array:
+    """``(F, S, 25)`` inverse-variance weight of each report's tracking state (0 if invalid)."""
+    return np.asarray(STATE_WEIGHT[states] * valid)
+
+
+def mirror_labels(values: npt.NDArray[ScalarT], swapped: BoolArray) -> npt.NDArray[ScalarT]:
+    """Swap left and right (the joint axis, 2) of the sensors that report them swapped.
+
+    ``values`` ``(F, S, 25)`` or ``(F, S, 25, 3)``, ``swapped`` ``(F, S)``.
+    """
+    out = values.copy()
+    frames, sensors = np.nonzero(swapped)
+    if frames.size:  # only the swapped sensors' rows are touched
+        out[frames, sensors] = values[frames, sensors][:, MIRROR_INDEX]
+    return out
+
+
+# --- facing ---------------------------------------------------------------------------------
+
+
+def sensor_left_right(x: Array, valid: BoolArray) -> Array:
+    """``(F, S, 3)``: each sensor's shoulder + hip left-minus-right (complete pairs only)."""
+    ok = valid[:, :, PAIR_LEFT] & valid[:, :, PAIR_RIGHT]
+    return np.asarray(np.einsum("fsp,fspk->fsk", ok, x[:, :, PAIR_LEFT] - x[:, :, PAIR_RIGHT]))
+
+
+def line_consensus(left_right: Array) -> tuple[Array, Array]:
+    """Sign-free consensus of the sensors' lines: ``(sin, cos)`` sums ``(F,)`` of the
+    doubled facing angle, each sensor weighted by its line's length.
+
+    Doubled angles make a line and its reverse agree; half the angle of the sums is the
+    consensus axis, up to its sign.
+    """
+    fx, fz = -left_right[..., 2], left_right[..., 0]
+    ang = np.arctan2(fx, fz)
+    mag = np.hypot(fx, fz)[:, None, :]
+    s2 = np.matmul(mag, np.sin(2 * ang)[..., None])[:, 0, 0]
+    c2 = np.matmul(mag, np.cos(2 * ang)[..., None])[:, 0, 0]
+    return s2, c2
+
+
+def facing_agreement(left_right: Array, facing: Array) -> Array:
+    """``(F, S)`` in [-1, 1]: how far each sensor's own facing (from its labels) agrees
+    with ``facing`` ``(F, 2)`` (x, z); full once its line is FACING_LINE_SCALE_M long."""
+    own = -left_right[..., 2] * facing[:, None, 0] + left_right[..., 0] * facing[:, None, 1]
+    return np.asarray(np.clip(own / FACING_LINE_SCALE_M, -1.0, 1.0))
+
+
+def forward_cue(x: Array, valid: BoolArray, state_w: Array | None = None) -> tuple[Array, Array]:
+    """Label-free horizontal vector toward the performer's front ``(F, 3)``, and the
+    vectors' summed weight ``(F,)``, over all sensors of each frame.
+
+    ``x`` ``(F, S, 25, 3)``, finite (any value where not ``valid``). Feet lie ahead of the
+    ankles and bent knees ahead of the hip-ankle midpoint whichever side a tracker calls
+    left, so swapping the labels leaves the cue unchanged. Each of the four vectors per
+    skeleton is clipped to :data:`FORWARD_CUE_CLIP_M`. With ``state_w`` (tracking-state
+    weights, shaped as ``valid``) each vector counts with the product of its joints'
+    weights (an inferred foot is a guess with 2.5x the error); without, every complete
+    vector counts 1, and the weight is how many made it.
+    """
+    frames = x.shape[0]
+    vectors = np.matmul(FORWARD_CUE, x)  # (F, S, 4, 3)
+    w = (np.matmul(~valid, FORWARD_CUE_NEEDS) == 0).astype(np.float64)  # (F, S, 4)
+    if state_w is not None:
+        w *= np.exp(np.matmul(np.log(np.maximum(state_w, WEIGHT_FLOOR)), FORWARD_CUE_NEEDS))
+    scale = w * np.minimum(1.0, FORWARD_CUE_CLIP_M / np.maximum(norm(vectors), WEIGHT_FLOOR))
+    total = (scale[..., None] * vectors).reshape(frames, -1, 3).sum(axis=1)
+    total[:, 1] = 0.0
+    return total, w.reshape(frames, -1).sum(axis=1)
+
+
+def sensor_centre(x: Array, valid: BoolArray) -> Array:
+    """``(F, 3)``: the body's centre from the sensors: their mean SpineMid where any sees
+    it, else the mean of every valid joint (0 where nothing is valid)."""
+    n_mid = valid[:, :, J.SpineMid].sum(axis=1)
+    centre = x[:, :, J.SpineMid].sum(axis=1) / np.maximum(n_mid, 1)[:, None]
+    lacking = np.flatnonzero(n_mid == 0)
+    if lacking.size:  # rare: nobody sees SpineMid
+        n_all = valid[lacking].sum(axis=(1, 2))
+        centre[lacking] = x[lacking].sum(axis=(1, 2)) / np.maximum(n_all, 1)[:, None]
+    return np.asarray(centre)
+
+
+def toward_reference(
+    axis: tuple[float, float], joints: Array, valid: BoolArray, positions: Array
+) -> float:
+    """+1 if the horizontal ``axis`` points from the body toward sensor 0 (the reference),
+    -1 if away, 0 when unknown. ``joints`` ``(S, 25, 3)`` (0 where not valid), ``valid``
+    ``(S, 25)``; the body's centre is :func:`sensor_centre`."""
+    if not valid.any():
+        return 0.0
+    centre = sensor_centre(joints[None], valid[None])[0]
+    dot = axis[0] * float(positions[0, 0] - centre[0]) + axis[1] * float(
+        positions[0, 2] - centre[2]
+    )
+    return float(np.sign(dot))
+
+
+def start_sign_evidence(along: float, seen: int, sensors: int, toward: float) -> float:
+    """At a take's first frame: the cue (m per vector along the axis) where it is clear and
+    seen by enough sensors, else the reference sensor's side (START_CUE_SENSOR_SHARE)."""
+    clear = abs(along) > GUARD_FLIP_M and seen >= START_CUE_SENSOR_SHARE * sensors
+    return along if clear or toward == 0.0 else toward
+
+
+def view_cosines(centre: Array, facing: Array, positions: Array) -> Array:
+    """``(F, S)`` cosine between the facing ``(F, 2)`` (x, z) and the horizontal direction
+    from the body's ``centre`` ``(F, 3)`` to each sensor (``positions`` ``(S, 3)``)."""
+    to_x = positions[None, :, 0] - centre[:, None, 0]
+    to_z = positions[None, :, 2] - centre[:, None, 2]
+    dot = to_x * facing[:, None, 0] + to_z * facing[:, None, 1]
+    return np.asarray(np.clip(dot / np.maximum(np.hypot(to_x, to_z), 1e-9), -1, 1))
+
+
+# --- swap evidence ------------------------------------------------------------------------
+
+
+def angle_prior(cos_view: Array) -> Array:
+    """The angle prior: log-odds that a sensor at this view angle reports swapped."""
+    return np.asarray((np.degrees(np.arccos(cos_view)) - SWAP_MID_DEG) / SWAP_WIDTH_DEG)
+
+
+def label_cost(x: Array, trust: Array, ref: Array, ref_valid: BoolArray | None = None) -> Array:
+    """``(F, S)`` log-odds that each sensor's labels are swapped, from how near ``ref``
+    its paired joints lie as labelled and crossed.
+
+    The sum over the paired joints of direct minus crossed distance to ``ref`` (joints,
+    broadcast to ``x`` ``(F, S, 25, 3)``), each in units of the joint's error and clipped
+    at :data:`SWAP_COST_CLIP`, weighted by ``trust`` ``(F, S, 25)``; where ``ref_valid``
+    (broadcast to ``trust``) is given, a joint counts only if it and its mirror are known.
+    """
+    cand = x[..., PAIRED_JOINTS, :]
+    direct = np.minimum(norm(cand - ref[..., PAIRED_JOINTS, :]) * PAIRED_INV_SIGMA, SWAP_COST_CLIP)
+    crossed = np.minimum(norm(cand - ref[..., PAIRED_MIRROR, :]) * PAIRED_INV_SIGMA, SWAP_COST_CLIP)
+    w = trust[..., PAIRED_JOINTS]
+    if ref_valid is not None:
+        w = w * (ref_valid[..., PAIRED_JOINTS] & ref_valid[..., PAIRED_MIRROR])
+    return np.asarray(SWAP_COST_LOGIT * np.einsum("fsj,fsj->fs", w, direct - crossed))
+
+
+# --- weights, the bone check, the robust location -------------------------------------------
+
+
+def candidate_weights(x: Array, state_w: Array, positions: Array, cos_view: Array) -> Array:
+    """``(F, S, 25)`` inverse-variance weights: tracking state, view angle, distance.
+
+    ``x`` ``(F, S, 25, 3)``, ``state_w`` ``(F, S, 25)``, ``positions`` ``(S, 3)``,
+    ``cos_view`` ``(F, S)``.
+    """
+    view_gain = 1.0 + (0.5 * BACK_VIEW_EXTRA) * (1.0 - cos_view)
+    dist_gain = np.maximum(
+        MIN_DISTANCE_GAIN,
+        (1.0 - DISTANCE_GAIN_PER_M * REFERENCE_DISTANCE_M)
+        + DISTANCE_GAIN_PER_M * norm(x - positions[None, :, None, :]),
+    )
+    return np.asarray(state_w / np.square(view_gain[..., None] * dist_gain))
+
+
+def bone_plausibility(x: Array, valid: BoolArray, lengths: Array) -> Array:
+    """``(F, S, 25)`` in [0, 1]: how well a candidate's bones agree with the reference.
+
+    A joint's residual is the smallest over its bones (to its parent and children) of
+    the sensor's own bone length minus the reference length ``lengths`` ``(24,)``, in
+    units of the two joints' combined error: a single misplaced joint breaks all its
+    bones, while a joint next to a misplaced one keeps at least one good bone.
+    Tukey-weighted; 1 where no bone of the joint is complete.
+    """
+    vectors = x.take(BONE_CHILDREN, axis=2) - x.take(BONE_PARENTS, axis=2)
+    complete = valid.take(BONE_CHILDREN, axis=2) & valid.take(BONE_PARENTS, axis=2)
+    resid = np.abs(norm(vectors) - lengths) * BONE_INV_SIGMA
+    resid = np.where(complete, resid, np.inf)
+    padded = np.concatenate([resid, np.full((*x.shape[:2], 1), np.inf)], axis=2)
+    best = padded[:, :, INCIDENT_BONES].min(axis=3)
+    u = np.minimum(best * (1.0 / BONE_CHECK_C), 1.0)
+    return np.asarray(np.where(np.isfinite(best), np.square(1.0 - u * u), 1.0))
+
+
+@lru_cache(maxsize=16)
+def _median_bases(frames: int, count: int, joints: int, dims: int) -> tuple[IndexArray, IndexArray]:
+    """Flat-index offsets for :func:`weighted_median`: of a frame and joint in the weights
+    ``(F, 1, J, 1)``, and of a frame, joint and axis in the values ``(F, J, K)``."""
+    f = np.arange(frames)
+    weight_base = (f[:, None] * (count * joints) + np.arange(joints))[:, None, :, None]
+    value_base = (
+        f[:, None, None] * (count * joints * dims)
+        + np.arange(joints)[None, :, None] * dims
+        + np.arange(dims)
+    )
+    return weight_base, value_base
+
+
+def weighted_median(values: Array, weights: Array) -> Array:
+    """Coordinate-wise weighted median ``(F, J, K)`` over the candidates (axis 1).
+
+    ``values`` ``(F, N, J, K)``, ``weights`` ``(F, N, J)`` (non-negative, shared by a
+    candidate's K coordinates). The lower weighted median: the smallest value whose
+    cumulative weight (summed in value order) reaches half the total; where every weight
+    is 0, the smallest value.
+    """
+    frames, count, joints, dims = values.shape
+    weight_base, value_base = _median_bases(frames, count, joints, dims)
+    order = np.argsort(values, axis=1)
+    cum = np.cumsum(weights.reshape(-1).take(order * joints + weight_base), axis=1)
+    idx = np.argmax(cum >= 0.5 * cum[:, -1:], axis=1)
+    chosen = order.reshape(-1).take(idx * (joints * dims) + value_base)
+    return np.asarray(values.reshape(-1).take(chosen * (joints * dims) + value_base))
+
+
+def tukey_location(x: Array, w: Array, centre: Array) -> tuple[Array, Array]:
+    """Rounds of the Tukey-biweight mean from ``centre`` ``(F, 25, 3)``: the location and
+    the candidates' final weights ``(F, S, 25)``.
+
+    A candidate's residual is scaled by its expected error (from its weight ``w``, the
+    scale floored at :data:`MIN_SCALE_M`); beyond :data:`TUKEY_C` of it, no weight.
+    """
+    inv_scale2 = np.minimum(w * _INV_TUKEY2, _MAX_INV_TUKEY2)
+    robust_w = w
+    for _ in range(ROBUST_ITERATIONS):
+        d = x - centre[:, None]
+        u2 = np.minimum(np.einsum("fsjk,fsjk->fsj", d, d) * inv_scale2, 1.0)
+        robust_w = w * np.square(1.0 - u2)
+        total = robust_w.sum(axis=1)
+        mean = np.einsum("fsj,fsjk->fjk", robust_w, x) / np.maximum(total, WEIGHT_FLOOR)[..., None]
+        centre = np.where((total > WEIGHT_SEEN)[..., None], mean, centre)
+    return centre, robust_w
+
+
+class Fused(NamedTuple):
+    """The robust location of each frame's joints and what it rests on."""
+
+    joints: Array  # (F, 25, 3); where no candidate is left, the median's start
+    weight: Array  # (F, 25) the candidates' summed final weights
+    tracked: BoolArray  # (F, 25) a tracked report kept some weight
+    state_w: Array  # (F, S, 25) each report's tracking-state weight
+
+
+def fuse_candidates(
+    x: Array,
+    valid: BoolArray,
+    states: States,
+    positions: Array,
+    cos_view: Array,
+    lengths: Array,
+    prior: Array | None = None,
+    prior_share: float = 0.0,
+) -> Fused:
+    """Robust location per frame and joint, from labels already put right.
+
+    ``x`` ``(F, S, 25, 3)`` with 0 where not ``valid`` ``(F, S, 25)``, ``states`` ``(F, S,
+    25)``, ``positions`` ``(S, 3)``, ``cos_view`` ``(F, S)``, ``lengths`` ``(24,)``: the
+    inverse-variance weights, the bone check on the median's weights, a weighted
+    coordinate-wise median and Tukey rounds. ``prior`` ``(F, 25, 3)`` joins the median only,
+    as one candidate with ``prior_share`` of the sensors' total weight.
+    """
+    state_w = state_weights(states, valid)
+    w = candidate_weights(x, state_w, positions, cos_view)
+    median_w = state_w * bone_plausibility(x, valid, lengths)
+    if prior is not None:
+        values = np.concatenate([x, prior[:, None]], axis=1)
+        share = prior_share * median_w.sum(axis=1)
+        weights = np.concatenate([median_w, share[:, None]], axis=1)
+    else:
+        values, weights = x, median_w
+    centre, robust_w = tukey_location(x, w, weighted_median(values, weights))
+    tracked = ((states == TRACKED) & (robust_w > 0)).any(axis=1)
+    return Fused(centre, robust_w.sum(axis=1), tracked, state_w)
+
+
+# --- bone lengths ---------------------------------------------------------------------------
+
+
+def bone_projection(y: Array, var: Array, lengths: Array) -> Array:
+    """The poses ``y`` ``(F, 25, 3)`` with every bone at its reference length, near ``y``.
+
+    First rounds of simultaneous distance-constraint projection: each bone's length
+    error is shared by its two joints in proportion to their variances ``var`` ``(F, 25)``
+    (the better known joint moves less). Then the walk from SpineBase: every child along
+    its parent->child direction at the reference length ``lengths`` ``(24,)`` (the sums
+    along the tree's paths, in one product), so every bone ends exactly at its length.
+    """
+    target = lengths[:, None]
+    var_child = var.take(BONE_CHILDREN, axis=1)[:, None]  # (F, 1, 24)
+    var_parent = var.take(BONE_PARENTS, axis=1)[:, None]
+    total = var_child + var_parent
+    move = INCIDENCE_PARENT * (var_parent / total) - INCIDENCE_CHILD * (var_child / total)
+    for _ in range(BONE_ITERATIONS):
+        d = np.matmul(BONE_DIFF, y)
+        n2 = np.einsum("fbk,fbk->fb", d, d)[..., None] + BONE_LENGTH2_FLOOR
+        y = y + np.matmul(move, (1.0 - target / np.sqrt(n2)) * d)
+    d = np.matmul(BONE_DIFF, y)
+    n2 = np.einsum("fbk,fbk->fb", d, d)[..., None] + BONE_LENGTH2_FLOOR
+    return np.asarray(y[:, J.SpineBase, None] + np.matmul(ROOT_PATHS, d * (target / np.sqrt(n2))))
+
+
+def facing_of(left_minus_right: Array) -> tuple[float, float] | None:
+    """Horizontal unit facing ``(x, z)`` from a left-minus-right vector; None if vertical."""
+    fx, fz = -float(left_minus_right[2]), float(left_minus_right[0])
+    n = math.hypot(fx, fz)
+    return (fx / n, fz / n) if n > 1e-6 else None
