@@ -6,7 +6,6 @@ from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
-import numpy.typing as npt
 import pytest
 from fusion_helpers import (
     drop_sensors,
@@ -17,6 +16,7 @@ from fusion_helpers import (
     wrong_side,
 )
 
+from capture.arrays import BoolArray, FloatArray, StateArray
 from capture.bench.fusion import bench_fusion
 from capture.bench.naive_fusion import NaiveRobustFuser
 from capture.clip import MotionClip
@@ -40,14 +40,12 @@ from capture.skeleton import (
 from capture.skeleton import Joint as J
 from scoring.accuracy import limb_accuracies
 
-Array = npt.NDArray[np.float64]
-States = npt.NDArray[np.uint8]
 Views = list[SensorView]
 SECONDS = 10.0
 FPS = 30.0
 
 
-def batch(views: Sequence[SensorView], reference: ReferenceModel) -> tuple[Array, States]:
+def batch(views: Sequence[SensorView], reference: ReferenceModel) -> tuple[FloatArray, StateArray]:
     return fuse_robust_batch(
         np.stack([v.joints for v in views]),
         np.stack([v.tracking for v in views]),
@@ -59,12 +57,12 @@ def batch(views: Sequence[SensorView], reference: ReferenceModel) -> tuple[Array
 
 
 @pytest.fixture(scope="module")
-def salsa8(salsa_follow: MotionClip) -> tuple[Views, Array]:
+def salsa8(salsa_follow: MotionClip) -> tuple[Views, FloatArray]:
     return synced_views(salsa_follow, load_layout("eight"), seconds=SECONDS, seed=0)
 
 
 @pytest.fixture(scope="module")
-def salsa8_batch(salsa8: tuple[Views, Array]) -> Array:
+def salsa8_batch(salsa8: tuple[Views, FloatArray]) -> FloatArray:
     views, truth = salsa8
     return batch(views, reference_for(truth))[0]
 
@@ -73,7 +71,7 @@ def salsa8_batch(salsa8: tuple[Views, Array]) -> Array:
 
 
 def test_close_to_the_live_method_on_a_real_dance(
-    salsa8: tuple[Views, Array], salsa8_batch: Array
+    salsa8: tuple[Views, FloatArray], salsa8_batch: FloatArray
 ) -> None:
     views, truth = salsa8
     reference = reference_for(truth)
@@ -112,7 +110,9 @@ def test_close_to_the_live_method_on_real_kicks(precog_kicks: MotionClip, layout
 # --- swaps, bones, missing data -----------------------------------------------------------
 
 
-def test_injected_swaps_are_undone(salsa8: tuple[Views, Array], salsa8_batch: Array) -> None:
+def test_injected_swaps_are_undone(
+    salsa8: tuple[Views, FloatArray], salsa8_batch: FloatArray
+) -> None:
     views, truth = salsa8
     rng = np.random.default_rng(7)
     n_sensors = views[0].joints.shape[0]
@@ -180,13 +180,13 @@ def test_sides_are_right_when_a_take_starts_facing_away(salsa_follow: MotionClip
 
 
 def test_a_joint_half_a_metre_off_weighs_nothing(
-    salsa8: tuple[Views, Array], salsa8_batch: Array
+    salsa8: tuple[Views, FloatArray], salsa8_batch: FloatArray
 ) -> None:
     views, truth = salsa8
     reference = reference_for(truth)
     joint = J.WristRight
 
-    def corrupt(view: SensorView, offset: Array | None) -> SensorView:
+    def corrupt(view: SensorView, offset: FloatArray | None) -> SensorView:
         joints = view.joints.copy()
         tracking = view.tracking.copy()
         if offset is None:
@@ -206,7 +206,7 @@ def test_a_joint_half_a_metre_off_weighs_nothing(
     assert np.linalg.norm(off[:, joint] - removed[:, joint], axis=-1).mean() < 0.001
 
 
-def test_every_bone_has_the_reference_length(salsa8: tuple[Views, Array]) -> None:
+def test_every_bone_has_the_reference_length(salsa8: tuple[Views, FloatArray]) -> None:
     views, truth = salsa8
     reference = reference_for(truth)
     n_sensors = views[0].joints.shape[0]
@@ -228,14 +228,14 @@ def test_every_bone_has_the_reference_length(salsa8: tuple[Views, Array]) -> Non
 
 
 def test_a_sensor_with_all_nan_frames_is_ignored(
-    salsa8: tuple[Views, Array], salsa8_batch: Array
+    salsa8: tuple[Views, FloatArray], salsa8_batch: FloatArray
 ) -> None:
     views, truth = salsa8
     n_sensors = views[0].joints.shape[0]
     dead = np.arange(n_sensors) == 2
     flaky = np.arange(n_sensors) == 5
 
-    def blank(view: SensorView, sensors: npt.NDArray[np.bool_]) -> SensorView:
+    def blank(view: SensorView, sensors: BoolArray) -> SensorView:
         # NaN positions still called tracked: the positions alone must rule them out.
         return replace(view, joints=np.where(sensors[:, None, None], np.nan, view.joints))
 
@@ -250,7 +250,7 @@ def test_a_sensor_with_all_nan_frames_is_ignored(
 
 
 def test_nobody_seeing_the_body_holds_then_loses_the_take(
-    salsa8: tuple[Views, Array], salsa8_batch: Array
+    salsa8: tuple[Views, FloatArray], salsa8_batch: FloatArray
 ) -> None:
     views, truth = salsa8
     everyone = np.ones(views[0].joints.shape[0], dtype=bool)
@@ -278,7 +278,7 @@ def test_nobody_seeing_the_body_holds_then_loses_the_take(
 # --- delay --------------------------------------------------------------------------------
 
 
-def ring_views(joints: Array, times: Array, n_sensors: int = 8) -> Views:
+def ring_views(joints: FloatArray, times: FloatArray, n_sensors: int = 8) -> Views:
     """Noise-free views of ``joints`` (T, 25, 3) from sensors in a ring, all tracked."""
     angles = np.linspace(0.0, 2 * np.pi, n_sensors, endpoint=False)
     positions = np.stack([2.5 * np.sin(angles), np.full(n_sensors, 1.2), 2.5 * np.cos(angles)], 1)
@@ -302,7 +302,7 @@ def test_constant_velocity_is_followed_without_lag() -> None:
     assert np.linalg.norm(out - joints, axis=-1).max() < 0.01 * step_m
 
 
-def test_a_frame_depends_on_at_most_the_next_one(salsa8: tuple[Views, Array]) -> None:
+def test_a_frame_depends_on_at_most_the_next_one(salsa8: tuple[Views, FloatArray]) -> None:
     # Later frames reach back only through the facing's sign, which a clear take such as
     # this one does not change.
     views, truth = salsa8
@@ -317,7 +317,7 @@ def test_a_frame_depends_on_at_most_the_next_one(salsa8: tuple[Views, Array]) ->
 # --- the output contract and misuse -------------------------------------------------------
 
 
-def test_output_contract(salsa8: tuple[Views, Array], salsa8_batch: Array) -> None:
+def test_output_contract(salsa8: tuple[Views, FloatArray], salsa8_batch: FloatArray) -> None:
     views, truth = salsa8
     out, states = batch(views, reference_for(truth))
     np.testing.assert_array_equal(out, salsa8_batch)  # repeatable
@@ -327,7 +327,7 @@ def test_output_contract(salsa8: tuple[Views, Array], salsa8_batch: Array) -> No
     assert set(np.unique(states)) <= {INFERRED, TRACKED}
 
 
-def test_no_body_and_no_frames_give_empty_results(salsa8: tuple[Views, Array]) -> None:
+def test_no_body_and_no_frames_give_empty_results(salsa8: tuple[Views, FloatArray]) -> None:
     views, truth = salsa8
     reference = reference_for(truth)
     everyone = np.ones(views[0].joints.shape[0], dtype=bool)
@@ -347,7 +347,7 @@ def test_no_body_and_no_frames_give_empty_results(salsa8: tuple[Views, Array]) -
     assert empty_states.shape == (0, JOINT_COUNT)
 
 
-def test_misuse_is_reported(salsa8: tuple[Views, Array]) -> None:
+def test_misuse_is_reported(salsa8: tuple[Views, FloatArray]) -> None:
     views, truth = salsa8
     joints = np.stack([v.joints for v in views[:3]])
     tracking = np.stack([v.tracking for v in views[:3]])
@@ -384,7 +384,7 @@ def test_weighted_median_matches_a_sorted_reference() -> None:
 # --- the naive baseline and the benchmark -------------------------------------------------
 
 
-def test_the_naive_loops_give_the_live_result(salsa8: tuple[Views, Array]) -> None:
+def test_the_naive_loops_give_the_live_result(salsa8: tuple[Views, FloatArray]) -> None:
     views, truth = salsa8
     reference = reference_for(truth)
     part = views[:90]

@@ -4,21 +4,19 @@ forms of the method run on it."""
 from __future__ import annotations
 
 import numpy as np
-import numpy.typing as npt
 import pytest
 from fusion_helpers import reference_for
 
+from capture.arrays import FloatArray
 from capture.clip import MotionClip
 from capture.fusion import batch, robust
 from capture.fusion import robust_core as core
 from capture.layout import load_layout
 from capture.sim.synced import synced_views
 
-Array = npt.NDArray[np.float64]
-
 
 @pytest.fixture(scope="module")
-def frames(salsa_follow: MotionClip) -> dict[str, Array]:
+def frames(salsa_follow: MotionClip) -> dict[str, FloatArray]:
     """Forty frames of the eight-sensor studio in the core's layout, with a swapped sensor."""
     views, truth = synced_views(salsa_follow, load_layout("eight"), seconds=1.4, seed=3)
     raw = np.stack([v.joints for v in views])
@@ -38,12 +36,12 @@ def frames(salsa_follow: MotionClip) -> dict[str, Array]:
     }
 
 
-def per_frame_equal(full: Array, one: list[Array]) -> None:
+def per_frame_equal(full: FloatArray, one: list[FloatArray]) -> None:
     np.testing.assert_array_equal(full, np.concatenate(one))
 
 
 def test_the_rules_give_the_same_numbers_for_one_frame_and_for_all(
-    frames: dict[str, Array],
+    frames: dict[str, FloatArray],
 ) -> None:
     x, valid, states = frames["x"], frames["valid"], frames["states"]
     positions, lengths = frames["positions"], frames["lengths"]
@@ -102,7 +100,7 @@ def test_the_rules_give_the_same_numbers_for_one_frame_and_for_all(
     per_frame_equal(bones, [core.bone_projection(location[f], var[f], lengths) for f in one])
 
 
-def test_the_weights_see_a_swapped_sensor(frames: dict[str, Array]) -> None:
+def test_the_weights_see_a_swapped_sensor(frames: dict[str, FloatArray]) -> None:
     # The mirrored stretch of sensor 2 costs its labels, and mirroring them back undoes it.
     x, valid, states = frames["x"], frames["valid"], frames["states"]
     state_w = core.state_weights(states, valid)

@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
-import numpy.typing as npt
 import pytest
 from fusion_helpers import (
     drop_sensors,
@@ -16,6 +15,7 @@ from fusion_helpers import (
     wrong_side,
 )
 
+from capture.arrays import FloatArray
 from capture.clip import MotionClip
 from capture.fusion.model import MeanFuser, ReferenceModel, SensorView
 from capture.fusion.robust import RobustFuser
@@ -36,19 +36,18 @@ from capture.skeleton import (
 from capture.skeleton import Joint as J
 from scoring.accuracy import joint_errors_mm, limb_accuracies
 
-Array = npt.NDArray[np.float64]
 Views = list[SensorView]
 RECON = list(RECONSTRUCTION_JOINTS)
 SECONDS = 10.0
 
 
 @pytest.fixture(scope="module")
-def salsa8(salsa_follow: MotionClip) -> tuple[Views, Array]:
+def salsa8(salsa_follow: MotionClip) -> tuple[Views, FloatArray]:
     return synced_views(salsa_follow, load_layout("eight"), seconds=SECONDS, seed=0)
 
 
 @pytest.fixture(scope="module")
-def salsa8_clean(salsa8: tuple[Views, Array]) -> Array:
+def salsa8_clean(salsa8: tuple[Views, FloatArray]) -> FloatArray:
     views, truth = salsa8
     return fuse(RobustFuser(), views, reference_for(truth))
 
@@ -56,7 +55,9 @@ def salsa8_clean(salsa8: tuple[Views, Array]) -> Array:
 # --- left/right swaps ---------------------------------------------------------------------
 
 
-def test_injected_swaps_are_undone(salsa8: tuple[Views, Array], salsa8_clean: Array) -> None:
+def test_injected_swaps_are_undone(
+    salsa8: tuple[Views, FloatArray], salsa8_clean: FloatArray
+) -> None:
     views, truth = salsa8
     rng = np.random.default_rng(7)
     n_sensors = views[0].joints.shape[0]
@@ -98,7 +99,7 @@ def test_sides_are_right_when_a_take_starts_facing_away(
 
 
 def test_a_wholesale_mirror_of_the_state_is_found_and_undone(
-    salsa8: tuple[Views, Array], salsa8_clean: Array
+    salsa8: tuple[Views, FloatArray], salsa8_clean: FloatArray
 ) -> None:
     views, truth = salsa8
     fuser = RobustFuser()
@@ -119,13 +120,13 @@ def test_a_wholesale_mirror_of_the_state_is_found_and_undone(
 
 
 def test_a_joint_half_a_metre_off_barely_moves_the_result(
-    salsa8: tuple[Views, Array], salsa8_clean: Array
+    salsa8: tuple[Views, FloatArray], salsa8_clean: FloatArray
 ) -> None:
     views, truth = salsa8
     reference = reference_for(truth)
     joint = J.WristRight
 
-    def corrupt(view: SensorView, offset: Array | None) -> SensorView:
+    def corrupt(view: SensorView, offset: FloatArray | None) -> SensorView:
         joints = view.joints.copy()
         tracking = view.tracking.copy()
         if offset is None:
@@ -153,7 +154,7 @@ def test_a_joint_half_a_metre_off_barely_moves_the_result(
 # --- bone lengths -------------------------------------------------------------------------
 
 
-def test_every_bone_has_the_reference_length(salsa8: tuple[Views, Array]) -> None:
+def test_every_bone_has_the_reference_length(salsa8: tuple[Views, FloatArray]) -> None:
     views, truth = salsa8
     reference = reference_for(truth)
     # Including frames where only one sensor, or none, sees the body.
@@ -179,7 +180,7 @@ def test_every_bone_has_the_reference_length(salsa8: tuple[Views, Array]) -> Non
 
 
 def test_all_but_one_sensor_dropping_out_survives_and_recovers(
-    salsa8: tuple[Views, Array], salsa8_clean: Array
+    salsa8: tuple[Views, FloatArray], salsa8_clean: FloatArray
 ) -> None:
     views, truth = salsa8
     n_sensors = views[0].joints.shape[0]
@@ -201,7 +202,7 @@ def test_all_but_one_sensor_dropping_out_survives_and_recovers(
 
 
 def test_frames_nobody_sees_are_predicted_then_given_up(
-    salsa8: tuple[Views, Array], salsa8_clean: Array
+    salsa8: tuple[Views, FloatArray], salsa8_clean: FloatArray
 ) -> None:
     views, truth = salsa8
     n_sensors = views[0].joints.shape[0]
@@ -234,7 +235,7 @@ def test_frames_nobody_sees_are_predicted_then_given_up(
 # --- delay --------------------------------------------------------------------------------
 
 
-def ring_views(joints: Array, times: Array, n_sensors: int = 8) -> Views:
+def ring_views(joints: FloatArray, times: FloatArray, n_sensors: int = 8) -> Views:
     """Noise-free views of ``joints`` (T, 25, 3) from sensors in a ring, all tracked."""
     angles = np.linspace(0.0, 2 * np.pi, n_sensors, endpoint=False)
     positions = np.stack([2.5 * np.sin(angles), np.full(n_sensors, 1.2), 2.5 * np.cos(angles)], 1)
@@ -262,7 +263,7 @@ def test_a_joint_at_constant_velocity_is_not_lagged(velocity: tuple[float, float
     assert lag.max() < 1.0 * step_m  # and never a whole frame, even while settling
 
 
-def delay_frames(estimate: Array, truth: Array) -> float:
+def delay_frames(estimate: FloatArray, truth: FloatArray) -> float:
     """The shift (frames) of ``truth`` that best matches ``estimate``: > 0 when it lags."""
     frames = np.arange(len(truth), dtype=np.float64)
     best, best_err = 0.0, np.inf
@@ -305,7 +306,7 @@ def test_a_swinging_limb_is_followed_without_delay() -> None:
 
 
 def test_clearly_beats_the_mean_baseline_on_a_real_dance(
-    salsa8: tuple[Views, Array], salsa8_clean: Array
+    salsa8: tuple[Views, FloatArray], salsa8_clean: FloatArray
 ) -> None:
     views, truth = salsa8
     mean_out = fuse(MeanFuser(), views, reference_for(truth))
@@ -336,7 +337,7 @@ def test_beats_the_mean_baseline_on_real_kicks(precog_kicks: MotionClip, layout:
 # --- the contract -------------------------------------------------------------------------
 
 
-def test_output_contract_and_repeatability(salsa8: tuple[Views, Array]) -> None:
+def test_output_contract_and_repeatability(salsa8: tuple[Views, FloatArray]) -> None:
     views, truth = salsa8
     fuser = RobustFuser()
     assert fuser.name == "robust"
@@ -352,7 +353,7 @@ def test_output_contract_and_repeatability(salsa8: tuple[Views, Array]) -> None:
     assert set(np.unique(frame.tracking)) <= {INFERRED, TRACKED}
 
 
-def test_no_body_from_the_start_gives_empty_frames(salsa8: tuple[Views, Array]) -> None:
+def test_no_body_from_the_start_gives_empty_frames(salsa8: tuple[Views, FloatArray]) -> None:
     views, truth = salsa8
     fuser = RobustFuser()
     fuser.reset(reference_for(truth))

@@ -24,10 +24,11 @@ import time
 
 import numpy as np
 
+from capture.arrays import FloatArray
 from capture.bench.naive_fusion import NaiveRobustFuser
 from capture.clip import MotionClip
 from capture.fusion.batch import fuse_robust_batch
-from capture.fusion.model import Array, Fuser, ReferenceModel, SensorView
+from capture.fusion.model import Fuser, ReferenceModel, SensorView
 from capture.fusion.paper import PaperFuser
 from capture.fusion.robust import RobustFuser
 from capture.layout import load_layout
@@ -47,7 +48,7 @@ US_PER_S = 1e6
 LATENCY_PERCENTILE = 95.0
 
 
-def _reference(truth: Array) -> ReferenceModel:
+def _reference(truth: FloatArray) -> ReferenceModel:
     """The performer's T-pose with their own (median) bone lengths."""
     present = np.isfinite(truth).all(axis=(1, 2))
     lengths = np.median(bone_lengths(truth[present]), axis=0)

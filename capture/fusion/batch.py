@@ -61,8 +61,9 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import BoolArray, FloatArray, IndexArray, StateArray
 from capture.fusion import robust_core as core
-from capture.fusion.model import Array, ReferenceModel
+from capture.fusion.model import ReferenceModel
 from capture.fusion.robust_core import (
     ACCEL_Q,
     BONE_CHILDREN,
@@ -80,10 +81,7 @@ from capture.fusion.robust_core import (
     SWAP_STICKY_LOGIT,
     UNKNOWN_BONE_VAR_M2,
     WEIGHT_SEEN,
-    BoolArray,
-    IndexArray,
     RobustFuserError,
-    StateArray,
 )
 from capture.skeleton import BONES, INFERRED, JOINT_COUNT, NOT_TRACKED, TRACKED, J
 
@@ -116,7 +114,7 @@ SIGN_START_PRIOR_M_S = SIGN_CHANGE_M_S / 4
 
 
 def _swap_scan(
-    evidence: Array, flip: Array, decide: BoolArray, take_start: IndexArray
+    evidence: FloatArray, flip: FloatArray, decide: BoolArray, take_start: IndexArray
 ) -> BoolArray:
     """Swap decisions ``(T, S)`` from per-frame evidence and label continuity.
 
@@ -151,7 +149,9 @@ def _swap_scan(
     return np.asarray((value ^ odd) & decide)
 
 
-def _label_flip(x: Array, valid: BoolArray, state_w: Array, times: Array) -> Array:
+def _label_flip(
+    x: FloatArray, valid: BoolArray, state_w: FloatArray, times: FloatArray
+) -> FloatArray:
     """``(T, S)``: the label cost of each frame's labels against the previous frame of the
     same sensor (raw labels both): positive where they are mirrored."""
     n = x.shape[0]
@@ -200,14 +200,14 @@ def _takes(times: list[float], body: list[bool]) -> tuple[IndexArray, BoolArray,
 
 
 def _facing(
-    x: Array,
+    x: FloatArray,
     valid: BoolArray,
-    state_w: Array,
+    state_w: FloatArray,
     times: list[float],
     fresh: BoolArray,
     starts: BoolArray,
-    positions: Array,
-) -> tuple[Array, Array]:
+    positions: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
     """Facing ``(T, 2)`` (x, z) from the sensors, and each sensor's left-minus-right
     ``(T, S, 3)`` of its shoulders plus hips (complete pairs only).
 
@@ -277,7 +277,7 @@ def _facing(
     return axis * _sign_path(evidence, link)[:, None], lr
 
 
-def _sign_path(evidence: Array, link: Array) -> Array:
+def _sign_path(evidence: FloatArray, link: FloatArray) -> FloatArray:
     """The most likely signs ``(T,)`` (+-1) of the facing axis (Viterbi, two states).
 
     ``evidence[t]``: cue along the axis (m per vector times s; positive favours +1),
@@ -321,7 +321,7 @@ def _sign_path(evidence: Array, link: Array) -> Array:
 # --- the temporal filter ------------------------------------------------------------------
 
 
-def _line_fit(z: Array, info: Array, times: Array) -> tuple[Array, Array]:
+def _line_fit(z: FloatArray, info: FloatArray, times: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Fit a line per joint and axis through frames t-1, t, t+1 and evaluate it at t.
 
     ``z`` ``(T, 25, 3)`` fused joints, ``info`` ``(T, 25)`` their inverse variance per axis
@@ -380,8 +380,8 @@ def _line_fit(z: Array, info: Array, times: Array) -> tuple[Array, Array]:
 
 
 def _hold_unseen(
-    y: Array, seen: BoolArray, live: BoolArray, take_start: IndexArray, t_pose: Array
-) -> tuple[Array, BoolArray]:
+    y: FloatArray, seen: BoolArray, live: BoolArray, take_start: IndexArray, t_pose: FloatArray
+) -> tuple[FloatArray, BoolArray]:
     """Fill the joints nobody sees with their last seen offset from the parent (the root:
     its last position), in frames that have a skeleton.
 
@@ -425,7 +425,7 @@ def fuse_robust_batch(
     sensor_forward: npt.ArrayLike,
     times_s: npt.ArrayLike,
     reference: ReferenceModel,
-) -> tuple[Array, StateArray]:
+) -> tuple[FloatArray, StateArray]:
     """Fuse a whole recording: joints ``(T, 25, 3)`` and states ``(T, 25)``.
 
     ``sequence_joints`` ``(T, S, 25, 3)`` world metres (NaN where a sensor has no value),
@@ -509,12 +509,12 @@ def fuse_robust_batch(
 
 
 def _check(
-    raw: Array,
+    raw: FloatArray,
     states: npt.NDArray[np.generic],
-    positions: Array,
-    forward: Array,
-    times: Array,
-    lengths: Array,
+    positions: FloatArray,
+    forward: FloatArray,
+    times: FloatArray,
+    lengths: FloatArray,
 ) -> None:
     """Raise :class:`RobustFuserError` unless the arrays fit together."""
     if raw.ndim != 4:

@@ -16,12 +16,9 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-import numpy.typing as npt
 
+from capture.arrays import FloatArray, StateArray
 from capture.skeleton import BONES, INFERRED, JOINT_COUNT, NOT_TRACKED, TRACKED, bone_lengths
-
-Array = npt.NDArray[np.float64]
-States = npt.NDArray[np.uint8]
 
 
 @dataclass(frozen=True)
@@ -35,10 +32,10 @@ class SensorView:
     """
 
     time_s: float
-    joints: Array
-    tracking: States
-    sensor_positions: Array
-    sensor_forward: Array
+    joints: FloatArray
+    tracking: StateArray
+    sensor_positions: FloatArray
+    sensor_forward: FloatArray
 
 
 @dataclass(frozen=True)
@@ -46,19 +43,19 @@ class FusedFrame:
     """One reconstructed skeleton: ``joints`` ``(25, 3)``, ``tracking`` ``(25,)``."""
 
     time_s: float
-    joints: Array
-    tracking: States
+    joints: FloatArray
+    tracking: StateArray
 
 
 @dataclass(frozen=True)
 class ReferenceModel:
     """The performer's T-pose as the front sensor saw it: joints (25, 3) and bone lengths."""
 
-    t_pose: Array
-    bone_lengths_m: Array  # in ``capture.skeleton.BONES`` order
+    t_pose: FloatArray
+    bone_lengths_m: FloatArray  # in ``capture.skeleton.BONES`` order
 
     @staticmethod
-    def from_t_pose(t_pose_joints: Array) -> ReferenceModel:
+    def from_t_pose(t_pose_joints: FloatArray) -> ReferenceModel:
         return ReferenceModel(
             np.asarray(t_pose_joints, dtype=np.float64), bone_lengths(np.asarray(t_pose_joints))
         )

@@ -53,8 +53,9 @@ import math
 
 import numpy as np
 
+from capture.arrays import BoolArray, FloatArray, StateArray
 from capture.fusion import robust_core as core
-from capture.fusion.model import Array, FusedFrame, ReferenceModel, SensorView, empty_frame
+from capture.fusion.model import FusedFrame, ReferenceModel, SensorView, empty_frame
 from capture.fusion.robust_core import (
     ACCEL_Q,
     DEFAULT_DT_S,
@@ -72,9 +73,7 @@ from capture.fusion.robust_core import (
     SWAP_STICKY_LOGIT,
     UNKNOWN_BONE_VAR_M2,
     WEIGHT_SEEN,
-    BoolArray,
     RobustFuserError,
-    StateArray,
     facing_of,
     reference_bone_lengths,
 )
@@ -189,7 +188,7 @@ class RobustFuser:
         positions = np.asarray(view.sensor_positions, dtype=np.float64)
 
         # The prediction judges labels and joins the median only while it is recent.
-        pred: Array | None = None
+        pred: FloatArray | None = None
         if self._running and gap <= REACQUIRE_S:
             pred = self._x + self._v * dt
             facing = facing_of(LEFT_RIGHT @ pred) or self._facing
@@ -232,7 +231,7 @@ class RobustFuser:
     # --- facing and swaps ----------------------------------------------------------------
 
     def _first_facing(
-        self, x: Array, valid: BoolArray, start_positions: Array | None = None
+        self, x: FloatArray, valid: BoolArray, start_positions: FloatArray | None = None
     ) -> tuple[float, float]:
         """Facing from the sensors alone: a sign-free line consensus, signed by the feet.
 
@@ -255,12 +254,12 @@ class RobustFuser:
 
     def _swap_decisions(
         self,
-        x: Array,
+        x: FloatArray,
         valid: BoolArray,
         states: StateArray,
-        facing: Array,
-        cos_view: Array,
-        pred: Array | None,
+        facing: FloatArray,
+        cos_view: FloatArray,
+        pred: FloatArray | None,
     ) -> BoolArray:
         """Per sensor ``(S,)``: are its left/right labels swapped in this frame?
 
@@ -289,7 +288,7 @@ class RobustFuser:
         self._p01 = self._p01 + dt * self._p11 + q * (dt * dt / 2)
         self._p11 = self._p11 + q * dt
 
-    def _update(self, z: Array, seen: BoolArray, weight_sum: Array, dt: float) -> None:
+    def _update(self, z: FloatArray, seen: BoolArray, weight_sum: FloatArray, dt: float) -> None:
         # Measurement variance per axis: the inverse-variance formula for the fused mean.
         r = (SIGMA_M**2 / 3.0) / np.maximum(weight_sum, 1e-6)
         self._propagate(dt)
@@ -337,14 +336,14 @@ class RobustFuser:
 
     # --- bones and the guard -------------------------------------------------------------
 
-    def _bones(self, x: Array) -> Array:
+    def _bones(self, x: FloatArray) -> FloatArray:
         """The pose with every bone at its reference length, near ``x`` (the core's
         projection, each joint's correction share from its filter variance)."""
         var = np.where(self._known, np.maximum(self._p00, MIN_BONE_VAR_M2), UNKNOWN_BONE_VAR_M2)
         return np.asarray(core.bone_projection(x[None], var[None], self._bone_lengths)[0])
 
     def _guard_facing(
-        self, out: Array, dt: float, x: Array, valid: BoolArray, state_w: Array
+        self, out: FloatArray, dt: float, x: FloatArray, valid: BoolArray, state_w: FloatArray
     ) -> None:
         """Keep the fused facing; mirror the whole state if the forward cue says backward.
 

@@ -21,13 +21,14 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
-from typing import Any, NamedTuple, TypeVar
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 import numpy.typing as npt
 
+from capture.arrays import BoolArray, FloatArray, IndexArray, StateArray
 from capture.errors import CaptureError
-from capture.fusion.model import Array, ReferenceModel
+from capture.fusion.model import ReferenceModel
 from capture.skeleton import (
     BONES,
     INFERRED,
@@ -42,11 +43,6 @@ from capture.skeleton import (
     J,
 )
 
-BoolArray = npt.NDArray[np.bool_]
-IndexArray = npt.NDArray[np.intp]
-StateArray = npt.NDArray[np.uint8]
-# Tracking states as given (any integer type).
-States = npt.NDArray[np.integer[Any]]
 ScalarT = TypeVar("ScalarT", bound=np.generic)
 
 # --- what one sensor's tracker gets wrong (the scales of weights and thresholds) -------
@@ -175,7 +171,7 @@ class RobustFuserError(CaptureError, RuntimeError):
     """The fuser was used out of order or given arrays of the wrong shape."""
 
 
-def per_joint(table: dict[str, float]) -> Array:
+def per_joint(table: dict[str, float]) -> FloatArray:
     """``(25,)``: each joint's value from a table by joint group."""
     out = np.zeros(JOINT_COUNT)
     for group, members in JOINT_GROUPS.items():
@@ -214,7 +210,7 @@ BONE_CHILDREN = np.array([c for _, c in BONES])
 BONE_INV_SIGMA = 1.0 / np.hypot(SIGMA_M[BONE_CHILDREN], SIGMA_M[BONE_PARENTS])
 
 
-def _incidence() -> tuple[Array, Array]:
+def _incidence() -> tuple[FloatArray, FloatArray]:
     """``(25, 24)`` bone->joint incidence (parent side, child side), Jacobi-averaged."""
     child = np.zeros((JOINT_COUNT, len(BONES)))
     parent = np.zeros((JOINT_COUNT, len(BONES)))
@@ -228,7 +224,7 @@ def _incidence() -> tuple[Array, Array]:
 INCIDENCE_PARENT, INCIDENCE_CHILD = _incidence()
 
 
-def _root_paths() -> Array:
+def _root_paths() -> FloatArray:
     """``(25, 24)``: 1 where a bone lies on the path from SpineBase to a joint."""
     paths = np.zeros((JOINT_COUNT, len(BONES)))
     bone_of_child = {child: i for i, (_, child) in enumerate(BONES)}
@@ -257,7 +253,7 @@ BONE_DIFF[np.arange(len(BONES)), BONE_CHILDREN] = 1.0
 BONE_DIFF[np.arange(len(BONES)), BONE_PARENTS] = -1.0
 
 
-def _forward_cue_matrix() -> Array:
+def _forward_cue_matrix() -> FloatArray:
     """``(4, 25)``: foot - ankle (left, right), knee - (hip + ankle) / 2 (left, right)."""
     feet = (J.FootLeft, J.FootRight)
     ankles = (J.AnkleLeft, J.AnkleRight)
@@ -280,7 +276,7 @@ _INV_TUKEY2 = 1.0 / (TUKEY_C * SIGMA_M) ** 2
 _MAX_INV_TUKEY2 = 1.0 / (TUKEY_C * MIN_SCALE_M) ** 2
 
 
-def reference_bone_lengths(reference: ReferenceModel) -> npt.NDArray[np.float64]:
+def reference_bone_lengths(reference: ReferenceModel) -> FloatArray:
     """The reference's bone lengths, checked: one positive length per bone, in BONES order."""
     lengths = np.asarray(reference.bone_lengths_m, dtype=np.float64)
     if lengths.shape != (len(BONES),) or not (np.isfinite(lengths).all() and (lengths > 0).all()):
@@ -300,7 +296,7 @@ def check_states(states: npt.NDArray[np.generic]) -> None:
         )
 
 
-def norm(v: Array) -> Array:
+def norm(v: FloatArray) -> FloatArray:
     """Lengths of the vectors along the last axis."""
     return np.asarray(np.sqrt(np.einsum("...k,...k->...", v, v)))
 
@@ -308,7 +304,7 @@ def norm(v: Array) -> Array:
 # --- candidates ---------------------------------------------------------------------------
 
 
-def candidates(raw: Array, states: States) -> tuple[Array, BoolArray]:
+def candidates(raw: FloatArray, states: StateArray) -> tuple[FloatArray, BoolArray]:
     """The usable reports: joints with 0 where not valid, and which are valid.
 
     ``raw`` ``(F, S, 25, 3)`` (NaN where a sensor has no value), ``states`` ``(F, S, 25)``.
@@ -321,7 +317,7 @@ def candidates(raw: Array, states: States) -> tuple[Array, BoolArray]:
     return np.where(valid[..., None], raw, 0.0), valid
 
 
-def state_weights(states: States, valid: BoolArray) -> Array:
+def state_weights(states: StateArray, valid: BoolArray) -> FloatArray:
     """``(F, S, 25)`` inverse-variance weight of each report's tracking state (0 if invalid)."""
     return np.asarray(STATE_WEIGHT[states] * valid)
 
@@ -341,13 +337,13 @@ def mirror_labels(values: npt.NDArray[ScalarT], swapped: BoolArray) -> npt.NDArr
 # --- facing ---------------------------------------------------------------------------------
 
 
-def sensor_left_right(x: Array, valid: BoolArray) -> Array:
+def sensor_left_right(x: FloatArray, valid: BoolArray) -> FloatArray:
     """``(F, S, 3)``: each sensor's shoulder + hip left-minus-right (complete pairs only)."""
     ok = valid[:, :, PAIR_LEFT] & valid[:, :, PAIR_RIGHT]
     return np.asarray(np.einsum("fsp,fspk->fsk", ok, x[:, :, PAIR_LEFT] - x[:, :, PAIR_RIGHT]))
 
 
-def line_consensus(left_right: Array) -> tuple[Array, Array]:
+def line_consensus(left_right: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Sign-free consensus of the sensors' lines: ``(sin, cos)`` sums ``(F,)`` of the
     doubled facing angle, each sensor weighted by its line's length.
 
@@ -362,14 +358,16 @@ def line_consensus(left_right: Array) -> tuple[Array, Array]:
     return s2, c2
 
 
-def facing_agreement(left_right: Array, facing: Array) -> Array:
+def facing_agreement(left_right: FloatArray, facing: FloatArray) -> FloatArray:
     """``(F, S)`` in [-1, 1]: how far each sensor's own facing (from its labels) agrees
     with ``facing`` ``(F, 2)`` (x, z); full once its line is FACING_LINE_SCALE_M long."""
     own = -left_right[..., 2] * facing[:, None, 0] + left_right[..., 0] * facing[:, None, 1]
     return np.asarray(np.clip(own / FACING_LINE_SCALE_M, -1.0, 1.0))
 
 
-def forward_cue(x: Array, valid: BoolArray, state_w: Array | None = None) -> tuple[Array, Array]:
+def forward_cue(
+    x: FloatArray, valid: BoolArray, state_w: FloatArray | None = None
+) -> tuple[FloatArray, FloatArray]:
     """Label-free horizontal vector toward the performer's front ``(F, 3)``, and the
     vectors' summed weight ``(F,)``, over all sensors of each frame.
 
@@ -392,7 +390,7 @@ def forward_cue(x: Array, valid: BoolArray, state_w: Array | None = None) -> tup
     return total, w.reshape(frames, -1).sum(axis=1)
 
 
-def sensor_centre(x: Array, valid: BoolArray) -> Array:
+def sensor_centre(x: FloatArray, valid: BoolArray) -> FloatArray:
     """``(F, 3)``: the body's centre from the sensors: their mean SpineMid where any sees
     it, else the mean of every valid joint (0 where nothing is valid)."""
     n_mid = valid[:, :, J.SpineMid].sum(axis=1)
@@ -405,7 +403,7 @@ def sensor_centre(x: Array, valid: BoolArray) -> Array:
 
 
 def toward_reference(
-    axis: tuple[float, float], joints: Array, valid: BoolArray, positions: Array
+    axis: tuple[float, float], joints: FloatArray, valid: BoolArray, positions: FloatArray
 ) -> float:
     """+1 if the horizontal ``axis`` points from the body toward sensor 0 (the reference),
     -1 if away, 0 when unknown. ``joints`` ``(S, 25, 3)`` (0 where not valid), ``valid``
@@ -426,7 +424,7 @@ def start_sign_evidence(along: float, seen: int, sensors: int, toward: float) ->
     return along if clear or toward == 0.0 else toward
 
 
-def view_cosines(centre: Array, facing: Array, positions: Array) -> Array:
+def view_cosines(centre: FloatArray, facing: FloatArray, positions: FloatArray) -> FloatArray:
     """``(F, S)`` cosine between the facing ``(F, 2)`` (x, z) and the horizontal direction
     from the body's ``centre`` ``(F, 3)`` to each sensor (``positions`` ``(S, 3)``)."""
     to_x = positions[None, :, 0] - centre[:, None, 0]
@@ -438,12 +436,14 @@ def view_cosines(centre: Array, facing: Array, positions: Array) -> Array:
 # --- swap evidence ------------------------------------------------------------------------
 
 
-def angle_prior(cos_view: Array) -> Array:
+def angle_prior(cos_view: FloatArray) -> FloatArray:
     """The angle prior: log-odds that a sensor at this view angle reports swapped."""
     return np.asarray((np.degrees(np.arccos(cos_view)) - SWAP_MID_DEG) / SWAP_WIDTH_DEG)
 
 
-def label_cost(x: Array, trust: Array, ref: Array, ref_valid: BoolArray | None = None) -> Array:
+def label_cost(
+    x: FloatArray, trust: FloatArray, ref: FloatArray, ref_valid: BoolArray | None = None
+) -> FloatArray:
     """``(F, S)`` log-odds that each sensor's labels are swapped, from how near ``ref``
     its paired joints lie as labelled and crossed.
 
@@ -464,7 +464,9 @@ def label_cost(x: Array, trust: Array, ref: Array, ref_valid: BoolArray | None =
 # --- weights, the bone check, the robust location -------------------------------------------
 
 
-def candidate_weights(x: Array, state_w: Array, positions: Array, cos_view: Array) -> Array:
+def candidate_weights(
+    x: FloatArray, state_w: FloatArray, positions: FloatArray, cos_view: FloatArray
+) -> FloatArray:
     """``(F, S, 25)`` inverse-variance weights: tracking state, view angle, distance.
 
     ``x`` ``(F, S, 25, 3)``, ``state_w`` ``(F, S, 25)``, ``positions`` ``(S, 3)``,
@@ -479,7 +481,7 @@ def candidate_weights(x: Array, state_w: Array, positions: Array, cos_view: Arra
     return np.asarray(state_w / np.square(view_gain[..., None] * dist_gain))
 
 
-def bone_plausibility(x: Array, valid: BoolArray, lengths: Array) -> Array:
+def bone_plausibility(x: FloatArray, valid: BoolArray, lengths: FloatArray) -> FloatArray:
     """``(F, S, 25)`` in [0, 1]: how well a candidate's bones agree with the reference.
 
     A joint's residual is the smallest over its bones (to its parent and children) of
@@ -512,7 +514,7 @@ def _median_bases(frames: int, count: int, joints: int, dims: int) -> tuple[Inde
     return weight_base, value_base
 
 
-def weighted_median(values: Array, weights: Array) -> Array:
+def weighted_median(values: FloatArray, weights: FloatArray) -> FloatArray:
     """Coordinate-wise weighted median ``(F, J, K)`` over the candidates (axis 1).
 
     ``values`` ``(F, N, J, K)``, ``weights`` ``(F, N, J)`` (non-negative, shared by a
@@ -529,7 +531,9 @@ def weighted_median(values: Array, weights: Array) -> Array:
     return np.asarray(values.reshape(-1).take(chosen * (joints * dims) + value_base))
 
 
-def tukey_location(x: Array, w: Array, centre: Array) -> tuple[Array, Array]:
+def tukey_location(
+    x: FloatArray, w: FloatArray, centre: FloatArray
+) -> tuple[FloatArray, FloatArray]:
     """Rounds of the Tukey-biweight mean from ``centre`` ``(F, 25, 3)``: the location and
     the candidates' final weights ``(F, S, 25)``.
 
@@ -551,20 +555,20 @@ def tukey_location(x: Array, w: Array, centre: Array) -> tuple[Array, Array]:
 class Fused(NamedTuple):
     """The robust location of each frame's joints and what it rests on."""
 
-    joints: Array  # (F, 25, 3); where no candidate is left, the median's start
-    weight: Array  # (F, 25) the candidates' summed final weights
+    joints: FloatArray  # (F, 25, 3); where no candidate is left, the median's start
+    weight: FloatArray  # (F, 25) the candidates' summed final weights
     tracked: BoolArray  # (F, 25) a tracked report kept some weight
-    state_w: Array  # (F, S, 25) each report's tracking-state weight
+    state_w: FloatArray  # (F, S, 25) each report's tracking-state weight
 
 
 def fuse_candidates(
-    x: Array,
+    x: FloatArray,
     valid: BoolArray,
-    states: States,
-    positions: Array,
-    cos_view: Array,
-    lengths: Array,
-    prior: Array | None = None,
+    states: StateArray,
+    positions: FloatArray,
+    cos_view: FloatArray,
+    lengths: FloatArray,
+    prior: FloatArray | None = None,
     prior_share: float = 0.0,
 ) -> Fused:
     """Robust location per frame and joint, from labels already put right.
@@ -592,7 +596,7 @@ def fuse_candidates(
 # --- bone lengths ---------------------------------------------------------------------------
 
 
-def bone_projection(y: Array, var: Array, lengths: Array) -> Array:
+def bone_projection(y: FloatArray, var: FloatArray, lengths: FloatArray) -> FloatArray:
     """The poses ``y`` ``(F, 25, 3)`` with every bone at its reference length, near ``y``.
 
     First rounds of simultaneous distance-constraint projection: each bone's length
@@ -615,7 +619,7 @@ def bone_projection(y: Array, var: Array, lengths: Array) -> Array:
     return np.asarray(y[:, J.SpineBase, None] + np.matmul(ROOT_PATHS, d * (target / np.sqrt(n2))))
 
 
-def facing_of(left_minus_right: Array) -> tuple[float, float] | None:
+def facing_of(left_minus_right: FloatArray) -> tuple[float, float] | None:
     """Horizontal unit facing ``(x, z)`` from a left-minus-right vector; None if vertical."""
     fx, fz = -float(left_minus_right[2]), float(left_minus_right[0])
     n = math.hypot(fx, fz)
