@@ -97,7 +97,14 @@ def test_the_rules_give_the_same_numbers_for_one_frame_and_for_all(
     # The bone projection.
     var = np.full(location.shape[:2], 1e-4)
     bones = core.bone_projection(location, var, lengths)
-    per_frame_equal(bones, [core.bone_projection(location[f], var[f], lengths) for f in one])
+    # To rounding: its matrix products over all frames' rows may be summed by the BLAS
+    # library in another order than over one frame's three.
+    np.testing.assert_allclose(
+        bones,
+        np.concatenate([core.bone_projection(location[f], var[f], lengths) for f in one]),
+        rtol=0,
+        atol=1e-12,
+    )
 
 
 def test_the_weights_see_a_swapped_sensor(frames: dict[str, FloatArray]) -> None:

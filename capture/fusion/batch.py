@@ -451,9 +451,10 @@ def fuse_robust_batch(
     if n_frames == 0 or n_sensors == 0:
         return out, out_states
 
-    # The core's frames-first layout: x (T, S, 25, 3), per candidate (T, S, 25).
-    x, valid = core.candidates(raw, states)
-    state_w = core.state_weights(states, valid)
+    # The core's frames-first layout: x (T, S, 25, 3), per candidate (T, S, 25); in
+    # float32 up to the fused joints (the filter and the bones are float64).
+    x, valid = core.candidates(raw.astype(np.float32), states)
+    state_w = core.state_weights(states, valid, np.float32)
     body = np.any(valid, axis=2)  # (T, S)
     time_list = times.tolist()
     take_start, live, fresh = _takes(time_list, body.any(axis=1).tolist())
@@ -476,6 +477,7 @@ def fuse_robust_batch(
             positions,
             cos_view[frames],
             lengths,
+            quantized_median=True,
         )
 
     fused = fuse(slice(None), swapped1)
@@ -493,7 +495,7 @@ def fuse_robust_batch(
     # Temporal filter, joints nobody sees, bones.
     seen = (weight > WEIGHT_SEEN) & live[:, None]
     info = seen * (3.0 * weight / np.square(SIGMA_M))
-    filtered, info_f = _line_fit(joints * seen[..., None], info, times)
+    filtered, info_f = _line_fit(joints.astype(np.float64) * seen[..., None], info, times)
     filled, known = _hold_unseen(filtered, seen, live, take_start, reference.t_pose)
     var = np.where(
         seen, np.maximum(1.0 / np.maximum(info_f, TINY), MIN_BONE_VAR_M2), UNKNOWN_BONE_VAR_M2

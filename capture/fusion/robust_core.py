@@ -84,6 +84,20 @@ MIN_SCALE_M = 0.03
 WEIGHT_SEEN = 1e-9
 WEIGHT_FLOOR = 1e-12
 
+# The weighted median's quantized form (the batch form's: a whole take's median is sorted
+# by a network of min/max operations, which needs one sortable key per candidate) packs
+# each candidate into one 64-bit integer: its coordinate in units of 1 / MEDIAN_KEY_PER_M m
+# (micrometres: far below any tracker error; the median only starts the Tukey rounds,
+# whose means use the exact coordinates) above WEIGHT_BITS bits of its median weight (in
+# [0, 1], to one part in a million), so each sorted key still carries its weight.
+MEDIAN_KEY_PER_M = 1e6
+WEIGHT_BITS = 20
+WEIGHT_LEVELS = (1 << WEIGHT_BITS) - 1
+# Coordinates are clipped to this (m) before they become keys (below 2^54, so a key plus
+# KEY_CEILING still fits in 63 bits); far beyond any studio.
+COORD_LIMIT_M = 1e4
+KEY_CEILING = 1 << 62
+
 # A candidate whose own bones (to its parent and children) all miss the reference length
 # by more than this many combined joint errors gets no weight in the median: a single
 # misplaced joint breaks every bone it is in, and the median must not start from it.
@@ -222,6 +236,11 @@ def _incidence() -> tuple[FloatArray, FloatArray]:
 
 
 INCIDENCE_PARENT, INCIDENCE_CHILD = _incidence()
+# A bone's two ends (the parent's, then the child's: 48), each end's joint's incidence
+# ``(48, 25)`` and the bone vectors seen from both ends ``(25, 48)``, for poses as rows.
+BONE_ENDS = np.concatenate([BONE_PARENTS, BONE_CHILDREN])
+END_SIGN = np.concatenate([np.ones(len(BONES)), -np.ones(len(BONES))])
+END_INCIDENCE_T = np.ascontiguousarray(np.concatenate([INCIDENCE_PARENT, INCIDENCE_CHILD], 1).T)
 
 
 def _root_paths() -> FloatArray:
@@ -251,6 +270,9 @@ INCIDENT_BONES = _incident_bones()
 BONE_DIFF = np.zeros((len(BONES), JOINT_COUNT))
 BONE_DIFF[np.arange(len(BONES)), BONE_CHILDREN] = 1.0
 BONE_DIFF[np.arange(len(BONES)), BONE_PARENTS] = -1.0
+BONE_DIFF_T = np.ascontiguousarray(BONE_DIFF.T)
+END_DIFF_T = np.ascontiguousarray(np.concatenate([BONE_DIFF, BONE_DIFF]).T)
+ROOT_PATHS_T = np.ascontiguousarray(ROOT_PATHS.T)
 
 
 def _forward_cue_matrix() -> FloatArray:
@@ -276,6 +298,39 @@ _INV_TUKEY2 = 1.0 / (TUKEY_C * SIGMA_M) ** 2
 _MAX_INV_TUKEY2 = 1.0 / (TUKEY_C * MIN_SCALE_M) ** 2
 
 
+class Tables(NamedTuple):
+    """The tables the rules multiply the reports by, in the reports' float type (the live
+    form's float64, or the batch form's float32: a float64 table would turn a float32
+    computation into a float64 one)."""
+
+    state_weight: npt.NDArray[np.floating]
+    paired_inv_sigma: npt.NDArray[np.floating]
+    forward_cue: npt.NDArray[np.floating]
+    forward_cue_needs: npt.NDArray[np.floating]
+    bone_inv_sigma: npt.NDArray[np.floating]
+    inv_tukey2: npt.NDArray[np.floating]
+    ones3: npt.NDArray[np.floating]  # sums the three coordinates in one product
+
+
+@lru_cache(maxsize=4)
+def tables(dtype: np.dtype[np.floating]) -> Tables:
+    """The tables in float type ``dtype`` (float64: the tables themselves)."""
+    return Tables(
+        *(
+            np.asarray(t, dtype=dtype)
+            for t in (
+                STATE_WEIGHT,
+                PAIRED_INV_SIGMA,
+                FORWARD_CUE,
+                FORWARD_CUE_NEEDS,
+                BONE_INV_SIGMA,
+                _INV_TUKEY2,
+                np.ones(3),
+            )
+        )
+    )
+
+
 def reference_bone_lengths(reference: ReferenceModel) -> FloatArray:
     """The reference's bone lengths, checked: one positive length per bone, in BONES order."""
     lengths = np.asarray(reference.bone_lengths_m, dtype=np.float64)
@@ -296,9 +351,14 @@ def check_states(states: npt.NDArray[np.generic]) -> None:
         )
 
 
+def square_norm(v: FloatArray) -> FloatArray:
+    """Squared lengths of the vectors along the last axis (3 coordinates)."""
+    return np.asarray(np.matmul(v * v, tables(v.dtype).ones3))
+
+
 def norm(v: FloatArray) -> FloatArray:
-    """Lengths of the vectors along the last axis."""
-    return np.asarray(np.sqrt(np.einsum("...k,...k->...", v, v)))
+    """Lengths of the vectors along the last axis (3 coordinates)."""
+    return np.asarray(np.sqrt(square_norm(v)))
 
 
 # --- candidates ---------------------------------------------------------------------------
@@ -317,9 +377,12 @@ def candidates(raw: FloatArray, states: StateArray) -> tuple[FloatArray, BoolArr
     return np.where(valid[..., None], raw, 0.0), valid
 
 
-def state_weights(states: StateArray, valid: BoolArray) -> FloatArray:
-    """``(F, S, 25)`` inverse-variance weight of each report's tracking state (0 if invalid)."""
-    return np.asarray(STATE_WEIGHT[states] * valid)
+def state_weights(
+    states: StateArray, valid: BoolArray, dtype: npt.DTypeLike = np.float64
+) -> FloatArray:
+    """``(F, S, 25)`` inverse-variance weight of each report's tracking state (0 if
+    invalid), in float type ``dtype``."""
+    return np.asarray(tables(np.dtype(dtype)).state_weight[states] * valid)
 
 
 def mirror_labels(values: npt.NDArray[ScalarT], swapped: BoolArray) -> npt.NDArray[ScalarT]:
@@ -380,10 +443,11 @@ def forward_cue(
     vector counts 1, and the weight is how many made it.
     """
     frames = x.shape[0]
-    vectors = np.matmul(FORWARD_CUE, x)  # (F, S, 4, 3)
-    w = (np.matmul(~valid, FORWARD_CUE_NEEDS) == 0).astype(np.float64)  # (F, S, 4)
+    tab = tables(x.dtype)
+    vectors = np.matmul(tab.forward_cue, x)  # (F, S, 4, 3)
+    w = (np.matmul(~valid, tab.forward_cue_needs) == 0).astype(x.dtype)  # (F, S, 4)
     if state_w is not None:
-        w *= np.exp(np.matmul(np.log(np.maximum(state_w, WEIGHT_FLOOR)), FORWARD_CUE_NEEDS))
+        w *= np.exp(np.matmul(np.log(np.maximum(state_w, WEIGHT_FLOOR)), tab.forward_cue_needs))
     scale = w * np.minimum(1.0, FORWARD_CUE_CLIP_M / np.maximum(norm(vectors), WEIGHT_FLOOR))
     total = (scale[..., None] * vectors).reshape(frames, -1, 3).sum(axis=1)
     total[:, 1] = 0.0
@@ -452,9 +516,10 @@ def label_cost(
     at :data:`SWAP_COST_CLIP`, weighted by ``trust`` ``(F, S, 25)``; where ``ref_valid``
     (broadcast to ``trust``) is given, a joint counts only if it and its mirror are known.
     """
+    inv_sigma = tables(x.dtype).paired_inv_sigma
     cand = x[..., PAIRED_JOINTS, :]
-    direct = np.minimum(norm(cand - ref[..., PAIRED_JOINTS, :]) * PAIRED_INV_SIGMA, SWAP_COST_CLIP)
-    crossed = np.minimum(norm(cand - ref[..., PAIRED_MIRROR, :]) * PAIRED_INV_SIGMA, SWAP_COST_CLIP)
+    direct = np.minimum(norm(cand - ref[..., PAIRED_JOINTS, :]) * inv_sigma, SWAP_COST_CLIP)
+    crossed = np.minimum(norm(cand - ref[..., PAIRED_MIRROR, :]) * inv_sigma, SWAP_COST_CLIP)
     w = trust[..., PAIRED_JOINTS]
     if ref_valid is not None:
         w = w * (ref_valid[..., PAIRED_JOINTS] & ref_valid[..., PAIRED_MIRROR])
@@ -472,11 +537,11 @@ def candidate_weights(
     ``x`` ``(F, S, 25, 3)``, ``state_w`` ``(F, S, 25)``, ``positions`` ``(S, 3)``,
     ``cos_view`` ``(F, S)``.
     """
-    view_gain = 1.0 + (0.5 * BACK_VIEW_EXTRA) * (1.0 - cos_view)
+    view_gain = (1.0 + (0.5 * BACK_VIEW_EXTRA) * (1.0 - cos_view)).astype(x.dtype, copy=False)
     dist_gain = np.maximum(
         MIN_DISTANCE_GAIN,
         (1.0 - DISTANCE_GAIN_PER_M * REFERENCE_DISTANCE_M)
-        + DISTANCE_GAIN_PER_M * norm(x - positions[None, :, None, :]),
+        + DISTANCE_GAIN_PER_M * norm(x - positions.astype(x.dtype, copy=False)[None, :, None, :]),
     )
     return np.asarray(state_w / np.square(view_gain[..., None] * dist_gain))
 
@@ -492,7 +557,9 @@ def bone_plausibility(x: FloatArray, valid: BoolArray, lengths: FloatArray) -> F
     """
     vectors = x.take(BONE_CHILDREN, axis=2) - x.take(BONE_PARENTS, axis=2)
     complete = valid.take(BONE_CHILDREN, axis=2) & valid.take(BONE_PARENTS, axis=2)
-    resid = np.abs(norm(vectors) - lengths) * BONE_INV_SIGMA
+    resid = (
+        np.abs(norm(vectors) - lengths.astype(x.dtype, copy=False)) * tables(x.dtype).bone_inv_sigma
+    )
     resid = np.where(complete, resid, np.inf)
     padded = np.concatenate([resid, np.full((*x.shape[:2], 1), np.inf)], axis=2)
     best = padded[:, :, INCIDENT_BONES].min(axis=3)
@@ -514,14 +581,21 @@ def _median_bases(frames: int, count: int, joints: int, dims: int) -> tuple[Inde
     return weight_base, value_base
 
 
-def weighted_median(values: FloatArray, weights: FloatArray) -> FloatArray:
+def weighted_median(values: FloatArray, weights: FloatArray, quantized: bool = False) -> FloatArray:
     """Coordinate-wise weighted median ``(F, J, K)`` over the candidates (axis 1).
 
     ``values`` ``(F, N, J, K)``, ``weights`` ``(F, N, J)`` (non-negative, shared by a
     candidate's K coordinates). The lower weighted median: the smallest value whose
     cumulative weight (summed in value order) reaches half the total; where every weight
     is 0, the smallest value.
+
+    ``quantized`` (the batch form's, for many frames at once): the same median of the
+    values and weights rounded to :data:`MEDIAN_KEY_PER_M` and :data:`WEIGHT_LEVELS`
+    (weights clipped to [0, 1], values to :data:`COORD_LIMIT_M`), by a sorting network
+    over the candidates instead of a sort per frame, joint and axis.
     """
+    if quantized:
+        return _quantized_median(values, weights)
     frames, count, joints, dims = values.shape
     weight_base, value_base = _median_bases(frames, count, joints, dims)
     order = np.argsort(values, axis=1)
@@ -529,6 +603,60 @@ def weighted_median(values: FloatArray, weights: FloatArray) -> FloatArray:
     idx = np.argmax(cum >= 0.5 * cum[:, -1:], axis=1)
     chosen = order.reshape(-1).take(idx * (joints * dims) + value_base)
     return np.asarray(values.reshape(-1).take(chosen * (joints * dims) + value_base))
+
+
+@lru_cache(maxsize=16)
+def _sorting_network(n: int) -> tuple[tuple[int, int], ...]:
+    """Compare-exchange pairs ``(i, j)``, ``i < j``, that sort ``n`` values (Batcher's
+    odd-even merge sort, built for the next power of two and pruned to indices below
+    ``n``, as if padded with +inf, which never moves)."""
+    size = 1
+    while size < n:
+        size *= 2
+    pairs: list[tuple[int, int]] = []
+
+    def merge(lo: int, hi: int, r: int) -> None:
+        step = r * 2
+        if step < hi - lo:
+            merge(lo, hi, step)
+            merge(lo + r, hi, step)
+            pairs.extend((i, i + r) for i in range(lo + r, hi - r, step))
+        else:
+            pairs.append((lo, lo + r))
+
+    def sort(lo: int, hi: int) -> None:
+        if hi - lo >= 1:
+            mid = lo + (hi - lo) // 2
+            sort(lo, mid)
+            sort(mid + 1, hi)
+            merge(lo, hi, 1)
+
+    sort(0, size - 1)
+    return tuple((i, j) for i, j in pairs if j < n)
+
+
+def _quantized_median(values: FloatArray, weights: FloatArray) -> FloatArray:
+    """:func:`weighted_median` of the rounded keys, the candidates sorted by a network."""
+    count = values.shape[1]
+    limited = np.minimum(np.maximum(values, -COORD_LIMIT_M), COORD_LIMIT_M)
+    coords = np.rint(limited * MEDIAN_KEY_PER_M).astype(np.int64)
+    share = np.minimum(np.maximum(weights, 0.0), 1.0)
+    levels = np.rint(share * WEIGHT_LEVELS).astype(np.int64)[..., None]  # (F, N, J, 1)
+    keys = np.left_shift(coords, WEIGHT_BITS) + levels
+    rows = [keys[:, i] for i in range(count)]  # (F, J, K) each
+    for i, j in _sorting_network(count):
+        low = np.minimum(rows[i], rows[j])
+        rows[j] = np.maximum(rows[i], rows[j])
+        rows[i] = low
+    total = levels.sum(axis=1)
+    cum = np.zeros_like(rows[0])
+    chosen = np.full_like(rows[0], KEY_CEILING)
+    for row in rows:
+        cum += row & WEIGHT_LEVELS
+        before = (2 * cum < total).astype(np.int64)
+        chosen = np.minimum(chosen, row + before * KEY_CEILING)
+    median = np.right_shift(chosen, WEIGHT_BITS) / MEDIAN_KEY_PER_M
+    return np.asarray(median, dtype=values.dtype)
 
 
 def tukey_location(
@@ -540,11 +668,11 @@ def tukey_location(
     A candidate's residual is scaled by its expected error (from its weight ``w``, the
     scale floored at :data:`MIN_SCALE_M`); beyond :data:`TUKEY_C` of it, no weight.
     """
-    inv_scale2 = np.minimum(w * _INV_TUKEY2, _MAX_INV_TUKEY2)
+    inv_scale2 = np.minimum(w * tables(w.dtype).inv_tukey2, _MAX_INV_TUKEY2)
     robust_w = w
     for _ in range(ROBUST_ITERATIONS):
         d = x - centre[:, None]
-        u2 = np.minimum(np.einsum("fsjk,fsjk->fsj", d, d) * inv_scale2, 1.0)
+        u2 = np.minimum(square_norm(d) * inv_scale2, 1.0)
         robust_w = w * np.square(1.0 - u2)
         total = robust_w.sum(axis=1)
         mean = np.einsum("fsj,fsjk->fjk", robust_w, x) / np.maximum(total, WEIGHT_FLOOR)[..., None]
@@ -570,6 +698,7 @@ def fuse_candidates(
     lengths: FloatArray,
     prior: FloatArray | None = None,
     prior_share: float = 0.0,
+    quantized_median: bool = False,
 ) -> Fused:
     """Robust location per frame and joint, from labels already put right.
 
@@ -578,8 +707,9 @@ def fuse_candidates(
     inverse-variance weights, the bone check on the median's weights, a weighted
     coordinate-wise median and Tukey rounds. ``prior`` ``(F, 25, 3)`` joins the median only,
     as one candidate with ``prior_share`` of the sensors' total weight.
+    ``quantized_median``: the median's quantized form (:func:`weighted_median`).
     """
-    state_w = state_weights(states, valid)
+    state_w = state_weights(states, valid, x.dtype)
     w = candidate_weights(x, state_w, positions, cos_view)
     median_w = state_w * bone_plausibility(x, valid, lengths)
     if prior is not None:
@@ -588,7 +718,7 @@ def fuse_candidates(
         weights = np.concatenate([median_w, share[:, None]], axis=1)
     else:
         values, weights = x, median_w
-    centre, robust_w = tukey_location(x, w, weighted_median(values, weights))
+    centre, robust_w = tukey_location(x, w, weighted_median(values, weights, quantized_median))
     tracked = ((states == TRACKED) & (robust_w > 0)).any(axis=1)
     return Fused(centre, robust_w.sum(axis=1), tracked, state_w)
 
@@ -604,19 +734,31 @@ def bone_projection(y: FloatArray, var: FloatArray, lengths: FloatArray) -> Floa
     (the better known joint moves less). Then the walk from SpineBase: every child along
     its parent->child direction at the reference length ``lengths`` ``(24,)`` (the sums
     along the tree's paths, in one product), so every bone ends exactly at its length.
+
+    Computed on the poses as rows ``(3F, 25)`` (a frame's x, y and z over the joints), so
+    that each step is one matrix product for all frames: the bones seen from both ends
+    ``(3F, 48)`` (the parent's end, then the child's), each end's share of its bone's
+    correction, and the corrections back onto the joints.
     """
-    target = lengths[:, None]
-    var_child = var.take(BONE_CHILDREN, axis=1)[:, None]  # (F, 1, 24)
-    var_parent = var.take(BONE_PARENTS, axis=1)[:, None]
-    total = var_child + var_parent
-    move = INCIDENCE_PARENT * (var_parent / total) - INCIDENCE_CHILD * (var_child / total)
+    frames = y.shape[0]
+    var_end = var.take(BONE_ENDS, axis=1)  # (F, 48)
+    total = var_end[:, : len(BONES)] + var_end[:, len(BONES) :]
+    # An end moves by its joint's share of the bone's variance (the less known joint
+    # moves more) times the bone's length error, signed: parent and child move opposite.
+    share = END_SIGN * var_end / np.concatenate([total, total], axis=1)
+    share_target = (share * np.concatenate([lengths, lengths]))[:, None]
+    share = share[:, None]
+    pose = y.transpose(0, 2, 1).reshape(3 * frames, JOINT_COUNT)
     for _ in range(BONE_ITERATIONS):
-        d = np.matmul(BONE_DIFF, y)
-        n2 = np.einsum("fbk,fbk->fb", d, d)[..., None] + BONE_LENGTH2_FLOOR
-        y = y + np.matmul(move, (1.0 - target / np.sqrt(n2)) * d)
-    d = np.matmul(BONE_DIFF, y)
-    n2 = np.einsum("fbk,fbk->fb", d, d)[..., None] + BONE_LENGTH2_FLOOR
-    return np.asarray(y[:, J.SpineBase, None] + np.matmul(ROOT_PATHS, d * (target / np.sqrt(n2))))
+        d = (pose @ END_DIFF_T).reshape(frames, 3, 2 * len(BONES))
+        n2 = np.einsum("fkb,fkb->fb", d, d)[:, None] + BONE_LENGTH2_FLOOR
+        move = (share - share_target / np.sqrt(n2)) * d
+        pose = pose + move.reshape(3 * frames, 2 * len(BONES)) @ END_INCIDENCE_T
+    d = (pose @ BONE_DIFF_T).reshape(frames, 3, len(BONES))
+    n2 = np.einsum("fkb,fkb->fb", d, d)[:, None] + BONE_LENGTH2_FLOOR
+    unit = (d * (lengths / np.sqrt(n2))).reshape(3 * frames, len(BONES))
+    out = pose[:, J.SpineBase, None] + unit @ ROOT_PATHS_T
+    return np.asarray(out.reshape(frames, 3, JOINT_COUNT).transpose(0, 2, 1))
 
 
 def facing_of(left_minus_right: FloatArray) -> tuple[float, float] | None:
