@@ -34,8 +34,9 @@ not have before it is done:
    on their own, with no loop over frames. Frames whose decisions changed in the second
    pass are fused again.
 3. **Weights, the bone check, the weighted median and the Tukey rounds**:
-   ``core.fuse_candidates`` over all frames. The prediction does not join the median
-   (there is none).
+   ``core.fuse_candidates`` over all frames, in float32 and with the median's quantized
+   form (``core.weighted_median``). The prediction does not join the median (there is
+   none).
 4. **Temporal filter**: per joint and axis, a weighted straight-line fit through the fused
    joint at frames t-1, t and t+1 (one frame of delay), evaluated at t. Each frame counts
    with the fused joint's inverse variance (the live measurement variance), the two

@@ -402,8 +402,9 @@ def mirror_labels(values: npt.NDArray[ScalarT], swapped: BoolArray) -> npt.NDArr
 
 def sensor_left_right(x: FloatArray, valid: BoolArray) -> FloatArray:
     """``(F, S, 3)``: each sensor's shoulder + hip left-minus-right (complete pairs only)."""
-    ok = valid[:, :, PAIR_LEFT] & valid[:, :, PAIR_RIGHT]
-    return np.asarray(np.einsum("fsp,fspk->fsk", ok, x[:, :, PAIR_LEFT] - x[:, :, PAIR_RIGHT]))
+    ok = valid.take(PAIR_LEFT, axis=2) & valid.take(PAIR_RIGHT, axis=2)
+    lr = x.take(PAIR_LEFT, axis=2) - x.take(PAIR_RIGHT, axis=2)
+    return np.asarray(np.einsum("fsp,fspk->fsk", ok, lr))
 
 
 def line_consensus(left_right: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -517,12 +518,15 @@ def label_cost(
     (broadcast to ``trust``) is given, a joint counts only if it and its mirror are known.
     """
     inv_sigma = tables(x.dtype).paired_inv_sigma
-    cand = x[..., PAIRED_JOINTS, :]
-    direct = np.minimum(norm(cand - ref[..., PAIRED_JOINTS, :]) * inv_sigma, SWAP_COST_CLIP)
-    crossed = np.minimum(norm(cand - ref[..., PAIRED_MIRROR, :]) * inv_sigma, SWAP_COST_CLIP)
-    w = trust[..., PAIRED_JOINTS]
+    cand = x.take(PAIRED_JOINTS, axis=-2)
+    direct = norm(cand - ref.take(PAIRED_JOINTS, axis=-2)) * inv_sigma
+    crossed = norm(cand - ref.take(PAIRED_MIRROR, axis=-2)) * inv_sigma
+    direct = np.minimum(direct, SWAP_COST_CLIP)
+    crossed = np.minimum(crossed, SWAP_COST_CLIP)
+    w = trust.take(PAIRED_JOINTS, axis=-1)
     if ref_valid is not None:
-        w = w * (ref_valid[..., PAIRED_JOINTS] & ref_valid[..., PAIRED_MIRROR])
+        ok = ref_valid.take(PAIRED_JOINTS, axis=-1) & ref_valid.take(PAIRED_MIRROR, axis=-1)
+        w = w * ok
     return np.asarray(SWAP_COST_LOGIT * np.einsum("fsj,fsj->fs", w, direct - crossed))
 
 
