@@ -292,6 +292,19 @@ def _forward_cue_matrix() -> FloatArray:
 
 
 FORWARD_CUE = _forward_cue_matrix()
+# The joints of the four vectors: feet, ankles, knees, hips (left, right each).
+FORWARD_CUE_JOINTS = np.array(
+    (
+        J.FootLeft,
+        J.FootRight,
+        J.AnkleLeft,
+        J.AnkleRight,
+        J.KneeLeft,
+        J.KneeRight,
+        J.HipLeft,
+        J.HipRight,
+    )
+)
 FORWARD_CUE_NEEDS = (FORWARD_CUE != 0).astype(np.float64).T  # (25, 4): joints each needs
 # Tukey scale per joint: inverse squared cut-off distance per unit weight, and its cap.
 _INV_TUKEY2 = 1.0 / (TUKEY_C * SIGMA_M) ** 2
@@ -351,8 +364,18 @@ def check_states(states: npt.NDArray[np.generic]) -> None:
         )
 
 
+# Above this many coordinates, square_norm sums the three squared slices instead of one
+# product with ones(3): for the batch form's large arrays the product's per-row calls cost
+# about three times the slices (same sum order, same bits); for one frame the product is
+# faster.
+SQUARE_NORM_SLICES_ABOVE = 3000
+
+
 def square_norm(v: FloatArray) -> FloatArray:
     """Squared lengths of the vectors along the last axis (3 coordinates)."""
+    if v.size > SQUARE_NORM_SLICES_ABOVE:
+        x, y, z = v[..., 0], v[..., 1], v[..., 2]
+        return np.asarray(x * x + y * y + z * z)
     return np.asarray(np.matmul(v * v, tables(v.dtype).ones3))
 
 
@@ -445,7 +468,14 @@ def forward_cue(
     """
     frames = x.shape[0]
     tab = tables(x.dtype)
-    vectors = np.matmul(tab.forward_cue, x)  # (F, S, 4, 3)
+    if x.size > SQUARE_NORM_SLICES_ABOVE:
+        # Many frames: the four vectors from the joints they need (the product's terms in
+        # its order, so the same bits); a broadcast product makes one call per skeleton.
+        j = x.take(FORWARD_CUE_JOINTS, axis=2)  # (F, S, 8, 3): feet, ankles, knees, hips
+        feet, ankles, knees, hips = j[:, :, 0:2], j[:, :, 2:4], j[:, :, 4:6], j[:, :, 6:8]
+        vectors = np.concatenate([feet - ankles, (-0.5 * hips + knees) + -0.5 * ankles], 2)
+    else:
+        vectors = np.matmul(tab.forward_cue, x)  # (F, S, 4, 3)
     w = (np.matmul(~valid, tab.forward_cue_needs) == 0).astype(x.dtype)  # (F, S, 4)
     if state_w is not None:
         w *= np.exp(np.matmul(np.log(np.maximum(state_w, WEIGHT_FLOOR)), tab.forward_cue_needs))
@@ -566,7 +596,11 @@ def bone_plausibility(x: FloatArray, valid: BoolArray, lengths: FloatArray) -> F
     )
     resid = np.where(complete, resid, np.inf)
     padded = np.concatenate([resid, np.full((*x.shape[:2], 1), np.inf)], axis=2)
-    best = padded[:, :, INCIDENT_BONES].min(axis=3)
+    # The minimum over each joint's bones column by column: a reduction over a last axis
+    # of 3 or 4 is slow on many frames.
+    best = padded.take(INCIDENT_BONES[:, 0], axis=2)
+    for col in range(1, INCIDENT_BONES.shape[1]):
+        best = np.minimum(best, padded.take(INCIDENT_BONES[:, col], axis=2))
     u = np.minimum(best * (1.0 / BONE_CHECK_C), 1.0)
     return np.asarray(np.where(np.isfinite(best), np.square(1.0 - u * u), 1.0))
 
@@ -646,19 +680,24 @@ def _quantized_median(values: FloatArray, weights: FloatArray) -> FloatArray:
     coords = np.rint(limited * MEDIAN_KEY_PER_M).astype(np.int64)
     share = np.minimum(np.maximum(weights, 0.0), 1.0)
     levels = np.rint(share * WEIGHT_LEVELS).astype(np.int64)[..., None]  # (F, N, J, 1)
-    keys = np.left_shift(coords, WEIGHT_BITS) + levels
-    rows = [keys[:, i] for i in range(count)]  # (F, J, K) each
+    keys = np.left_shift(coords, WEIGHT_BITS)
+    keys += levels
+    # Candidates first and contiguous: each compare-exchange then runs over one block.
+    rows = list(np.ascontiguousarray(keys.swapaxes(0, 1)))  # (F, J, K) each
     for i, j in _sorting_network(count):
         low = np.minimum(rows[i], rows[j])
-        rows[j] = np.maximum(rows[i], rows[j])
+        np.maximum(rows[i], rows[j], out=rows[j])
         rows[i] = low
     total = levels.sum(axis=1)
     cum = np.zeros_like(rows[0])
     chosen = np.full_like(rows[0], KEY_CEILING)
+    step = np.empty_like(cum)
     for row in rows:
-        cum += row & WEIGHT_LEVELS
-        before = (2 * cum < total).astype(np.int64)
-        chosen = np.minimum(chosen, row + before * KEY_CEILING)
+        np.bitwise_and(row, WEIGHT_LEVELS, out=step)
+        cum += step
+        np.multiply(2 * cum < total, KEY_CEILING, out=step)
+        step += row
+        np.minimum(chosen, step, out=chosen)
     median = np.right_shift(chosen, WEIGHT_BITS) / MEDIAN_KEY_PER_M
     return np.asarray(median, dtype=values.dtype)
 
