@@ -374,14 +374,21 @@ SQUARE_NORM_SLICES_ABOVE = 3000
 def square_norm(v: FloatArray) -> FloatArray:
     """Squared lengths of the vectors along the last axis (3 coordinates)."""
     if v.size > SQUARE_NORM_SLICES_ABOVE:
+        # In place, (x^2 + y^2) + z^2: each fresh large temporary costs page faults.
         x, y, z = v[..., 0], v[..., 1], v[..., 2]
-        return np.asarray(x * x + y * y + z * z)
+        out = x * x
+        tmp = y * y
+        out += tmp
+        np.multiply(z, z, out=tmp)
+        out += tmp
+        return out
     return np.asarray(np.matmul(v * v, tables(v.dtype).ones3))
 
 
 def norm(v: FloatArray) -> FloatArray:
     """Lengths of the vectors along the last axis (3 coordinates)."""
-    return np.asarray(np.sqrt(square_norm(v)))
+    out = square_norm(v)
+    return np.asarray(np.sqrt(out, out=out))
 
 
 # --- candidates ---------------------------------------------------------------------------
@@ -549,15 +556,21 @@ def label_cost(
     """
     inv_sigma = tables(x.dtype).paired_inv_sigma
     cand = x.take(PAIRED_JOINTS, axis=-2)
-    direct = norm(cand - ref.take(PAIRED_JOINTS, axis=-2)) * inv_sigma
-    crossed = norm(cand - ref.take(PAIRED_MIRROR, axis=-2)) * inv_sigma
-    direct = np.minimum(direct, SWAP_COST_CLIP)
-    crossed = np.minimum(crossed, SWAP_COST_CLIP)
+    # In place where the arrays are large (fresh temporaries cost page faults).
+    diff = cand - ref.take(PAIRED_JOINTS, axis=-2)
+    direct = norm(diff)
+    np.subtract(cand, ref.take(PAIRED_MIRROR, axis=-2), out=diff)
+    crossed = norm(diff)
+    direct *= inv_sigma
+    crossed *= inv_sigma
+    np.minimum(direct, SWAP_COST_CLIP, out=direct)
+    np.minimum(crossed, SWAP_COST_CLIP, out=crossed)
+    direct -= crossed
     w = trust.take(PAIRED_JOINTS, axis=-1)
     if ref_valid is not None:
         ok = ref_valid.take(PAIRED_JOINTS, axis=-1) & ref_valid.take(PAIRED_MIRROR, axis=-1)
         w = w * ok
-    return np.asarray(SWAP_COST_LOGIT * np.einsum("fsj,fsj->fs", w, direct - crossed))
+    return np.asarray(SWAP_COST_LOGIT * np.einsum("fsj,fsj->fs", w, direct))
 
 
 # --- weights, the bone check, the robust location -------------------------------------------
@@ -589,20 +602,29 @@ def bone_plausibility(x: FloatArray, valid: BoolArray, lengths: FloatArray) -> F
     bones, while a joint next to a misplaced one keeps at least one good bone.
     Tukey-weighted; 1 where no bone of the joint is complete.
     """
-    vectors = x.take(BONE_CHILDREN, axis=2) - x.take(BONE_PARENTS, axis=2)
-    complete = valid.take(BONE_CHILDREN, axis=2) & valid.take(BONE_PARENTS, axis=2)
-    resid = (
-        np.abs(norm(vectors) - lengths.astype(x.dtype, copy=False)) * tables(x.dtype).bone_inv_sigma
-    )
-    resid = np.where(complete, resid, np.inf)
-    padded = np.concatenate([resid, np.full((*x.shape[:2], 1), np.inf)], axis=2)
+    # Written in place: on many frames each fresh large temporary costs page faults.
+    vectors = x.take(BONE_CHILDREN, axis=2)
+    vectors -= x.take(BONE_PARENTS, axis=2)
+    complete = valid.take(BONE_CHILDREN, axis=2)
+    complete &= valid.take(BONE_PARENTS, axis=2)
+    resid = norm(vectors)
+    resid -= lengths.astype(x.dtype, copy=False)
+    np.abs(resid, out=resid)
+    resid *= tables(x.dtype).bone_inv_sigma
+    padded = np.full((*x.shape[:2], len(BONES) + 1), np.inf, dtype=resid.dtype)
+    np.copyto(padded[:, :, : len(BONES)], resid, where=complete)
     # The minimum over each joint's bones column by column: a reduction over a last axis
     # of 3 or 4 is slow on many frames.
     best = padded.take(INCIDENT_BONES[:, 0], axis=2)
     for col in range(1, INCIDENT_BONES.shape[1]):
-        best = np.minimum(best, padded.take(INCIDENT_BONES[:, col], axis=2))
-    u = np.minimum(best * (1.0 / BONE_CHECK_C), 1.0)
-    return np.asarray(np.where(np.isfinite(best), np.square(1.0 - u * u), 1.0))
+        np.minimum(best, padded.take(INCIDENT_BONES[:, col], axis=2), out=best)
+    u = best * (1.0 / BONE_CHECK_C)
+    np.minimum(u, 1.0, out=u)
+    np.multiply(u, u, out=u)
+    np.subtract(1.0, u, out=u)
+    np.square(u, out=u)
+    np.copyto(u, 1.0, where=~np.isfinite(best))
+    return u
 
 
 @lru_cache(maxsize=16)
@@ -713,10 +735,16 @@ def tukey_location(
     """
     inv_scale2 = np.minimum(w * tables(w.dtype).inv_tukey2, _MAX_INV_TUKEY2)
     robust_w = w
+    d = np.empty_like(x)  # reused: on many frames each fresh large array costs page faults
     for _ in range(ROBUST_ITERATIONS):
-        d = x - centre[:, None]
-        u2 = np.minimum(square_norm(d) * inv_scale2, 1.0)
-        robust_w = w * np.square(1.0 - u2)
+        np.subtract(x, centre[:, None], out=d)
+        u2 = square_norm(d)
+        u2 *= inv_scale2
+        np.minimum(u2, 1.0, out=u2)
+        np.subtract(1.0, u2, out=u2)
+        np.square(u2, out=u2)
+        u2 *= w
+        robust_w = u2
         total = robust_w.sum(axis=1)
         mean = np.einsum("fsj,fsjk->fjk", robust_w, x) / np.maximum(total, WEIGHT_FLOOR)[..., None]
         centre = np.where((total > WEIGHT_SEEN)[..., None], mean, centre)
