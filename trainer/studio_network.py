@@ -16,6 +16,8 @@ from trainer.errors import UserError
 
 
 def open_studio(path: str, bind: str | None, wait_s: float) -> Any:
+    """The studio server for the studio file at ``path``, started and listening (waiting up to
+    ``wait_s`` for every node); a bad file, key or address becomes one :class:`UserError`."""
     from capture.net.keys import KeyFileError
     from capture.net.server import NetworkError, NetworkStudio
     from capture.net.studio_file import StudioFileError, load_studio_file
