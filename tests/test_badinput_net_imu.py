@@ -13,8 +13,8 @@ import sys
 from pathlib import Path
 
 import pytest
-import zmq.auth
 
+from capture import atomic
 from capture.frames import KINECT_V2_DEPTH, SensorInfo
 from capture.net.studio_file import StudioFileError, load_studio_file
 from capture.recording.writer import RecordingWriter
@@ -232,10 +232,13 @@ def test_keys_say_what_is_wrong_with_out(
     def read_only(*args: object, **kwargs: object) -> None:
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(zmq.auth, "create_certificates", read_only)
+    # A folder that refuses new files (root ignores modes, so the refusal is made where the
+    # key files are created).
+    monkeypatch.setattr(atomic.tempfile, "mkstemp", read_only)
     out = tmp_path / "ro"
     err = error_of(["studio", "keys", "--out", str(out), "--layout", "four"], capsys)
     assert f"{out}: cannot write the key files (Permission denied)" in err
+    assert list(out.iterdir()) == []
 
 
 # ----------------------------------------------------------------- 3. the studio file

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import stat
 from pathlib import Path
 
@@ -31,6 +32,31 @@ def test_generate_load_and_refuse_to_replace(tmp_path: Path) -> None:
     again = generate_studio_keys(tmp_path, ["front", "back"], overwrite=True)
     assert again.server_public == server_before  # the server's pair is kept
     assert again.node_public["front"] != keys.node_public["front"]
+
+
+def test_secret_keys_are_owner_only_from_the_first_byte(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # With a wide-open umask and chmod doing nothing, a key written with the umask's mode
+    # and narrowed afterwards would stay readable by everyone: these must not be.
+    old = os.umask(0)
+    try:
+        with monkeypatch.context() as m:
+            m.setattr(os, "chmod", lambda *a, **k: None)
+            generate_studio_keys(tmp_path / "keys", ["front"])
+    finally:
+        os.umask(old)
+    folder = tmp_path / "keys"
+    assert stat.S_IMODE(folder.stat().st_mode) == 0o700
+    for name in ("server.key_secret", "front.key_secret"):
+        assert stat.S_IMODE((folder / name).stat().st_mode) == 0o600, name
+    assert sorted(p.name for p in folder.iterdir()) == [
+        "front.key",
+        "front.key_secret",
+        "server.key",
+        "server.key_secret",
+    ]
+    assert load_secret_pair(folder / "front.key_secret")[0] == load_public_key(folder / "front.key")
 
 
 def test_bad_ids_and_files() -> None:

@@ -20,6 +20,7 @@ import zmq
 import zmq.auth
 from zmq.utils import z85
 
+from capture.atomic import write_text_atomically
 from capture.errors import CaptureError
 
 SERVER_KEY_NAME = "server"
@@ -144,16 +145,48 @@ def generate_studio_keys(
         )
     names = ([] if (out / (SERVER_KEY_NAME + SECRET_SUFFIX)).exists() else [SERVER_KEY_NAME]) + ids
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        # A folder made here is the owner's only (0700); the secret files are 0600 from
+        # their first byte either way (see _write_key_pair).
+        out.mkdir(parents=True, exist_ok=True, mode=0o700)
         for name in names:
-            _public, secret_file = zmq.auth.create_certificates(out, name)
-            os.chmod(secret_file, 0o600)
+            _write_key_pair(out, name)
     except OSError as exc:
         raise KeyFileError(f"{out}: cannot write the key files ({exc.strerror or exc})") from exc
     return StudioKeys(
         out,
         _public_text(out / (SERVER_KEY_NAME + PUBLIC_SUFFIX)),
         {n: _public_text(out / (n + PUBLIC_SUFFIX)) for n in ids},
+    )
+
+
+def _certificate_text(kind: str, public: bytes, secret: bytes | None) -> str:
+    """A ZeroMQ certificate file's text (what ``zmq.auth.load_certificate`` reads)."""
+    lines = [
+        f"#   ZeroMQ CURVE {kind} Certificate (dojo studio keys)",
+        "",
+        "metadata",
+        "curve",
+        f'    public-key = "{public.decode("ascii")}"',
+    ]
+    if secret is not None:
+        lines.append(f'    secret-key = "{secret.decode("ascii")}"')
+    return "\n".join(lines) + "\n"
+
+
+def _write_key_pair(folder: Path, name: str) -> None:
+    """``NAME.key`` (public, 0644) and ``NAME.key_secret`` (0600) in ``folder``.
+
+    Each is written to a fresh temporary file, which the operating system creates 0600,
+    then renamed into place: the secret key is never in a file another user can read, not
+    even for an instant, whatever the umask (a key made 0644 and then changed to 0600 can
+    be read in between).
+    """
+    public, secret = zmq.curve_keypair()
+    public_file = folder / (name + PUBLIC_SUFFIX)
+    write_text_atomically(public_file, _certificate_text("Public", public, None))
+    os.chmod(public_file, 0o644)  # the public key is meant to be copied and read
+    write_text_atomically(
+        folder / (name + SECRET_SUFFIX), _certificate_text("**Secret**", public, secret)
     )
 
 
