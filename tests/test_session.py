@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import itertools
 import json
+import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -14,15 +16,18 @@ import pytest
 from capture.calibration.file import SensorCalibration, load_calibration
 from capture.clip import clip_from_positions
 from capture.frames import SkeletonFrame
+from capture.layout import load_layout
 from capture.poses import standing_pose, t_pose_joints
 from content.model import Routine, Segment
 from trainer.cli import main
 from trainer.progress.store import ProgressStore
+from trainer.session import setup as session_setup
 from trainer.session.engine import SessionEngine, SessionPlan, live_capture
 from trainer.session.file import read_session
 from trainer.session.run import RunOptions, run_session
 from trainer.session.service import SimulatedStudioOptions, TrainRequest, session_path, train_once
 from trainer.session.setup import (
+    StudioCalibration,
     load_routine,
     routine_clips,
     routine_timeline,
@@ -465,3 +470,40 @@ def test_calibration_screen_headline_follows_the_sensor_verdicts(four_calibratio
     assert verdicts[0] == "check"
     far = [*good[:-1], replace(good[-1], residual_rms_mm=12.0)]  # over 10 mm: "redo"
     assert headline(far)[:2] == ("calibrate again", False)
+
+
+def test_sessions_started_at_once_share_one_calibration(
+    tmp_path: Path, four_calibration: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Two first-time sessions in one data folder: one calibrates, the other waits and reads
+    # the same file (it used to calibrate too, then die on the file the first had written).
+    made = load_calibration(four_calibration)
+    calls: list[int] = []
+
+    def slow_calibration(layout: object, seed: int) -> object:
+        calls.append(seed)
+        time.sleep(0.5)
+        return made
+
+    monkeypatch.setattr(session_setup, "calibrate_simulated", slow_calibration)
+    layout = load_layout("four")
+    results: list[StudioCalibration] = []
+    logs: list[str] = []
+    threads = [
+        threading.Thread(
+            target=lambda: results.append(
+                session_setup.simulated_calibration(layout, 0, tmp_path, logs.append)
+            )
+        )
+        for _ in range(2)
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=30)
+    assert calls == [0] and len(results) == 2
+    assert sorted(r.made_now for r in results) == [False, True]
+    assert results[0].path == results[1].path and results[0].path.is_file()
+    assert results[0].calibration.sensor_ids == results[1].calibration.sensor_ids
+    assert any("another session is calibrating this studio" in line for line in logs)
+    assert [p.name for p in results[0].path.parent.glob("*.toml")] == ["sim-four-0.toml"]

@@ -7,6 +7,7 @@ the benchmark can build a session without a window or a command line.
 
 from __future__ import annotations
 
+import contextlib
 import re
 import sys
 import threading
@@ -158,28 +159,57 @@ def simulated_calibration(
     layout: StudioLayout, placement_seed: int, data_dir: Path, log: Callable[[str], None]
 ) -> StudioCalibration:
     """The simulated studio's calibration: kept in the data folder once made, as a real
-    studio keeps its calibration until a sensor is moved."""
+    studio keeps its calibration until a sensor is moved. Sessions started at once share
+    one: the first calibrates, the others wait for it (a lock beside the file) and read it."""
     path = data_dir / "calibrations" / f"sim-{layout.name}-{placement_seed}.toml"
-    if path.exists():
-        try:
-            return StudioCalibration(load_calibration(path, layout.sensor_ids), path, False)
-        except CalibrationFileError as exc:
-            log(f"the kept calibration {path} is unreadable ({exc}); calibrating again")
-            path = path.with_name(f"{path.stem}-{time.strftime('%Y%m%d-%H%M%S')}.toml")
-    log(
-        f"calibrating the simulated '{layout.name}' studio from a {SIM_WAND_SECONDS:g} s "
-        "wand phase ..."
-    )
-    start = time.perf_counter()
-    calibration = calibrate_simulated(layout, placement_seed)
     try:
         make_private_folder(data_dir)  # owner-only when this is its first use
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UserError(f"{path.parent}: cannot create the calibrations folder ({exc})") from exc
-    write_calibration(calibration, path)
-    log(f"calibrated in {time.perf_counter() - start:.1f} s; kept in {path}")
-    return StudioCalibration(calibration, path, True)
+    with _calibration_lock(path, log):
+        if path.exists():
+            try:
+                return StudioCalibration(load_calibration(path, layout.sensor_ids), path, False)
+            except CalibrationFileError as exc:
+                log(f"the kept calibration {path} is unreadable ({exc}); calibrating again")
+                path = path.with_name(f"{path.stem}-{time.strftime('%Y%m%d-%H%M%S')}.toml")
+        log(
+            f"calibrating the simulated '{layout.name}' studio from a {SIM_WAND_SECONDS:g} s "
+            "wand phase ..."
+        )
+        start = time.perf_counter()
+        calibration = calibrate_simulated(layout, placement_seed)
+        write_calibration(calibration, path)
+        log(f"calibrated in {time.perf_counter() - start:.1f} s; kept in {path}")
+        return StudioCalibration(calibration, path, True)
+
+
+@contextlib.contextmanager
+def _calibration_lock(path: Path, log: Callable[[str], None]) -> Iterator[None]:
+    """Hold ``<path>.lock`` exclusively (POSIX advisory lock); says so if another session
+    holds it, then waits for it. The lock file stays (an empty file; removing it would race
+    with a waiting session)."""
+    lock_path = path.with_name(f".{path.name}.lock")
+    try:
+        handle = open(lock_path, "a+b")  # noqa: SIM115 - held for the block below
+    except OSError as exc:
+        raise UserError(f"{lock_path}: cannot open the calibration lock ({exc})") from exc
+    with handle:
+        if sys.platform == "win32":  # no flock there: the write below refuses to replace
+            yield
+            return
+        import fcntl
+
+        try:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            log(f"another session is calibrating this studio; waiting for {path.name} ...")
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
 
 
 def file_calibration(path: Path, sensor_ids: tuple[str, ...] | None) -> StudioCalibration:
