@@ -463,12 +463,12 @@ def salsa_check(scorer: Scorer, pairs: Sequence[tuple[str, str]], seconds: float
 
 
 def captured_student(
-    studio: Studio, student: MotionClip, seed: int, form: str = "live"
-) -> tuple[MotionClip, MotionClip]:
-    """The student captured, synced, mapped and fused (by the fusion's ``form``: ``live``,
-    frame by frame as in a session, or ``batch``, the whole take at once as ``dojo
-    reconstruct`` does); and the ground truth at the same instants. Both from the moment the
-    clip starts (after the T-pose lead-in)."""
+    studio: Studio, student: MotionClip, seed: int
+) -> tuple[dict[str, MotionClip], MotionClip]:
+    """The student captured, synced, mapped and fused by each of the fusion's forms (``live``,
+    frame by frame as in a session; ``batch``, the whole take at once as ``dojo
+    reconstruct`` does), by form; and the ground truth at the same instants. All from the
+    moment the clip starts (after the T-pose lead-in); the capture is simulated once."""
     config = SimulationConfig(
         seed=seed, placement_seed=studio.placement_seed, tpose_seconds=TPOSE_SECONDS
     )
@@ -476,10 +476,10 @@ def captured_student(
     frames = [f for f in sim.frames(("skeleton",)) if isinstance(f, SkeletonFrame)]
     sequence = to_world(streams_from_frames(frames), studio.calibration)
     reference = reference_for(CAPTURE_METHOD, sequence)
-    if form == "live":
-        fused, states = fuse_sequence(sequence, make_fuser(CAPTURE_METHOD), reference)
-    else:
-        fused, states = fuse_recording(sequence, CAPTURE_METHOD, reference)
+    fusions = {
+        "live": fuse_sequence(sequence, make_fuser(CAPTURE_METHOD), reference),
+        "batch": fuse_recording(sequence, CAPTURE_METHOD, reference),
+    }
     # The fused frames' common time is the reference sensor's host clock, later than the
     # capture instant by its latency (known to the simulator only: used for the truth).
     ref_latency_s = sim.runs[studio.layout.reference_sensor].clock.latency_s
@@ -487,10 +487,14 @@ def captured_student(
     keep = capture_s >= sim.motion.clip_start_s
     truth = sim.motion.joints_at(capture_s[keep])
     meta = ClipMetadata(title="captured student", skeleton_naming="kinect_v2")
-    fused_pos = np.where((states[keep] > 0)[..., None], fused[keep], np.nan)
-    return (
-        clip_from_positions(fused_pos, CAPTURE_FPS, metadata=meta),
-        clip_from_positions(truth, CAPTURE_FPS, metadata=replace(meta, title="ground truth")),
+    fused_clips = {
+        form: clip_from_positions(
+            np.where((states[keep] > 0)[..., None], fused[keep], np.nan), CAPTURE_FPS, metadata=meta
+        )
+        for form, (fused, states) in fusions.items()
+    }
+    return fused_clips, clip_from_positions(
+        truth, CAPTURE_FPS, metadata=replace(meta, title="ground truth")
     )
 
 
@@ -500,16 +504,22 @@ def capture_check(
     pairs: Sequence[tuple[str, str, str]],
     seconds: float,
     seed: int,
-    form: str = "live",
-) -> dict[str, dict[str, Any]]:
-    """Per scorer: each pair's student through the capture stack (the fusion's ``form``)
-    against the truth (the capture is made once and scored by every scorer)."""
-    captured = []
+) -> dict[str, dict[str, dict[str, Any]]]:
+    """Per fusion form, per scorer: each pair's student through the capture stack against
+    the truth (each capture is made once, fused in both forms and scored by every scorer)."""
+    captured: dict[str, list[tuple[str, MotionClip, MotionClip, MotionClip]]] = {
+        form: [] for form in FUSION_FORMS
+    }
     for name, expert_rel, student_rel in pairs:
         expert = head(_load(SHARED_DATA / expert_rel), seconds)
         student = head(_load(SHARED_DATA / student_rel), seconds)
-        captured.append((name, expert, *captured_student(studio, student, seed, form)))
-    return {s.name: _capture_rows(s, studio, captured, seconds, form) for s in scorers}
+        fused, truth = captured_student(studio, student, seed)
+        for form in FUSION_FORMS:
+            captured[form].append((name, expert, fused[form], truth))
+    return {
+        form: {s.name: _capture_rows(s, studio, captured[form], seconds, form) for s in scorers}
+        for form in FUSION_FORMS
+    }
 
 
 def _capture_rows(
@@ -707,14 +717,8 @@ def evaluate(
         studio = calibrated_studio(plan.capture_layout, seed)
     # Both forms of the fusion: the live one students train against (it must pass), the
     # batch one that dojo reconstruct writes (shown beside it).
-    captures = {}
-    for form in FUSION_FORMS:
-        print(
-            f"capturing students through the simulated studio ({form} fusion) ...", file=sys.stderr
-        )
-        captures[form] = capture_check(
-            scorers, studio, plan.capture_pairs, plan.capture_seconds, seed, form
-        )
+    print("capturing students through the simulated studio ...", file=sys.stderr)
+    captures = capture_check(scorers, studio, plan.capture_pairs, plan.capture_seconds, seed)
     for scorer in scorers:
         r = by[scorer.name]
         r["capture"] = captures["live"][scorer.name]
