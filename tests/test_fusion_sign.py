@@ -26,12 +26,12 @@ def cue(*stretches: tuple[int, float]) -> np.ndarray:
 def test_a_short_backward_stretch_keeps_the_sign() -> None:
     # Half a second of the cue at -3 cm per vector (noisy feet), in a forward take.
     evidence = cue((60, 0.04), (15, -0.03), (60, 0.04))
-    assert (_sign_path(evidence, np.ones(evidence.size)) == 1.0).all()
+    assert (_sign_path(evidence.tolist(), [1.0] * evidence.size) == 1.0).all()
 
 
 def test_a_long_backward_stretch_is_turned_where_it_began() -> None:
     evidence = cue((60, 0.04), (90, -0.04))
-    signs = _sign_path(evidence, np.ones(evidence.size))
+    signs = _sign_path(evidence.tolist(), [1.0] * evidence.size)
     assert (signs[:60] == 1.0).all()
     assert (signs[60:] == -1.0).all()
 
@@ -41,10 +41,10 @@ def test_a_start_prior_is_overturned_by_the_take_but_not_by_noise() -> None:
     link[0] = 0.0  # a take's start
     weak = cue((90, -0.001))  # the whole take at -0.1 cm per vector: less than the prior
     weak[0] += SIGN_START_PRIOR_M_S
-    assert (_sign_path(weak, link) == 1.0).all()
+    assert (_sign_path(weak.tolist(), link.tolist()) == 1.0).all()
     strong = cue((90, -0.03))
     strong[0] += SIGN_START_PRIOR_M_S
-    assert (_sign_path(strong, link) == -1.0).all()
+    assert (_sign_path(strong.tolist(), link.tolist()) == -1.0).all()
 
 
 def test_a_reacquired_body_keeps_facing_as_before_the_gap() -> None:
@@ -53,7 +53,7 @@ def test_a_reacquired_body_keeps_facing_as_before_the_gap() -> None:
     evidence = cue((40, 0.04), (40, 0.0))
     link = np.ones(evidence.size)
     link[40] = -1.0
-    signs = _sign_path(evidence, link)
+    signs = _sign_path(evidence.tolist(), link.tolist())
     assert (signs[:40] == 1.0).all()
     assert (signs[40:] == -1.0).all()
 
@@ -62,7 +62,7 @@ def test_takes_are_signed_apart() -> None:
     evidence = cue((40, 0.04), (40, -0.04))
     link = np.ones(evidence.size)
     link[[0, 40]] = 0.0
-    signs = _sign_path(evidence, link)
+    signs = _sign_path(evidence.tolist(), link.tolist())
     assert (signs[:40] == 1.0).all()
     assert (signs[40:] == -1.0).all()
 

@@ -234,10 +234,11 @@ def _facing(
 
     # Along the continuous axis: the cue (m per vector, times the frame's time step) and,
     # at each stretch's first frame with an axis, how its sign relates to what came before.
+    # Python lists in the loop: item access on arrays costs more than the arithmetic.
     n = len(times)
-    axis = np.zeros((n, 2))
-    evidence = np.zeros(n)
-    link = np.ones(n)  # +-1: the sign that keeps the facing as it was; 0: a take's start
+    axis = [(0.0, 0.0)] * n
+    evidence = [0.0] * n
+    link = [1.0] * n  # +-1: the sign that keeps the facing as it was; 0: a take's start
     angle = 0.0
     axis_on = False  # the axis is followed continuously since the last fresh frame
     anchored = False  # this stretch's sign has been tied to what came before
@@ -254,7 +255,7 @@ def _facing(
             angle = a
             axis_on = True
         sx, sz = math.sin(0.5 * angle), math.cos(0.5 * angle)
-        axis[i] = sx, sz
+        axis[i] = (sx, sz)
         if not axis_on:
             continue
         along = (cue_x[i] * sx + cue_z[i] * sz) / weight[i] if weight[i] > 0 else 0.0
@@ -275,10 +276,10 @@ def _facing(
         dt = times[i] - times[i - 1] if i and times[i] > times[i - 1] else DEFAULT_DT_S
         evidence[i] += along * min(dt, MAX_DT_S)
         previous = (sx, sz)
-    return axis * _sign_path(evidence, link)[:, None], lr
+    return np.array(axis) * _sign_path(evidence, link)[:, None], lr
 
 
-def _sign_path(evidence: FloatArray, link: FloatArray) -> FloatArray:
+def _sign_path(evidence: list[float], link: list[float]) -> FloatArray:
     """The most likely signs ``(T,)`` (+-1) of the facing axis (Viterbi, two states).
 
     ``evidence[t]``: cue along the axis (m per vector times s; positive favours +1),
@@ -288,13 +289,11 @@ def _sign_path(evidence: FloatArray, link: FloatArray) -> FloatArray:
     once its cue against the sign held exceeds SIGN_CHANGE_M_S, and it is overturned
     where it began, not half a second later.
     """
-    n = evidence.size
+    n = len(evidence)
     plus = minus = 0.0
     from_plus: list[tuple[bool, bool]] = [(True, False)] * n  # per state: came from +1?
-    e_list = evidence.tolist()
-    l_list = link.tolist()
     for i in range(n):
-        e, tie = e_list[i], l_list[i]
+        e, tie = evidence[i], link[i]
         if tie == 0.0:  # a new take: both states start from the best so far
             best = plus >= minus
             came = (best, best)
@@ -348,19 +347,22 @@ def _line_fit(z: FloatArray, info: FloatArray, times: FloatArray) -> tuple[Float
     tau_next = np.zeros(n)
     tau_prev[1:] = -step
     tau_next[:-1] = step
+    # Each coordinate as its own (T, 25) plane: products that broadcast over a last axis
+    # of 3 are slow on many frames.
+    z = np.ascontiguousarray(z.transpose(2, 0, 1))
     z_prev = np.zeros_like(z)
     z_next = np.zeros_like(z)
-    z_prev[1:] = z[:-1]
-    z_next[:-1] = z[1:]
+    z_prev[:, 1:] = z[:, :-1]
+    z_next[:, :-1] = z[:, 1:]
 
     # A manoeuvre: frame t far from the line through its neighbours (the live NIS rule).
     both = (w_prev > 0) & (w_next > 0)
     span = tau_next - tau_prev
     a = (tau_next / np.where(span > 0, span, 1.0))[:, None]  # interpolation weights
     b = 1.0 - a
-    resid = z - (a[..., None] * z_prev + b[..., None] * z_next)
+    resid = z - (a * z_prev + b * z_next)
     expected = var + a * a / np.maximum(w_prev, TINY) + b * b / np.maximum(w_next, TINY)
-    nis = np.square(resid).sum(axis=-1) / (3.0 * expected)
+    nis = (np.square(resid[0]) + np.square(resid[1]) + np.square(resid[2])) / (3.0 * expected)
     damp = 1.0 / (1.0 + MANOEUVRE_GAIN * np.maximum(0.0, nis - MANOEUVRE_NIS) * both)
     w_prev *= damp
     w_next *= damp
@@ -373,11 +375,11 @@ def _line_fit(z: FloatArray, info: FloatArray, times: FloatArray) -> tuple[Float
     det = sw * stt - st * st
     line = det > 1e-9 * sw * stt
     inv_det = line / np.where(line, det, 1.0)
-    c_prev = (w_prev * (stt - st * tau_prev[:, None]) * inv_det)[..., None]
-    c_next = (w_next * (stt - st * tau_next[:, None]) * inv_det)[..., None]
+    c_prev = w_prev * (stt - st * tau_prev[:, None]) * inv_det
+    c_next = w_next * (stt - st * tau_next[:, None]) * inv_det
     c_here = 1.0 - c_prev - c_next
     out = c_prev * z_prev + c_here * z + c_next * z_next
-    return out, sw * seen
+    return np.ascontiguousarray(out.transpose(1, 2, 0)), sw * seen
 
 
 def _hold_unseen(

@@ -239,6 +239,7 @@ INCIDENCE_PARENT, INCIDENCE_CHILD = _incidence()
 # A bone's two ends (the parent's, then the child's: 48), each end's joint's incidence
 # ``(48, 25)`` and the bone vectors seen from both ends ``(25, 48)``, for poses as rows.
 BONE_ENDS = np.concatenate([BONE_PARENTS, BONE_CHILDREN])
+BONE_OF_END = np.concatenate([np.arange(len(BONES)), np.arange(len(BONES))])
 END_SIGN = np.concatenate([np.ones(len(BONES)), -np.ones(len(BONES))])
 END_INCIDENCE_T = np.ascontiguousarray(np.concatenate([INCIDENCE_PARENT, INCIDENCE_CHILD], 1).T)
 
@@ -696,13 +697,18 @@ def _sorting_network(n: int) -> tuple[tuple[int, int], ...]:
 
 
 def _quantized_median(values: FloatArray, weights: FloatArray) -> FloatArray:
-    """:func:`weighted_median` of the rounded keys, the candidates sorted by a network."""
+    """:func:`weighted_median` of the rounded keys, the candidates sorted by a network.
+
+    Written in place where it can: on many frames each fresh temporary costs page faults.
+    """
     count = values.shape[1]
     limited = np.minimum(np.maximum(values, -COORD_LIMIT_M), COORD_LIMIT_M)
-    coords = np.rint(limited * MEDIAN_KEY_PER_M).astype(np.int64)
+    limited *= MEDIAN_KEY_PER_M
+    keys = np.rint(limited, out=limited).astype(np.int64)
     share = np.minimum(np.maximum(weights, 0.0), 1.0)
-    levels = np.rint(share * WEIGHT_LEVELS).astype(np.int64)[..., None]  # (F, N, J, 1)
-    keys = np.left_shift(coords, WEIGHT_BITS)
+    share *= WEIGHT_LEVELS
+    levels = np.rint(share, out=share).astype(np.int64)[..., None]  # (F, N, J, 1)
+    np.left_shift(keys, WEIGHT_BITS, out=keys)
     keys += levels
     # Candidates first and contiguous: each compare-exchange then runs over one block.
     rows = list(np.ascontiguousarray(keys.swapaxes(0, 1)))  # (F, J, K) each
@@ -710,14 +716,17 @@ def _quantized_median(values: FloatArray, weights: FloatArray) -> FloatArray:
         low = np.minimum(rows[i], rows[j])
         np.maximum(rows[i], rows[j], out=rows[j])
         rows[i] = low
-    total = levels.sum(axis=1)
+    total = np.repeat(levels.sum(axis=1), values.shape[-1], axis=-1)
     cum = np.zeros_like(rows[0])
     chosen = np.full_like(rows[0], KEY_CEILING)
     step = np.empty_like(cum)
+    before_half = np.empty(cum.shape, dtype=bool)
     for row in rows:
         np.bitwise_and(row, WEIGHT_LEVELS, out=step)
         cum += step
-        np.multiply(2 * cum < total, KEY_CEILING, out=step)
+        np.left_shift(cum, 1, out=step)
+        np.less(step, total, out=before_half)
+        np.multiply(before_half, KEY_CEILING, out=step)
         step += row
         np.minimum(chosen, step, out=chosen)
     median = np.right_shift(chosen, WEIGHT_BITS) / MEDIAN_KEY_PER_M
@@ -797,6 +806,15 @@ def fuse_candidates(
 # --- bone lengths ---------------------------------------------------------------------------
 
 
+def _bone_length(d: FloatArray) -> FloatArray:
+    """``(F, B)``: the lengths of bone vectors ``d`` ``(F, 3, B)`` (floored, never 0)."""
+    n2 = d[:, 0] * d[:, 0]
+    n2 += d[:, 1] * d[:, 1]
+    n2 += d[:, 2] * d[:, 2]
+    n2 += BONE_LENGTH2_FLOOR
+    return np.asarray(np.sqrt(n2, out=n2))
+
+
 def bone_projection(y: FloatArray, var: FloatArray, lengths: FloatArray) -> FloatArray:
     """The poses ``y`` ``(F, 25, 3)`` with every bone at its reference length, near ``y``.
 
@@ -816,18 +834,21 @@ def bone_projection(y: FloatArray, var: FloatArray, lengths: FloatArray) -> Floa
     total = var_end[:, : len(BONES)] + var_end[:, len(BONES) :]
     # An end moves by its joint's share of the bone's variance (the less known joint
     # moves more) times the bone's length error, signed: parent and child move opposite.
-    share = END_SIGN * var_end / np.concatenate([total, total], axis=1)
-    share_target = (share * np.concatenate([lengths, lengths]))[:, None]
-    share = share[:, None]
+    share = END_SIGN * var_end / total.take(BONE_OF_END, axis=1)
+    share_target = share * lengths.take(BONE_OF_END)
     pose = y.transpose(0, 2, 1).reshape(3 * frames, JOINT_COUNT)
     for _ in range(BONE_ITERATIONS):
-        d = (pose @ END_DIFF_T).reshape(frames, 3, 2 * len(BONES))
-        n2 = np.einsum("fkb,fkb->fb", d, d)[:, None] + BONE_LENGTH2_FLOOR
-        move = (share - share_target / np.sqrt(n2)) * d
+        d = (pose @ BONE_DIFF_T).reshape(frames, 3, len(BONES))
+        # Each end's move along its bone (F, 48), in place: fresh temporaries of a whole
+        # take cost page faults.
+        factor = _bone_length(d).take(BONE_OF_END, axis=1)
+        np.divide(share_target, factor, out=factor)
+        np.subtract(share, factor, out=factor)
+        move = d.take(BONE_OF_END, axis=2)
+        move *= factor[:, None]
         pose = pose + move.reshape(3 * frames, 2 * len(BONES)) @ END_INCIDENCE_T
     d = (pose @ BONE_DIFF_T).reshape(frames, 3, len(BONES))
-    n2 = np.einsum("fkb,fkb->fb", d, d)[:, None] + BONE_LENGTH2_FLOOR
-    unit = (d * (lengths / np.sqrt(n2))).reshape(3 * frames, len(BONES))
+    unit = (d * (lengths / _bone_length(d))[:, None]).reshape(3 * frames, len(BONES))
     out = pose[:, J.SpineBase, None] + unit @ ROOT_PATHS_T
     return np.asarray(out.reshape(frames, 3, JOINT_COUNT).transpose(0, 2, 1))
 
