@@ -23,6 +23,7 @@ import numpy as np
 
 from capture.clip import ClipMetadata, MotionClip
 from capture.frames import SkeletonFrame
+from capture.mirror import mirrored_label_ids
 from capture.recording.format import FUSED_SENSOR_ID, RecordingError
 from capture.recording.reader import Recording
 from capture.skeleton import JOINT_NAMES
@@ -43,7 +44,6 @@ from expert_db.store import (
     derive_clip,
     file_sha256,
     frame_range,
-    mirrored_label_ids,
 )
 
 SUPPORTED_SUFFIXES = (".bvh", ".csv", ".c3d", ".mcap")

@@ -36,8 +36,9 @@ from typing import Any
 import numpy as np
 
 from capture.clip import ClipMetadata, MotionClip
+from capture.mirror import STANDARD_PLANE, mirror_clip, mirrored_label_ids
 from capture.placement import PlacementError, standardize
-from capture.skeleton import MIRROR, TRACKED
+from capture.skeleton import TRACKED
 from expert_db.clip_file import (
     ClipFile,
     ClipFileError,
@@ -130,38 +131,6 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
     return h.hexdigest()
 
 
-def _swap_side(name: str) -> str:
-    lowered = name.lower()
-    if "right" in lowered:
-        return lowered.replace("right", "left")
-    if "left" in lowered:
-        return lowered.replace("left", "right")
-    return lowered
-
-
-def mirrored_label_ids(label_names: Mapping[int, str]) -> dict[int, int]:
-    """For each label id, the id of its other-side action ('front right kick' -> 'left')."""
-    by_name = {v.lower(): k for k, v in label_names.items()}
-    return {k: by_name.get(_swap_side(v), k) for k, v in label_names.items()}
-
-
-def mirror_clip(clip: MotionClip) -> MotionClip:
-    """Reflect across the sagittal plane (x -> -x) and swap left and right.
-
-    Meant for a standardized clip (facing +z, centred on x = 0), which stays standardized.
-    Action labels with a side swap too (PRECOG's 'front right kick' becomes 'front left
-    kick').
-    """
-    pos = clip.positions_m[:, list(MIRROR)].copy()
-    pos[..., 0] = -pos[..., 0]
-    labels = clip.metadata.labels
-    if labels is not None:
-        swap = mirrored_label_ids(clip.metadata.label_names)
-        labels = tuple(swap.get(k, k) for k in labels)
-    meta = replace(clip.metadata, labels=labels)
-    return MotionClip(pos, clip.fps, clip.tracking[:, list(MIRROR)].copy(), meta)
-
-
 def frame_range(clip: MotionClip, start_s: float | None, end_s: float | None) -> tuple[int, int]:
     """Frames ``[first, stop)`` of a trim in seconds; :class:`ClipEditError` if out of range."""
     duration = clip.duration_s
@@ -216,7 +185,8 @@ def derive_clip(
         out.positions_m, part.positions_m, rtol=0.0, atol=_STANDARD_ATOL_M, equal_nan=True
     ):
         out = part  # already standard (a stored clip): kept bit for bit, so it dedupes
-    return mirror_clip(out) if mirror else out
+    # A standardized clip starts in the standard plane: reflected exactly (x -> -x).
+    return mirror_clip(out, STANDARD_PLANE) if mirror else out
 
 
 # ----------------------------------------------------------------------------- records

@@ -23,6 +23,7 @@ import numpy.typing as npt
 
 from capture.arrays import FloatArray
 from capture.clip import MotionClip
+from capture.mirror import mirror_clip
 from capture.skeleton import SCORING_SEGMENTS
 from scoring.features import (
     FACING_WINDOW_S,
@@ -35,7 +36,6 @@ from scoring.features import (
     frame_facing,
     start_facing_yaw,
 )
-from scoring.mirror import mirrored
 
 # Candidate lags: a student following the screen is 0.2-0.5 s behind it and rarely ahead
 # by more than anticipation allows; one frame apart at the scoring rate, with a parabola
@@ -70,7 +70,7 @@ class LiveWindow:
     def __init__(self, expert: MotionClip, window_s: float, mirror: bool) -> None:
         if not (window_s > 0.0 and math.isfinite(window_s)):
             raise ValueError(f"window_s must be a positive number of seconds, got {window_s}")
-        self._ref = at_scoring_rate(mirrored(expert) if mirror else expert)
+        self._ref = at_scoring_rate(mirror_clip(expert) if mirror else expert)
         self._fps = SCORING_FPS
         self._window_s = float(window_s)
         self._frames = self._ref.frame_count

@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from capture.clip import MotionClip
+from capture.mirror import mirror_clip
 from scoring.alignment import estimate_lag, timing_score, warp
 from scoring.errors import ScoringError
 from scoring.features import (
@@ -26,7 +27,6 @@ from scoring.features import (
     rotate_vectors,
     start_facing_yaw,
 )
-from scoring.mirror import mirrored
 from scoring.similarity import (
     WorstMoment,
     eq10_windows,
@@ -162,7 +162,7 @@ def align_start(expert: MotionClip, student: MotionClip, mirror: bool = False) -
 
     Raises :class:`ScoringError` when no shift leaves the clips a limb seen at once.
     """
-    ref = at_scoring_rate(mirrored(expert) if mirror else expert)
+    ref = at_scoring_rate(mirror_clip(expert) if mirror else expert)
     stu = at_scoring_rate(student)
     fps = SCORING_FPS
     e = feature_vectors(ref.positions_m)

@@ -12,6 +12,7 @@ from conftest import DATA
 
 from capture.clip import MotionClip, clip_from_positions
 from capture.geometry import yaw_rotation
+from capture.mirror import mirror_clip
 from capture.placement import standardize
 from capture.skeleton import MIRROR
 from capture.skeleton import Joint as J
@@ -21,7 +22,6 @@ from scoring.bench import time_scorers
 from scoring.errors import ScoringError
 from scoring.features import FEATURE_NAMES, feature_vectors
 from scoring.live import LiveScorer
-from scoring.mirror import mirrored
 from scoring.session import SessionScore, score_session
 
 FRAME_MS = 1000.0 / 30.0
@@ -120,20 +120,20 @@ def test_a_turn_done_wrong_later_still_costs(salsa_follow: MotionClip) -> None:
 
 def test_mirror_swaps_and_reflects(precog_kicks: MotionClip) -> None:
     std = standardize(precog_kicks)
-    mir = mirrored(std)
+    mir = mirror_clip(std)
     expect = std.positions_m[:, list(MIRROR)] * np.array([-1.0, 1.0, 1.0], dtype=np.float32)
     assert np.allclose(mir.positions_m, expect, atol=1e-3, equal_nan=True)
-    twice = mirrored(mirrored(precog_kicks))
+    twice = mirror_clip(mirror_clip(precog_kicks))
     assert np.allclose(twice.positions_m, precog_kicks.positions_m, atol=1e-4, equal_nan=True)
     # The labels swap side: front right kick (3) <-> front left kick (4).
     labels = np.asarray(precog_kicks.metadata.labels)
-    assert np.array_equal(np.asarray(mirrored(precog_kicks).metadata.labels) == 3, labels == 4)
+    assert np.array_equal(np.asarray(mirror_clip(precog_kicks).metadata.labels) == 3, labels == 4)
 
 
 def test_mirrored_kick_matches_the_other_side(precog_kicks: MotionClip) -> None:
     right_kick = labelled_segment(precog_kicks, 3)
     # The same kick mirrored is a left kick that matches perfectly only when mirrored.
-    synthetic_left = mirrored(right_kick)
+    synthetic_left = mirror_clip(right_kick)
     assert score_session(right_kick, synthetic_left, mirror=True).overall_pct == pytest.approx(
         100.0, abs=1e-6
     )
@@ -225,7 +225,7 @@ def test_live_scorer_tracks_a_known_lag(salsa_follow: MotionClip) -> None:
 
 
 def test_live_scorer_mirror_and_restart(precog_kicks: MotionClip) -> None:
-    mirror_student = mirrored(precog_kicks).positions_m
+    mirror_student = mirror_clip(precog_kicks).positions_m
     live = LiveScorer(precog_kicks, window_s=1.0, mirror=True)
     for k in range(60):
         score = live.update(mirror_student[k], k / 30.0)

@@ -12,6 +12,7 @@ import pytest
 import expert_db.clip_file as clip_file
 from capture.clip import ClipMetadata, MotionClip
 from capture.frames import KINECT_V2_DEPTH, SensorInfo
+from capture.mirror import STANDARD_PLANE, mirror_clip, mirrored_label_ids
 from capture.recording.writer import RecordingWriter
 from capture.skeleton import MIRROR, Joint
 from expert_db.clip_file import ClipFileError, is_clip_file, read_clip_file, write_clip_file
@@ -26,8 +27,6 @@ from expert_db.store import (
     default_data_dir,
     derive_clip,
     frame_range,
-    mirror_clip,
-    mirrored_label_ids,
 )
 
 
@@ -150,7 +149,7 @@ def test_damaged_clip_files_give_clear_errors(
 
 def test_mirror_reflects_and_swaps(precog_kicks: MotionClip) -> None:
     clip = derive_clip(precog_kicks)
-    m = mirror_clip(clip)
+    m = mirror_clip(clip, STANDARD_PLANE)
     for j in Joint:
         k = MIRROR[j]
         assert np.allclose(m.positions_m[:, j, 0], -clip.positions_m[:, k, 0], equal_nan=True)
@@ -159,7 +158,7 @@ def test_mirror_reflects_and_swaps(precog_kicks: MotionClip) -> None:
     swap = mirrored_label_ids(clip.metadata.label_names)
     assert swap == {0: 0, 1: 2, 2: 1, 3: 4, 4: 3, 5: 6, 6: 5, 7: 7, 8: 8}
     assert m.metadata.labels == tuple(swap[x] for x in clip.metadata.labels or ())
-    _same_clip(mirror_clip(m), clip)  # mirroring twice gives the clip back exactly
+    _same_clip(mirror_clip(m, STANDARD_PLANE), clip)  # mirroring twice gives the clip back exactly
 
 
 def test_trim_range_errors_name_the_limits(precog_kicks: MotionClip) -> None:
@@ -213,7 +212,7 @@ def test_same_content_is_stored_once(tmp_path: Path, precog_kicks: MotionClip) -
         assert len(store) == 1
         assert sorted(p.name for p in store.clips_dir.iterdir()) == [f"{first}.mcap"]
         # Different motion (a mirror) is a different clip.
-        store.add(mirror_clip(clip), _details("mirrored", mirrored=True))
+        store.add(mirror_clip(clip, STANDARD_PLANE), _details("mirrored", mirrored=True))
         assert len(store) == 2
 
 
@@ -268,7 +267,8 @@ def test_update_title_style_and_trim(tmp_path: Path, precog_kicks: MotionClip) -
         info = store.update(clip_id, mirror=True, trim=(None, None))
         assert info.mirrored and info.frames == precog_kicks.frame_count
         assert np.array_equal(
-            _bits(store.get(clip_id)[0].positions_m), _bits(mirror_clip(clip).positions_m)
+            _bits(store.get(clip_id)[0].positions_m),
+            _bits(mirror_clip(clip, STANDARD_PLANE).positions_m),
         )
         assert [i.id for i in store.list(style="dance")] == [clip_id]
         assert store.list(style="taekwondo") == []

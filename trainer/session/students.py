@@ -20,10 +20,10 @@ import numpy as np
 
 from capture.arrays import FloatArray
 from capture.clip import MotionClip, clip_from_positions
+from capture.mirror import mirror_clip
 from expert_db.errors import ClipReadWarning
 from expert_db.importer import clean_labels
 from scoring.features import SCORING_FPS
-from scoring.mirror import mirrored
 from trainer.errors import UserError
 from trainer.motion_input import load_motion
 from trainer.paths import ASSETS
@@ -136,7 +136,7 @@ class StudentPerformance:
     def positions_at(self, clip: str, student_s: FloatArray, mirror: bool) -> FloatArray:
         recording = self._load(self._source(clip))
         if mirror:
-            recording = mirrored(recording)
+            recording = mirror_clip(recording)
         f = np.clip(student_s * recording.fps, 0.0, recording.frame_count - 1)
         lo = np.floor(f).astype(np.int64)
         hi = np.minimum(lo + 1, recording.frame_count - 1)

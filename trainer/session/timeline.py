@@ -17,9 +17,9 @@ import numpy as np
 
 from capture.arrays import FloatArray
 from capture.clip import MotionClip, clip_from_positions
+from capture.mirror import mirror_clip
 from content.model import Routine, Segment
 from scoring.features import SCORING_FPS
-from scoring.mirror import mirrored
 from trainer.errors import TrainerError
 from trainer.session.moves import Move, segment_moves
 
@@ -130,7 +130,7 @@ def build_timeline(
     for index, segment in enumerate(routine.segments):
         clip = get(segment.clip)
         check_segment(segment, clip, index)
-        source = mirrored(clip) if segment.mirror else clip
+        source = mirror_clip(clip) if segment.mirror else clip
         tempo = segment.tempo * practice_tempo
         one = stretch(source, segment.start_s, segment.end_s, tempo, fps)
         for rep in range(segment.repetitions):
