@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +34,16 @@ from capture.net.keys import generate_studio_keys, load_public_key, load_secret_
 from capture.net.live_fusion import LiveFusion, LiveResult
 from capture.net.server import NetworkStudio, Received
 from capture.net.studio_file import NodeEntry, ServerConfig, StudioFile
-from capture.net.wire import ENVELOPE, Heartbeat, Hello, Welcome, decode_message, encode_message
+from capture.net.wire import (
+    ENVELOPE,
+    Bye,
+    Heartbeat,
+    Hello,
+    Refused,
+    Welcome,
+    decode_message,
+    encode_message,
+)
 from capture.recording.reader import Recording
 from capture.recording.writer import RecordingWriter
 from capture.sim.studio import SimulatedStudio, SimulationConfig
@@ -418,3 +428,93 @@ def test_curve_lets_in_the_studios_nodes_only(
     assert not plain_heard
     assert "refused this node" in impostor_err
     assert any("its key belongs to node 'front'" in r.getMessage() for r in caplog.records)
+
+
+def _raw_messages(sock: zmq.Socket[bytes], timeout_s: float) -> list[object]:
+    """The bodies of what the server sent ``sock`` within ``timeout_s``."""
+    out: list[object] = []
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if sock.poll(20):
+            out.append(decode_message(sock.recv()).body)
+    return out
+
+
+def test_a_second_connection_under_a_nodes_id_is_refused_and_cuts_nobody_off(
+    recording: Path, procs: Processes
+) -> None:
+    # An operator's mistake: a second `dojo node --id front` runs for a while, then stops;
+    # and a raw process says hello as 'front' and pushes absurd frames.
+    context: zmq.Context[zmq.Socket[bytes]] = zmq.Context()
+    got: list[Received] = []
+    replay = ["--driver", f"replay:{recording}", "--loop"]
+    skeleton = next(f for f in Recording(recording).frames(kinds={"skeleton"}))
+    assert isinstance(skeleton, SkeletonFrame)
+    absurd = replace(skeleton, joints_in_sensor=skeleton.joints_in_sensor + 100.0)
+    try:
+        with NetworkStudio(loopback(["front", "left"])) as studio:
+            procs.node("front", studio.endpoint, *replay)
+            pump(studio, 20, got, lambda: studio.status().node("front").skeleton_frames > 10)
+            second = procs.start(
+                "second", [*NODE, "--server", studio.endpoint, "--id", "front", *replay]
+            )
+            raw = raw_socket(context, studio.endpoint)
+            hello(raw, "front")
+            for i in range(30):
+                raw.send(encode_message("front", time.monotonic_ns(), 2 + i, absurd))
+            told = _raw_messages(raw, 1.0)
+            raw.send(encode_message("front", time.monotonic_ns(), 40, Bye("done")))
+            pump(studio, 2.0, got)
+            second.terminate()  # it says goodbye
+            _, second_err = second.communicate(timeout=10)
+            before = studio.status().node("front").skeleton_frames
+            pump(studio, 2.0, got)
+            status = studio.status()
+    finally:
+        context.destroy(linger=0)
+
+    front = status.node("front")
+    assert front.alive and front.skeleton_frames - before >= 40  # 30 fps went on after it
+    assert not any(np.nanmax(np.abs(r.frame.joints_in_sensor)) > 50 for r in got)  # type: ignore[union-attr]
+    refusal = "sensor 'front' is already connected from 127.0.0.1; a second connection from"
+    assert any(refusal in r for r in status.refused)
+    assert any(isinstance(m, Refused) and refusal in m.reason for m in told)
+    assert not any(isinstance(m, Welcome) for m in told)
+    assert second.returncode == 2
+    assert "the server refused this connection: " + refusal in second_err
+    assert "never joined the studio" in second_err and "Traceback" not in second_err
+
+
+def test_a_nodes_id_passes_to_a_new_connection_only_once_the_old_one_is_gone() -> None:
+    context: zmq.Context[zmq.Socket[bytes]] = zmq.Context()
+    info = SensorInfo("left", EIGHT.intrinsics)
+
+    def say_hello(sock: zmq.Socket[bytes], session: int) -> None:
+        sock.send(encode_message("left", time.monotonic_ns(), 1, Hello(session, "raw", info)))
+
+    def beat(sock: zmq.Socket[bytes]) -> None:
+        sock.send(encode_message("left", time.monotonic_ns(), 2, Heartbeat(0, 0, 0, 0)))
+
+    try:
+        with NetworkStudio(loopback(["left"]), heartbeat_timeout_s=0.5) as studio:
+            first = raw_socket(context, studio.endpoint)
+            say_hello(first, 1)
+            assert any(isinstance(m, Welcome) for m in _raw_messages(first, 1.0))
+            # The same node process on a new connection (a reconnect): welcomed at once.
+            again = raw_socket(context, studio.endpoint)
+            say_hello(again, 1)
+            assert any(isinstance(m, Welcome) for m in _raw_messages(again, 1.0))
+            # Another process while that one is alive: refused, whatever it sends.
+            other = raw_socket(context, studio.endpoint)
+            beat(again)
+            say_hello(other, 2)
+            beat(other)
+            told = _raw_messages(other, 0.3)
+            assert told and all(isinstance(m, Refused) for m in told)
+            # Once the connection it refused for is silent past the timeout, it is let in.
+            time.sleep(0.8)
+            say_hello(other, 2)
+            assert any(isinstance(m, Welcome) for m in _raw_messages(other, 1.0))
+            assert studio.status().node("left").sessions == 2
+    finally:
+        context.destroy(linger=0)

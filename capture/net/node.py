@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import os
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -26,6 +27,7 @@ from zmq.utils.monitor import recv_monitor_message
 from capture.calibration.pointcloud import foreground_mask
 from capture.camera import depth_to_points
 from capture.drivers.base import Driver, Wanted
+from capture.errors import CaptureError
 from capture.frames import DepthFrame, Intrinsics, SensorInfo, SkeletonFrame
 from capture.net.wire import (
     STREAM_DEPTH,
@@ -38,6 +40,7 @@ from capture.net.wire import (
     Ping,
     PointCloudFrame,
     Pong,
+    Refused,
     Streams,
     Welcome,
     WireError,
@@ -77,6 +80,24 @@ def depth_points(
     return depth_to_points(np.where(keep & sub, depth_mm, 0).astype(np.uint16), intrinsics)
 
 
+class NodeError(CaptureError, ValueError):
+    """A server endpoint this node cannot use; the text says why."""
+
+
+def check_server_endpoint(endpoint: str) -> str:
+    """The endpoint, once its host is known to resolve (ZeroMQ retries an unknown host
+    in silence, forever); :class:`NodeError` if it is not ``tcp://HOST:PORT`` or the host
+    does not resolve."""
+    host, sep, port = endpoint.removeprefix("tcp://").rpartition(":")
+    if not endpoint.startswith("tcp://") or not sep or not host or not port.isdigit():
+        raise NodeError(f"server {endpoint!r}: expected tcp://HOST:PORT")
+    try:
+        socket.getaddrinfo(host.strip("[]"), int(port), type=socket.SOCK_STREAM)
+    except (OSError, UnicodeError) as exc:
+        raise NodeError(f"server {endpoint!r}: cannot find host {host!r} ({exc})") from exc
+    return endpoint
+
+
 class NodeLink:
     """The node's socket: connects to ``endpoint``; CURVE when both key arguments are given.
 
@@ -96,7 +117,7 @@ class NodeLink:
         if (keys is None) != (server_key is None):
             raise ValueError("CURVE needs both the node's key pair and the server's public key")
         self.node_id = node_id
-        self.endpoint = endpoint
+        self.endpoint = check_server_endpoint(endpoint)
         self._clock: Clock = clock or time.monotonic_ns
         self._seq = 0
         self.context: zmq.Context[zmq.Socket[bytes]] = zmq.Context()
@@ -204,6 +225,9 @@ class CaptureNode:
         self.frames_sent = 0
         self.frames_dropped = 0
         self.depth_sent = 0
+        self.times_welcomed = 0
+        self.refusal: str | None = None  # the server's last word on why it refused this node
+        self._next_refusal_log = 0
         self.info = driver.open() if info is None else info
 
     @property
@@ -252,7 +276,7 @@ class CaptureNode:
             elif now >= next_hello:
                 self.link.send(hello)
                 next_hello = now + round(HELLO_INTERVAL_S * 1e9)
-                if now >= next_report:
+                if now >= next_report and self.refusal is None:  # a refusal says its own
                     next_report = now + round(NO_ANSWER_REPORT_S * 1e9)
                     log.warning(
                         "node %s: no answer from the server at %s yet (is it running, and does "
@@ -278,6 +302,7 @@ class CaptureNode:
     def _on_message(self, m: Message, received_ns: int) -> None:
         body = m.body
         if isinstance(body, Welcome):
+            was_welcomed = self.welcomed
             self._last_server_ns = received_ns
             restart = body.server_session != self.server_session or self._zero_ns != (
                 body.session_zero_ns - body.offset_ns
@@ -285,6 +310,9 @@ class CaptureNode:
             self.server_session = body.server_session
             self._heartbeat_ns = max(body.heartbeat_ms, 50) * 1_000_000
             self._set_streams(Streams(body.streams, body.depth_fps))
+            if not was_welcomed:
+                self.times_welcomed += 1
+                self.refusal = None
             if restart:
                 self._zero_ns = body.session_zero_ns - body.offset_ns
                 self.driver.start(self._zero_ns, self._clock())
@@ -298,6 +326,18 @@ class CaptureNode:
         elif isinstance(body, Streams):
             self._last_server_ns = received_ns
             self._set_streams(body)
+        elif isinstance(body, Refused):
+            # Another connection speaks for this sensor (or this one reconnected): hello
+            # again, which the server takes once that one is gone.
+            self.server_session = None
+            self.refusal = body.reason
+            if received_ns >= self._next_refusal_log:
+                self._next_refusal_log = received_ns + round(NO_ANSWER_REPORT_S * 1e9)
+                log.warning(
+                    "node %s: the server refused this connection: %s",
+                    self.link.node_id,
+                    body.reason,
+                )
         else:
             log.warning("node %s: ignored a %s message", self.link.node_id, m.kind.name.lower())
 

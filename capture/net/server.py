@@ -23,6 +23,7 @@ gives it (``docs/conventions.md``). See ``docs/network.md`` for the API.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
@@ -62,6 +63,7 @@ from capture.net.wire import (
     Ping,
     PointCloudFrame,
     Pong,
+    Refused,
     Streams,
     Welcome,
     WireError,
@@ -98,6 +100,8 @@ ZMTP_HEARTBEAT_TIMEOUT_MS = 3000
 EVENTS_KEPT = 500
 # A node is "not reading" from a dropped send until this long passes without another.
 NOT_READING_FOR_NS = 5_000_000_000
+# A refused second connection under a node's id is told why at most this often.
+REFUSAL_EVERY_NS = 1_000_000_000
 
 WAITING, ALIVE, MISSING, LEFT = "waiting", "alive", "missing", "left"
 
@@ -303,6 +307,7 @@ class NetworkStudio:
         self._streams: dict[str, Streams] = {n: Streams(0, DEFAULT_DEPTH_FPS) for n in self._peers}
         self._commands: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
         self._routes: dict[bytes, tuple[str, str]] = {}  # routing id -> (user id, address)
+        self._refusal_sent: dict[bytes, int] = {}  # routing id -> when it was last told
         self._bad_log = _BadLog(self._clock)
         self._start_mono = 0
         self._zero_mono: int | None = None
@@ -371,7 +376,13 @@ class NetworkStudio:
         if self.wait_for_nodes_ns <= 0:
             self._zero_mono = self._start_mono
         self._event(
-            f"listening on {self.endpoint} ({'CURVE' if self._zap else 'no keys, loopback'})"
+            f"listening on {self.endpoint} "
+            + (
+                "(CURVE)"
+                if self._zap
+                else "(no keys: any process on this machine can join as any sensor of the "
+                "studio; 'dojo studio keys' makes keys)"
+            )
         )
         self._thread = threading.Thread(target=self._run, name="dojo-network-server", daemon=True)
         self._thread.start()
@@ -630,9 +641,10 @@ class NetworkStudio:
         self, peer: _Peer, m: Message, routing_id: bytes, address: str, arrival: int
     ) -> Received | None:
         body = m.body
-        if peer.routing_id != routing_id:
-            peer.routing_id = routing_id
-            peer.address = address
+        if peer.routing_id != routing_id and not self._may_take_over(
+            peer, m, routing_id, address, arrival
+        ):
+            return None
         if isinstance(body, Hello):
             self._on_hello(peer, body, m, arrival)
             return None
@@ -665,6 +677,40 @@ class NetworkStudio:
         )
         peer.dropped_bad += 1
         return None
+
+    def _may_take_over(
+        self, peer: _Peer, m: Message, routing_id: bytes, address: str, arrival: int
+    ) -> bool:
+        """Whether a connection other than the node's current one may speak for it (and
+        becomes its connection): when it has none, when that one is gone by the liveness
+        rule (missing or left), or when it says hello with the node's own session (the same
+        node process, reconnected). Else it is refused, and told why."""
+        current_alive = (
+            peer.routing_id is not None
+            and peer.state == ALIVE
+            and peer.last_seen_mono is not None
+            and arrival - peer.last_seen_mono <= self.heartbeat_timeout_ns
+        )
+        same_process = isinstance(m.body, Hello) and m.body.session_id == peer.session_id
+        if not current_alive or same_process:
+            # Frames count only from a welcomed connection: this one must say hello first.
+            peer.routing_id, peer.address = routing_id, address
+            peer.welcomed_session = None
+            return True
+        text = (
+            f"sensor {peer.node_id!r} is already connected from {peer.address or '?'}; a second "
+            f"connection from {address or '?'} may not speak for it until the first is gone "
+            f"({self.heartbeat_timeout_ns / 1e9:g} s without a word)"
+        )
+        key = f"second:{peer.node_id}:{address}"
+        if key not in self._refused:
+            self._refused[key] = text
+            self._event_locked(f"refused {text}")
+        last = self._refusal_sent.get(routing_id)
+        if last is None or arrival - last >= REFUSAL_EVERY_NS:
+            self._refusal_sent[routing_id] = arrival
+            self._send_to(routing_id, Refused(text))
+        return False
 
     def _on_hello(self, peer: _Peer, hello: Hello, m: Message, arrival: int) -> None:
         new_session = hello.session_id != peer.session_id
@@ -819,6 +865,15 @@ class NetworkStudio:
         )
 
     # ----- sending (thread only) -----
+    def _send_to(self, routing_id: bytes, body: Body) -> None:
+        """Best effort, to a connection that is no node's."""
+        if self._router is None:
+            return
+        self._seq += 1
+        data = encode_message(SERVER_ID, self._clock(), self._seq, body)
+        with contextlib.suppress(zmq.ZMQError):  # its queue is full, or it is gone
+            self._router.send_multipart([routing_id, data], zmq.NOBLOCK)
+
     def _send(self, peer: _Peer, body: Body) -> bool:
         if self._router is None or peer.routing_id is None:
             return False

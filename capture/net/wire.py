@@ -56,7 +56,7 @@ PONG: Final = struct.Struct("<Iqq")
 POINTS_HEAD: Final = struct.Struct("<qqqI")
 # stream flags, depth frames per second
 STREAMS: Final = struct.Struct("<Bf")
-BYE_HEAD: Final = struct.Struct("<H")
+TEXT_HEAD: Final = struct.Struct("<H")  # a text body (BYE, REFUSED): its length
 
 STREAM_DEPTH: Final = 0x1
 STREAM_POINTS: Final = 0x2
@@ -76,6 +76,7 @@ class MessageType(IntEnum):
     POINTS = 8  # node -> server: one point cloud (when asked)
     STREAMS = 9  # server -> node: which extra streams to send
     BYE = 10  # node -> server: stopping cleanly
+    REFUSED = 11  # server -> node: this connection may not speak for its sensor; why
 
 
 class WireError(CaptureError, ValueError):
@@ -150,6 +151,11 @@ class Bye:
     reason: str
 
 
+@dataclass(frozen=True)
+class Refused:
+    reason: str
+
+
 Body = (
     Hello
     | Welcome
@@ -161,6 +167,7 @@ Body = (
     | PointCloudFrame
     | Streams
     | Bye
+    | Refused
 )
 
 
@@ -188,7 +195,7 @@ def _envelope(kind: MessageType, sender: str, send_time_ns: int, seq: int) -> by
 
 def _text(value: str) -> bytes:
     raw = value.encode("utf-8")
-    return BYE_HEAD.pack(len(raw)) + raw
+    return TEXT_HEAD.pack(len(raw)) + raw
 
 
 def encode_body(body: Body) -> tuple[MessageType, bytes]:
@@ -247,6 +254,8 @@ def encode_body(body: Body) -> tuple[MessageType, bytes]:
         return MessageType.STREAMS, STREAMS.pack(body.flags, body.depth_fps)
     if isinstance(body, Bye):
         return MessageType.BYE, _text(body.reason)
+    if isinstance(body, Refused):
+        return MessageType.REFUSED, _text(body.reason)
     raise TypeError(f"not a message body: {type(body).__name__}")
 
 
@@ -326,6 +335,15 @@ def _check_skeleton(frame: SkeletonFrame) -> SkeletonFrame:
     return frame
 
 
+def _read_text(payload: memoryview, what: str) -> str:
+    if len(payload) < TEXT_HEAD.size:
+        raise WireError(f"{what} payload is shorter than its header")
+    (length,) = TEXT_HEAD.unpack_from(payload, 0)
+    if len(payload) != TEXT_HEAD.size + length:
+        raise WireError(f"{what} payload length does not match its text")
+    return bytes(payload[TEXT_HEAD.size :]).decode("utf-8")
+
+
 def _decode_body(kind: MessageType, sender: str, payload: memoryview) -> Body:
     if kind == MessageType.SKELETON:
         return _check_skeleton(decode_skeleton(bytes(payload), sender))
@@ -373,12 +391,9 @@ def _decode_body(kind: MessageType, sender: str, payload: memoryview) -> Body:
             raise WireError(f"streams: unknown flags {flags:#x}")
         return Streams(flags, fps)  # type: ignore[arg-type]
     if kind == MessageType.BYE:
-        if len(payload) < BYE_HEAD.size:
-            raise WireError("bye payload is shorter than its header")
-        (length,) = BYE_HEAD.unpack_from(payload, 0)
-        if len(payload) != BYE_HEAD.size + length:
-            raise WireError("bye payload length does not match its text")
-        return Bye(bytes(payload[BYE_HEAD.size :]).decode("utf-8"))
+        return Bye(_read_text(payload, "bye"))
+    if kind == MessageType.REFUSED:
+        return Refused(_read_text(payload, "refused"))
     raise WireError(f"unknown message type {int(kind)}")  # pragma: no cover - checked by caller
 
 

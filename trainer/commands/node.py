@@ -202,6 +202,9 @@ def run_node(args: argparse.Namespace) -> int:
         f"node {node_id}: {reason}; sent {node.frames_sent} frames, {node.frames_dropped} "
         f"dropped, {skipped} skipped late"
     )
+    if node.times_welcomed == 0:
+        why = f"the server refused it: {node.refusal}" if node.refusal else "no answer"
+        raise UserError(f"node {node_id} never joined the studio at {args.server} ({why})")
     return 0
 
 
