@@ -55,6 +55,8 @@ MESSAGE_ENCODING = "dojo.binary"
 CLIP_TOPIC = "/clip"
 SOURCE_TOPIC = "/source"
 EXTRA_METADATA_NAME = "dojo.extra"
+# The clip library's provenance in a clip file's extra: "library.<field>" (expert_db.store).
+LIBRARY_EXTRA_PREFIX = "library."
 LIBRARY = "dojo-studio expert_db.clip_file"
 # Clip messages are mostly float noise; LZ4 still halves the NaN-heavy joints (thumbs,
 # hand tips) and costs little to read. One chunk per clip is the common case.
@@ -310,6 +312,15 @@ def read_clip_file(path: str | os.PathLike[str]) -> ClipFile:
             p, f"holds no {CLIP_TOPIC} message: it is not a clip file (a recording?)"
         )
     return ClipFile(clips[CLIP_TOPIC], extra, clips.get(SOURCE_TOPIC))
+
+
+def library_file_name(path: str | os.PathLike[str]) -> str | None:
+    """The file name the clip library gave this clip file (its provenance), or None when
+    it has none or cannot be read."""
+    try:
+        return _extra(Path(path)).get(f"{LIBRARY_EXTRA_PREFIX}file_name")
+    except (McapError, OSError, struct.error, EOFError, ValueError):
+        return None
 
 
 def is_clip_file(path: str | os.PathLike[str]) -> bool:

@@ -82,5 +82,9 @@ class UnknownSkeletonError(ClipReadError):
         super().__init__(path, message)
 
 
+class LibraryWarning(UserWarning):
+    """The clip library found something it leaves alone but the user should know of."""
+
+
 class ClipReadWarning(UserWarning):
     """A clip was read, but something in it needs attention (e.g. no body in any frame)."""

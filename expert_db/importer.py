@@ -29,7 +29,7 @@ from capture.recording.reader import Recording
 from capture.skeleton import JOINT_NAMES
 from expert_db.bvh import known_true_fps, load_bvh, snap_fps
 from expert_db.c3d import load_c3d
-from expert_db.clip_file import is_clip_file, read_clip_file
+from expert_db.clip_file import LIBRARY_EXTRA_PREFIX, is_clip_file, read_clip_file
 from expert_db.errors import ClipReadError, UnknownFormatError
 from expert_db.kinect_csv import load_kinect_v2_csv
 from expert_db.precog_csv import V1_TO_V2, load_precog_csv
@@ -146,12 +146,14 @@ def load_source(
         if is_clip_file(p):
             stored = read_clip_file(p)
             clip = stored.clip if fps is None else replace(stored.clip, fps=float(fps))
-            sources = json.loads(stored.extra.get("library.joint_sources", "{}") or "{}")
+            sources = json.loads(
+                stored.extra.get(f"{LIBRARY_EXTRA_PREFIX}joint_sources", "{}") or "{}"
+            )
             return LoadedFile(
                 clip,
                 "dojo clip file",
                 clip.metadata.skeleton_naming,
-                stored.extra.get("library.units", "m") or "m",
+                stored.extra.get(f"{LIBRARY_EXTRA_PREFIX}units", "m") or "m",
                 {str(k): str(v) for k, v in sources.items()},
             )
         return _fused_recording(p, fps)

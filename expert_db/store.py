@@ -27,6 +27,7 @@ import json
 import math
 import os
 import sqlite3
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
@@ -40,13 +41,15 @@ from capture.mirror import STANDARD_PLANE, mirror_clip, mirrored_label_ids
 from capture.placement import PlacementError, standardize
 from capture.skeleton import TRACKED
 from expert_db.clip_file import (
+    LIBRARY_EXTRA_PREFIX,
     ClipFile,
     ClipFileError,
     is_temp_name,
+    library_file_name,
     read_clip_file,
     write_clip_file,
 )
-from expert_db.errors import ExpertDbError
+from expert_db.errors import ExpertDbError, LibraryWarning
 from expert_db.private_paths import create_private_file, make_private_folder
 from expert_db.transactions import write_transaction
 
@@ -358,7 +361,16 @@ def _extra_for(info: ClipInfo) -> dict[str, str]:
     """Provenance kept inside the clip file, so that a file alone says what it is."""
     out = {k: v for k, v in info.to_dict().items() if k != "joint_sources"}
     out["joint_sources"] = json.dumps(info.joint_sources, sort_keys=True)
-    return {f"library.{k}": "" if v is None else str(v) for k, v in out.items()}
+    return {f"{LIBRARY_EXTRA_PREFIX}{k}": "" if v is None else str(v) for k, v in out.items()}
+
+
+def _written_here(path: Path) -> bool:
+    """Whether a file in ``clips/`` is the library's own: a temporary file of a clip being
+    written, or a clip file that names itself (the library's provenance) as this file."""
+    name = path.name
+    if is_temp_name(name):
+        return f"{CLIP_SUFFIX}." in name  # .<file name>.<random>.tmp (write_clip_file)
+    return name.endswith(CLIP_SUFFIX) and library_file_name(path) == name
 
 
 # ----------------------------------------------------------------------------- the store
@@ -464,14 +476,24 @@ class ClipStore:
         )
 
     def _clean_orphans(self) -> None:
-        """Delete clip files no row names and leftover temporary files (under the lock)."""
+        """Delete what the library wrote and no row names (under the lock): the file of an
+        add or update cut short, a temporary file. Any other file in ``clips/`` is the
+        user's: it is reported (:class:`LibraryWarning`) and left as it is."""
         referenced = {r[0] for r in self._db.execute("SELECT file_name FROM clips")}
-        for entry in self.clips_dir.iterdir():
+        for entry in sorted(self.clips_dir.iterdir()):
             name = entry.name
-            ours = is_temp_name(name) or name.endswith(CLIP_SUFFIX)
-            if entry.is_file() and ours and name not in referenced:
+            if name in referenced or not entry.is_file():
+                continue
+            if _written_here(entry):
                 with contextlib.suppress(OSError):
                     entry.unlink()
+            elif not name.startswith("."):
+                warnings.warn(
+                    f"{entry}: not in the clip library's index; left as it is (the library "
+                    f"deletes only files it wrote; 'dojo expert import {entry}' adds it)",
+                    LibraryWarning,
+                    stacklevel=2,
+                )
 
     # -- reading --
 

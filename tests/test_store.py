@@ -16,6 +16,7 @@ from capture.mirror import STANDARD_PLANE, mirror_clip, mirrored_label_ids
 from capture.recording.writer import RecordingWriter
 from capture.skeleton import MIRROR, Joint
 from expert_db.clip_file import ClipFileError, is_clip_file, read_clip_file, write_clip_file
+from expert_db.errors import LibraryWarning
 from expert_db.store import (
     ClipDetails,
     ClipEditError,
@@ -230,16 +231,44 @@ def test_interrupted_add_leaves_nothing(
         store.add(clip, _details())
     monkeypatch.undo()
     assert store.list() == [] and list(store.clips_dir.iterdir()) == []
-    # A killed process leaves an unindexed file and a temporary file: the next opening
-    # deletes them and keeps what is indexed.
+    # A process killed after placing a clip file (written whole, then renamed) and before
+    # its row, or while writing one: the next opening deletes both and keeps what is
+    # indexed.
     kept = store.add(clip, _details())
+    info = store.get(kept)[1]
+    orphan = dataclasses.replace(info, id="0123456789", file_name="0123456789.mcap")
+    store._place_file(orphan.file_name, clip, orphan, None)
     store.close()
     clips = tmp_path / "clips"
-    (clips / "0123456789.mcap").write_bytes(b"half")
     (clips / ".0123456789.mcap.abcdef.tmp").write_bytes(b"half")
     with ClipStore(tmp_path) as reopened:
         assert [p.name for p in clips.iterdir()] == [f"{kept}.mcap"]
         assert reopened.get(kept)[1].id == kept
+
+
+def test_the_library_never_deletes_a_file_it_did_not_write(
+    tmp_path: Path, precog_kicks: MotionClip
+) -> None:
+    clip = derive_clip(precog_kicks)
+    with ClipStore(tmp_path) as store:
+        kept = store.add(clip, _details())
+    clips = tmp_path / "clips"
+    backup = clips / "my-backup.mcap"  # the user's copy of a library clip, renamed
+    backup.write_bytes((clips / f"{kept}.mcap").read_bytes())
+    (clips / "0123456789.mcap").write_bytes(b"not even a clip")
+    (clips / "notes.txt").write_text("front kicks, take 2\n")
+    (clips / ".hidden.tmp").write_text("someone else's temporary file\n")
+    before = {p.name: p.read_bytes() for p in clips.iterdir()}
+    with pytest.warns(LibraryWarning) as caught, ClipStore(tmp_path) as reopened:
+        assert [i.id for i in reopened.list()] == [kept]
+    assert {p.name: p.read_bytes() for p in clips.iterdir()} == before
+    said = sorted(str(w.message) for w in caught)
+    assert len(said) == 3  # the hidden file is left without a word
+    for name in ("0123456789.mcap", "my-backup.mcap", "notes.txt"):
+        assert any(
+            m.startswith(f"{clips / name}: not in the clip library's index; left as it is")
+            for m in said
+        )
 
 
 def test_update_title_style_and_trim(tmp_path: Path, precog_kicks: MotionClip) -> None:
