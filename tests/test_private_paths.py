@@ -12,7 +12,7 @@ import pytest
 
 from expert_db.private_paths import create_private_file, make_private_folder
 from expert_db.store import INDEX_NAME, ClipStore
-from trainer.session.service import SESSIONS_FOLDER, session_path
+from trainer.session.entry import SESSIONS_FOLDER, session_path
 
 
 def _mode(path: Path) -> int:

@@ -23,9 +23,10 @@ from trainer.cli import main
 from trainer.progress.store import ProgressStore
 from trainer.session import setup as session_setup
 from trainer.session.engine import SessionEngine, SessionPlan, live_capture
+from trainer.session.entry import session_path
 from trainer.session.file import read_session
 from trainer.session.run import RunOptions, run_session
-from trainer.session.service import SimulatedStudioOptions, TrainRequest, session_path, train_once
+from trainer.session.service import SimulatedStudioOptions, TrainRequest, train_once
 from trainer.session.setup import (
     StudioCalibration,
     load_routine,

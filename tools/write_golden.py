@@ -84,9 +84,9 @@ from trainer.progress.store import (
     WorstMomentRecord,
 )
 from trainer.session.engine import LIVE_WINDOW_S, SessionOutcome, SessionPlan
+from trainer.session.entry import session_entry
 from trainer.session.file import SessionWriter
 from trainer.session.moves import Move, session_verdicts
-from trainer.session.service import session_entry
 from trainer.session.timeline import Timeline
 from trainer.ui.snapshots import MomentView
 

@@ -91,7 +91,11 @@ def run_demo(args: argparse.Namespace) -> int:
     _say("\n4. reports, progress pages and the instructor's dashboard ...")
     reports = folder / "reports"
     with ProgressStore.open(data_dir) as store:
-        pages = [write_session_report(store, r.session_id, reports) for _, r in results]
+        pages = [
+            write_session_report(store, r.session_id, reports)
+            for _, r in results
+            if r.session_id is not None  # else kept for the next run, and said so
+        ]
         pages += [write_progress_report(store, s, reports) for s, _ in results]
         pages.append(write_dashboard(store, reports))
     for page in pages:

@@ -45,13 +45,14 @@ def _open(args: argparse.Namespace) -> tuple[ProgressStore, Path]:
 
 
 def _session_id(text: str) -> int | Path:
-    if text.endswith(".mcap"):
+    if text.endswith((".mcap", ".mcap.partial")):  # .partial: a session cut off, recovered
         return Path(text)
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(
-            f"{text!r} is not a session id (a whole number) or a session recording (.mcap)"
+            f"{text!r} is not a session id (a whole number) or a session recording "
+            "(.mcap, or .mcap.partial)"
         ) from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"{text!r} is not a session id (ids start at 1)")

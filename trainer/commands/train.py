@@ -13,24 +13,17 @@ import argparse
 import json
 import sys
 import time
-import tomllib
 from pathlib import Path
 from typing import Any, cast
 
-from capture.calibration.file import parse_calibration
 from content.loader import BUNDLED_CONTENT, load_folders
 from scoring.scorers import SCORERS
 from trainer.arg_types import add_scorer_argument, non_negative_int
 from trainer.errors import UserError
 from trainer.library import data_dir_from
-from trainer.session.engine import (
-    SessionEngine,
-    SessionPlan,
-    live_capture,
-)
 from trainer.session.file import read_session
-from trainer.session.moves import Move
-from trainer.session.run import RunOptions, run_session
+from trainer.session.replay import recorded_scorer, replay_session
+from trainer.session.run import RunOptions
 from trainer.session.service import (
     SimulatedStudioOptions,
     TrainRequest,
@@ -299,70 +292,14 @@ def run_train_networked(args: argparse.Namespace, data_dir: Path) -> int:
     return 0
 
 
-def recorded_moves(info: dict[str, Any], session: str) -> tuple[Move, ...]:
-    """The routine's moves a session recording names (none in older recordings)."""
-    text = info.get("moves")
-    if text is None:
-        return ()
-    try:
-        return tuple(Move(str(n), float(a), float(b)) for n, a, b in json.loads(str(text)))
-    except (ValueError, TypeError) as exc:
-        raise UserError(f"{session}: its 'moves' are not a list of [name, start, end]") from exc
-
-
-def recorded_scorer(info: dict[str, Any]) -> str:
-    """The scorer a session recording was scored by: its ``scorer`` (recordings from before
-    there were two scorers hold none and were scored by the paper's)."""
-    name = str(info.get("scorer", "paper"))
-    if name not in SCORERS:
-        raise UserError(
-            f"the recording was scored by {name!r}, which this program does not know "
-            f"(known: {', '.join(SCORERS)}); give --method"
-        )
-    return name
-
-
 def run_replay(args: argparse.Namespace) -> int:
-    import json
-
     frames_dir = Path(args.frames_dir) if args.frames_dir else None
     check_output_folder(frames_dir, "--frames-dir")
     session = read_session(args.session)
-    info = session.info
-    try:
-        calibration = parse_calibration(
-            tomllib.loads(str(info["calibration_toml"])), f"{args.session} (calibration)"
-        )
-    except (KeyError, ValueError) as exc:
-        raise UserError(
-            f"{args.session}: the session holds no readable calibration ({exc})"
-        ) from exc
-    from trainer.session.timeline import Timeline
-
-    timeline = Timeline(
-        str(info.get("routine_id", "")),
-        str(info.get("routine_title", "")),
-        session.expert,
-        (),
-        float(info.get("practice_tempo", 1.0)),
-        recorded_moves(info, args.session),
-    )
-    plan = SessionPlan(
-        str(info.get("student", "")),
-        timeline,
-        bool(info.get("mirror", False)),
-        float(info.get("tpose_s", 2.0)),
-        float(info.get("countdown_s", 3.0)),
-        method=args.method or recorded_scorer(info),
-    )
-    engine = SessionEngine(plan, live_capture(calibration))
     screen = open_window(args.headless)
     try:
-        outcome, stats = run_session(
-            engine,
-            session.sensor_frames(),
-            screen,
-            RunOptions(fast=args.fast, frames_dir=frames_dir),
+        plan, outcome, stats = replay_session(
+            session, screen, RunOptions(fast=args.fast, frames_dir=frames_dir), args.method
         )
         screen.draw(results_snapshot(plan, outcome, []))
     finally:
@@ -372,7 +309,7 @@ def run_replay(args: argparse.Namespace) -> int:
     report = {
         "session": str(args.session),
         "recorded_complete": (session.result or {}).get("complete"),
-        "recorded_scorer": recorded_scorer(info),
+        "recorded_scorer": recorded_scorer(session.info),
         "replayed_scorer": plan.method,
         "recorded_overall_pct": recorded.get("overall_pct"),
         "replayed_overall_pct": new.get("overall_pct"),

@@ -30,7 +30,7 @@ import re
 import sqlite3
 import stat
 import unicodedata
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, date, datetime, tzinfo
 from pathlib import Path
@@ -450,6 +450,11 @@ def _joints_from_json(rows: list[list[float | None]]) -> list[list[float]]:
 
 def _row_to_entry(row: sqlite3.Row) -> SessionEntry:
     v = dict(row)
+    return _entry_from_values(v, v["name"], int(v["id"]))
+
+
+def _entry_from_values(v: Mapping[str, Any], student: str, session_id: int | None) -> SessionEntry:
+    """An entry from its columns (:func:`_row_values`)."""
     moments = tuple(
         WorstMomentRecord(
             start_s=m["start_s"],
@@ -463,7 +468,7 @@ def _row_to_entry(row: sqlite3.Row) -> SessionEntry:
     )
     timeline = tuple((float(t), _nan_if_none(p)) for t, p in json.loads(v["timeline"]))
     return SessionEntry(
-        student=v["name"],
+        student=student,
         routine_id=v["routine_id"],
         routine_title=v["routine_title"],
         started_at=datetime.fromisoformat(v["started_at"]),
@@ -491,8 +496,50 @@ def _row_to_entry(row: sqlite3.Row) -> SessionEntry:
             )
             for m in json.loads(v["moves"])
         ),
-        session_id=int(v["id"]),
+        session_id=session_id,
     )
+
+
+# A session kept outside the store (it could not be written), to be added later.
+ENTRY_FILE_FORMAT = "dojo.session-entry"
+ENTRY_FILE_VERSION = 1
+
+
+def entry_to_json(entry: SessionEntry) -> str:
+    """A new session as a JSON document that :func:`entry_from_json` reads back exactly
+    as :meth:`ProgressStore.add_session` would store it (every field checked)."""
+    document = {
+        "format": ENTRY_FILE_FORMAT,
+        "version": ENTRY_FILE_VERSION,
+        "student": clean_student_name(entry.student),
+        "columns": _row_values(entry),
+    }
+    return json.dumps(document, indent=1, allow_nan=False) + "\n"
+
+
+def entry_from_json(text: str, where: str) -> SessionEntry:
+    """The session of an :func:`entry_to_json` document; :class:`InvalidSessionError`
+    naming ``where`` and what is wrong."""
+    try:
+        document = json.loads(text)
+        if document.get("format") != ENTRY_FILE_FORMAT:
+            raise InvalidSessionError(f"{where}: not a kept session (format {ENTRY_FILE_FORMAT!r})")
+        if document.get("version") != ENTRY_FILE_VERSION:
+            raise InvalidSessionError(
+                f"{where}: kept-session version {document.get('version')!r}; this program reads "
+                f"version {ENTRY_FILE_VERSION}"
+            )
+        columns = document["columns"]
+        missing = [c for c in _SESSION_COLUMNS if c not in columns]
+        if missing:
+            raise InvalidSessionError(f"{where}: missing field(s) {', '.join(missing)}")
+        entry = _entry_from_values(columns, str(document["student"]), None)
+    except InvalidSessionError:
+        raise
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise InvalidSessionError(f"{where}: not a readable kept session ({exc})") from exc
+    _row_values(entry)  # every field as the store checks it
+    return entry
 
 
 def _rank(entry: SessionEntry) -> tuple[float, datetime, int]:

@@ -21,6 +21,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime, timedelta
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -32,6 +33,7 @@ from capture.clip import MotionClip, clip_from_positions
 from capture.frames import SkeletonFrame
 from capture.live import LiveCapture, WorldInstant
 from capture.reconstruct import ReconstructionError
+from capture.recording.format import RecordingError
 from capture.skeleton import BONES, JOINT_COUNT, Joint
 from scoring.errors import ScoringError
 from scoring.features import FEATURE_NAMES, SCORING_FPS
@@ -176,6 +178,9 @@ class SessionEngine:
         self.imu_kicks: tuple[Any, ...] = ()
         self.imu_corrected_frames = 0
         self.last_instant_ns: int | None = None  # the common time of the newest instant
+        # Set when the recording stopped mid-session (see _record): why, and what was kept.
+        self.recording_error: Exception | None = None
+        self.recording_kept: Path | None = None
 
     # ----- time -----
     @property
@@ -191,8 +196,7 @@ class SessionEngine:
     def feed(self, frame: SkeletonFrame) -> int:
         """One sensor frame; returns how many synced instants it completed (each one a
         new picture: a T-pose frame or a fused skeleton; :attr:`fused_count` counts these)."""
-        if self.writer is not None:
-            self.writer.write_frame(frame)
+        self._record(lambda w: w.write_frame(frame))
         instants = self.capture.push(frame)
         for instant in instants:
             self.last_instant_ns = instant.time_ns
@@ -223,8 +227,7 @@ class SessionEngine:
         frame = self.capture.fuse(instant)
         self._last_joints = frame.joints
         self._to_imus(instant, frame.joints)
-        if self.writer is not None:
-            self.writer.write_fused(instant.time_ns, frame.joints, frame.tracking)
+        self._record(lambda w: w.write_fused(instant.time_ns, frame.joints, frame.tracking))
         if self.phase == "countdown" and t >= self.practice_start_s:
             self.phase = "practice"
         if self.phase == "practice":
@@ -245,9 +248,23 @@ class SessionEngine:
             if np.isfinite(live.similarity_pct):
                 self._kept_pct.append((pt, float(live.similarity_pct)))
             self._judge_ended_moves(pt, live.lag_ms)
-            if self.writer is not None:
-                self.writer.write_live(instant.time_ns, self._live)
+            live_values = self._live
+            self._record(lambda w: w.write_live(instant.time_ns, live_values))
         return 1
+
+    def _record(self, write: Callable[[SessionWriter], None]) -> None:
+        """Write to the session recording, if any. A disk that fails (full, gone read-only)
+        stops the recording, never the session: what was written is kept as ``.partial``
+        and :attr:`recording_error` says why."""
+        writer = self.writer
+        if writer is None:
+            return
+        try:
+            write(writer)
+        except (OSError, RecordingError) as exc:
+            self.writer = None
+            self.recording_error = exc
+            self.recording_kept = writer.abort(exc)
 
     def _judge_ended_moves(self, pt: float, lag_ms: float) -> None:
         """The verdict of each move the student has finished (its end, moved by the live

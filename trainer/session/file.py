@@ -20,9 +20,11 @@ from __future__ import annotations
 
 import io
 import json
+import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -66,8 +68,48 @@ def _clean(value: Any) -> Any:
     return value
 
 
+# Without flock (Windows), a recording changed this recently is taken as being written.
+RECENTLY_WRITTEN_S = 600.0
+
+
+def _hold_lock(path: Path) -> IO[bytes] | None:
+    """An exclusive advisory lock on ``path``, held while the returned file stays open
+    (None where there is no flock): it tells a recovery that the file is being written."""
+    if sys.platform == "win32":
+        return None
+    import fcntl
+
+    handle = open(path, "rb")  # noqa: SIM115 - held until the recording ends
+    try:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.close()
+        raise
+    return handle
+
+
+def is_being_written(path: Path) -> bool:
+    """Whether a running session holds this recording's lock (:class:`SessionWriter`)."""
+    if sys.platform == "win32":
+        try:
+            return time.time() - path.stat().st_mtime < RECENTLY_WRITTEN_S
+        except OSError:
+            return True
+    import fcntl
+
+    try:
+        with open(path, "rb") as handle:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    except OSError:  # unreadable: not ours to recover
+        return True
+    return False
+
+
 class SessionWriter:
-    """Writes a session recording as the session runs (see the module docstring)."""
+    """Writes a session recording as the session runs (see the module docstring); holds
+    a lock on the file until it is finished or aborted."""
 
     def __init__(
         self,
@@ -81,6 +123,11 @@ class SessionWriter:
         meta = {"kind": "session", "student": str(info.get("student", ""))}
         self.path = path
         self._writer = RecordingWriter(path, all_sensors, meta)
+        try:
+            self._lock = _hold_lock(self._writer.partial_path)
+        except OSError as exc:
+            self._writer.abort(exc)
+            raise RecordingError(f"{path}: cannot lock the new recording ({exc})") from exc
         self._live = self._writer.add_channel(LIVE_TOPIC, "dojo.LiveScore")
         self._result = self._writer.add_channel(RESULT_TOPIC, "dojo.SessionResult")
         info_channel = self._writer.add_channel(INFO_TOPIC, "dojo.SessionInfo")
@@ -118,13 +165,25 @@ class SessionWriter:
 
     def finish(self, result: dict[str, Any]) -> Path:
         """Write the result and close the file under its final name."""
-        self._writer.write_message(self._result, self._last_ns, _json(_clean(result)))
-        self._writer.close()
+        try:
+            self._writer.write_message(self._result, self._last_ns, _json(_clean(result)))
+            self._writer.close()
+        finally:
+            self._unlock()
         return self.path
 
-    def abort(self, exc: BaseException) -> None:
-        """A failure while writing: keep what is there as ``.partial``."""
-        self._writer.abort(exc)
+    def abort(self, exc: BaseException) -> Path:
+        """A failure while writing: keep what is there as ``.partial`` (returned)."""
+        try:
+            self._writer.abort(exc)
+        finally:
+            self._unlock()
+        return self._writer.partial_path
+
+    def _unlock(self) -> None:
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ someone other than the expert as the student.
 from __future__ import annotations
 
 import json
-import re
+import sqlite3
 import sys
 import time
 from collections.abc import Iterator
@@ -20,19 +20,18 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from capture.calibration.file import calibration_to_toml
 from capture.frames import SkeletonFrame
-from expert_db.private_paths import make_private_folder
+from capture.recording.format import RecordingError
 from scoring.features import FEATURE_NAMES
 from scoring.scorers import DEFAULT_SCORER, scorer_named
 from trainer.errors import UserError
 from trainer.progress.store import (
-    MoveRecord,
+    DayBest,
+    ProgressError,
     ProgressStore,
     SessionEntry,
-    WorstMomentRecord,
+    best_by_day,
     clean_student_name,
 )
 from trainer.session.engine import (
@@ -42,7 +41,9 @@ from trainer.session.engine import (
     live_capture,
     move_result,
 )
+from trainer.session.entry import session_entry, session_path
 from trainer.session.file import SessionWriter
+from trainer.session.recover import keep_session, take_in_kept, take_in_killed
 from trainer.session.run import SENSORS_LOST_S, RunOptions, RunStats, run_session
 from trainer.session.setup import (
     StudioCalibration,
@@ -61,9 +62,6 @@ from trainer.ui.snapshots import (
 NODES_WAIT_S = 10.0
 
 
-SESSIONS_FOLDER = "sessions"
-
-
 CALIBRATION_PNG = "000-calibration.png"
 
 
@@ -75,95 +73,10 @@ def log_line(text: str) -> None:
     print(text, file=sys.stderr)
 
 
-def name_slug(text: str) -> str:
-    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")[:40] or "student"
-
-
-def session_path(data_dir: Path, student: str, routine_id: str, when: datetime) -> Path:
-    """A new, unused file name for a session recording."""
-    # Recordings hold a student's motion: the data and sessions folders the program makes
-    # are owner-only, like the progress store.
-    folder = data_dir / SESSIONS_FOLDER / name_slug(student)
-    try:
-        make_private_folder(data_dir)
-        make_private_folder(data_dir / SESSIONS_FOLDER)
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"{folder}: cannot create the sessions folder ({exc})") from exc
-    base = f"{when.strftime('%Y%m%d-%H%M%S')}-{name_slug(routine_id)}"
-    path = folder / f"{base}.mcap"
-    n = 2
-    while path.exists() or path.with_name(path.name + ".partial").exists():
-        path = folder / f"{base}-{n}.mcap"
-        n += 1
-    return path
-
-
 def open_window(headless: bool) -> Any:
     from trainer.ui.window import Window
 
     return Window(headless=headless)
-
-
-def joints_list(joints: np.ndarray | None) -> list[list[float]]:
-    if joints is None:
-        return [[float("nan")] * 3 for _ in range(25)]
-    return [[float(v) for v in row] for row in np.asarray(joints, dtype=np.float64)]
-
-
-def session_entry(
-    student: str,
-    plan: SessionPlan,
-    outcome: SessionOutcome,
-    mirror: bool,
-    recording: Path | None,
-) -> SessionEntry:
-    score = outcome.score
-    per_limb: dict[str, float | None] = dict.fromkeys(FEATURE_NAMES)
-    if score is not None:
-        per_limb = {
-            k: (float(v) if np.isfinite(v) else None) for k, v in score.per_limb_pct.items()
-        }
-    return SessionEntry(
-        student=student,
-        routine_id=plan.timeline.routine_id,
-        routine_title=plan.timeline.title,
-        started_at=outcome.started_at,
-        ended_at=outcome.ended_at,
-        complete=outcome.complete,
-        overall_pct=None if score is None else float(score.overall_pct),
-        per_limb_pct=per_limb,
-        lag_ms=None if score is None else float(score.lag_ms),
-        timing_score_pct=None if score is None else float(score.timing_score_pct),
-        tempo_ratio=None if score is None else float(score.tempo_ratio),
-        mirror=mirror,
-        practice_tempo=plan.timeline.practice_tempo,
-        scorer=scorer_named(plan.method).label,
-        moves=tuple(
-            MoveRecord(
-                v.name,
-                v.start_s,
-                v.end_s,
-                v.overall_pct if np.isfinite(v.overall_pct) else None,
-                {k: (p if np.isfinite(p) else None) for k, p in v.per_limb_pct.items()},
-                v.weakest_limb,
-            )
-            for v in outcome.moves
-        ),
-        recording=None if recording is None else str(recording),
-        worst_moments=tuple(
-            WorstMomentRecord(
-                m.start_s,
-                m.end_s,
-                m.limb,
-                m.similarity_pct,
-                joints_list(m.expert_joints),
-                joints_list(m.student_joints),
-            )
-            for m in outcome.worst
-        ),
-        timeline=outcome.timeline_pct,
-    )
 
 
 def results_snapshot(
@@ -218,7 +131,7 @@ def outcome_text(plan: SessionPlan, outcome: SessionOutcome, earlier: list[Sessi
 class TrainResult:
     """What a session left behind (used by the demo and the tests)."""
 
-    session_id: int
+    session_id: int | None  # None: the progress store could not take it (it was kept)
     recording: Path | None
     outcome: SessionOutcome
     stats: RunStats
@@ -426,7 +339,12 @@ def run_and_store(
             "calibration_toml": calibration_to_toml(cal.calibration),
             **extra,
         }
-        writer = SessionWriter(path, capture.sensors(), info, timeline.clip, 0)
+        try:
+            writer = SessionWriter(path, capture.sensors(), info, timeline.clip, 0)
+        except (OSError, RecordingError) as exc:
+            raise UserError(
+                f"{exc}; give another --data-dir, or --no-record to train without a recording"
+            ) from exc
     engine = SessionEngine(
         plan, live_capture(cal.calibration), writer, foot_imus=None if imus is None else imus.live
     )
@@ -437,42 +355,101 @@ def run_and_store(
             engine, capture.frames(), screen, RunOptions(fast=fast, frames_dir=frames_dir, log=log)
         )
     except BaseException as exc:
-        if writer is not None:
-            writer.abort(exc)
+        if engine.writer is not None:
+            engine.writer.abort(exc)
         raise
     finally:
         if imus is not None:
             imus.stop()
+    # From here on the session has run: whatever fails, its score is shown and kept.
     if imus is not None:
         log(imu_end_line(len(engine.imu_kicks), engine.imu_corrected_frames, imus.live))
-    if writer is not None:
-        writer.finish(outcome.result_dict())
-        log(f"session recorded: {path}")
-    with ProgressStore.open(data_dir) as progress:
-        for warning in progress.warnings:
-            log(f"dojo: warning: {warning}")
-        earlier = progress.sessions(
-            student=name, routine_id=timeline.routine_id, scorer=scorer.label
-        )
-        session_id = progress.add_session(session_entry(name, plan, outcome, engine.mirror, path))
-        days = progress.best_per_day(name, timeline.routine_id, scorer=scorer.label)
-    snapshot = results_snapshot(plan, outcome, earlier)
-    screen.draw(snapshot)
-    png = None
-    if frames_dir is not None:
-        png = screen.save_png(frames_dir / RESULTS_PNG)
+    path = finish_recording(engine, outcome, log)
+    entry = session_entry(name, plan, outcome, engine.mirror, path)
+    stored = store_session(data_dir, entry, scorer.label, log)
+    snapshot = results_snapshot(plan, outcome, stored.earlier)
     progress_view = ProgressSnapshot(
         name,
         timeline.title,
-        tuple((d.day.isoformat(), float(d.best.overall_pct or 0.0)) for d in days),
+        tuple((d.day.isoformat(), float(d.best.overall_pct or 0.0)) for d in stored.days),
     )
+    screen.draw(snapshot)
+    png = None
     if frames_dir is not None:
-        screen.draw(progress_view)
-        screen.save_png(frames_dir / PROGRESS_PNG)
+        try:
+            png = screen.save_png(frames_dir / RESULTS_PNG)
+            screen.draw(progress_view)
+            screen.save_png(frames_dir / PROGRESS_PNG)
+        except OSError as exc:
+            log(f"dojo: warning: the results screen could not be saved in {frames_dir} ({exc})")
         screen.draw(snapshot)
-    print(outcome_text(plan, outcome, earlier))
-    print(f"  session {session_id} stored in {data_dir}")
+    print(outcome_text(plan, outcome, stored.earlier))
+    if stored.session_id is not None:
+        print(f"  session {stored.session_id} stored in {data_dir}")
+    session_id = stored.session_id
     return TrainResult(session_id, path, outcome, stats, png, snapshot, progress_view)
+
+
+def finish_recording(engine: SessionEngine, outcome: SessionOutcome, log: Any) -> Path | None:
+    """Close the session's recording with its result: its final name; the ``.partial``
+    kept when the disk failed, during the session or now; None without a recording."""
+    writer = engine.writer
+    if writer is None:
+        if engine.recording_error is not None:
+            log(
+                f"dojo: warning: the recording stopped during the session "
+                f"({engine.recording_error}); the session was scored from all it captured"
+            )
+        return engine.recording_kept
+    try:
+        path = writer.finish(outcome.result_dict())
+    except (OSError, RecordingError) as exc:
+        kept = writer.abort(exc)
+        log(f"dojo: warning: the recording could not be finished ({exc}); kept in {kept}")
+        return kept
+    log(f"session recorded: {path}")
+    return path
+
+
+@dataclass(frozen=True)
+class StoredSession:
+    """Where a session ended up: its id in the progress store, or the file that keeps it
+    until the next session takes it in (None for both: nowhere could be written)."""
+
+    session_id: int | None
+    kept_in: Path | None
+    earlier: list[SessionEntry]  # the student's earlier sessions of the routine (this scorer)
+    days: list[DayBest]
+
+
+def store_session(data_dir: Path, entry: SessionEntry, scorer: str, log: Any) -> StoredSession:
+    """Add the session to the progress store, after any session kept or cut off earlier
+    (trainer.session.recover). When the store cannot take it, the session is kept beside
+    it as a file, and a line says where."""
+    earlier: list[SessionEntry] = []
+    try:
+        with ProgressStore.open(data_dir) as progress:
+            for warning in progress.warnings:
+                log(f"dojo: warning: {warning}")
+            take_in_kept(progress, data_dir, log)
+            take_in_killed(progress, data_dir, log, exclude=entry.recording)
+            earlier = progress.sessions(entry.student, entry.routine_id, scorer=scorer)
+            session_id = progress.add_session(entry)
+            days = progress.best_per_day(entry.student, entry.routine_id, scorer=scorer)
+        return StoredSession(session_id, None, earlier, days)
+    except (ProgressError, OSError, sqlite3.Error) as exc:
+        kept = keep_session(entry, data_dir)
+        where = (
+            f"it is kept in {kept}, and the next 'dojo train' adds it"
+            if kept is not None
+            else "nowhere could keep it; its results are printed below"
+        )
+        log(
+            f"dojo: warning: the progress store in {data_dir} could not take this session "
+            f"({exc}); {where}"
+        )
+        days = best_by_day([*earlier, entry])
+        return StoredSession(None, kept, earlier, [d for d in days if d.best.trend == entry.trend])
 
 
 @dataclass

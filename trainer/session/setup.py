@@ -194,6 +194,9 @@ def _calibration_lock(path: Path, log: Callable[[str], None]) -> Iterator[None]:
     try:
         handle = open(lock_path, "a+b")  # noqa: SIM115 - held for the block below
     except OSError as exc:
+        if path.exists():  # a folder that cannot be written: nobody calibrates into it
+            yield
+            return
         raise UserError(f"{lock_path}: cannot open the calibration lock ({exc})") from exc
     with handle:
         if sys.platform == "win32":  # no flock there: the write below refuses to replace
