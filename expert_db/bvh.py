@@ -744,7 +744,8 @@ def bvh_to_clip(
         warnings=tuple(warn),
     )
     tracking = np.broadcast_to(states, (t_count, JOINT_COUNT)).copy()
-    clip = MotionClip(kinect.astype(np.float32), clip_fps, tracking, meta)
+    with np.errstate(over="ignore"):  # beyond float32 reads as inf, refused as implausible
+        clip = MotionClip(kinect.astype(np.float32), clip_fps, tracking, meta)
     return BvhImport(
         clip=clip,
         bvh=bvh,

@@ -32,6 +32,7 @@ from expert_db.c3d import load_c3d
 from expert_db.clip_file import LIBRARY_EXTRA_PREFIX, is_clip_file, read_clip_file
 from expert_db.errors import ClipReadError, UnknownFormatError
 from expert_db.kinect_csv import load_kinect_v2_csv
+from expert_db.plausibility import check_plausible
 from expert_db.precog_csv import V1_TO_V2, load_precog_csv
 from expert_db.readers import sniff_format
 from expert_db.store import (
@@ -132,7 +133,16 @@ def load_source(
     fps: float | None = None,
     joint_map: Mapping[str, str] | None = None,
 ) -> LoadedFile:
-    """Read any supported file into a world-frame clip (not yet standardized)."""
+    """Read any supported file into a world-frame clip (not yet standardized), once it is
+    known to be a person's motion (:func:`expert_db.plausibility.check_plausible`)."""
+    loaded = _load_source(path, fps, joint_map)
+    check_plausible(loaded.clip, path)
+    return loaded
+
+
+def _load_source(
+    path: str | Path, fps: float | None, joint_map: Mapping[str, str] | None
+) -> LoadedFile:
     p = Path(path)
     if not p.is_file():
         raise ClipImportError(p, "no such file")

@@ -37,6 +37,9 @@ DROPPED_FRAME_FACTOR = 1.5
 VALID_STATES = (0, 1, 2)
 
 _FIRST_LINE = re.compile(r"^\s*\d+\s*,")
+# A first line with at least this many fields is taken for this format (a quarter of it):
+# fewer is some other table.
+_LOOKS_LIKE_FIELDS = FIELDS_PER_LINE // 4
 
 
 @dataclass(frozen=True)
@@ -50,9 +53,11 @@ class KinectCsvImport:
 
 
 def looks_like_kinect_v2_csv(first_line: str) -> bool:
-    """Whether a file's first line has the shape of this format (integer, then 100 values)."""
+    """Whether a file's first line has the shape of this format: an integer, then numbers
+    separated by commas. (How many is the reader's to check, and to say: a line short of a
+    joint's four values is this format with a column missing, not another format.)"""
     fields = first_line.strip().rstrip(",").split(",")
-    return bool(_FIRST_LINE.match(first_line)) and len(fields) == FIELDS_PER_LINE
+    return bool(_FIRST_LINE.match(first_line)) and len(fields) >= _LOOKS_LIKE_FIELDS
 
 
 def _column_name(col: int) -> str:

@@ -90,9 +90,10 @@ class PrecogImport:
 
 
 def looks_like_precog_csv(first_line: str) -> bool:
-    """Whether a first line is a PRECOG header (Kinect v1 joint names separated by ';')."""
+    """Whether a first line is a PRECOG header: Kinect v1 joint names separated by ';',
+    most of them known (which are missing or unknown is the reader's to say)."""
     names = [n.strip() for n in first_line.split(";")]
-    return len(names) == V1_JOINT_COUNT and set(names) == set(V1_TO_V2)
+    return sum(n in V1_TO_V2 for n in names) >= V1_JOINT_COUNT // 2
 
 
 def _header_columns(source: str, line: str) -> list[Joint]:

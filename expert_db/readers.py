@@ -14,6 +14,7 @@ from capture.clip import MotionClip
 from expert_db.bvh import read_bvh
 from expert_db.errors import ClipReadError, UnknownFormatError
 from expert_db.kinect_csv import looks_like_kinect_v2_csv, read_kinect_v2_csv
+from expert_db.plausibility import check_plausible
 from expert_db.precog_csv import looks_like_precog_csv, read_precog_csv
 
 SUPPORTED_FORMATS = (
@@ -54,18 +55,19 @@ def read_clip(
     fps: float | None = None,
     joint_map: Mapping[str, str] | None = None,
 ) -> MotionClip:
-    """Read any supported clip file into a world-frame :class:`MotionClip`.
+    """Read any supported clip file into a world-frame :class:`MotionClip`, once it is
+    known to be a person's motion (:func:`expert_db.plausibility.check_plausible`).
 
     ``fps`` overrides the file's frame rate. ``joint_map`` (file joint name -> Kinect v2
     joint name) applies to BVH skeletons only; the CSV formats have fixed joints.
     """
     kind = sniff_format(path)
     if kind == "bvh":
-        return read_bvh(path, fps=fps, joint_map=joint_map)
+        return check_plausible(read_bvh(path, fps=fps, joint_map=joint_map), path)
     if joint_map:
         raise ClipReadError(
             path, "joint_map applies to BVH files only; this Kinect CSV has fixed joints"
         )
     if kind == "precog_csv":
-        return read_precog_csv(path, fps=fps)
-    return read_kinect_v2_csv(path, fps=fps)
+        return check_plausible(read_precog_csv(path, fps=fps), path)
+    return check_plausible(read_kinect_v2_csv(path, fps=fps), path)

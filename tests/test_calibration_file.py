@@ -80,6 +80,16 @@ def _data() -> dict[str, object]:
         ),
         (lambda s: s.__setitem__("residual_rms_mm", "small"), "residual_rms_mm"),
         (lambda s: s.__setitem__("samples", -3), "samples"),
+        (
+            lambda s: s.__setitem__(
+                "world_from_sensor", [[1.0, 0, 0, 1e12], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+            ),
+            "sits 1e\\+12 m from the world origin; a studio is at most 100 m across",
+        ),
+        (
+            lambda s: s.__setitem__("time_offset_ms", 86_400_000.0),
+            "time_offset_ms = 8.64e\\+07; a sensor's latency offset is within \\+-2000 ms",
+        ),
     ],
 )
 def test_bad_sensor_entries_name_the_sensor(change, message: str) -> None:  # type: ignore[no-untyped-def]
@@ -105,3 +115,15 @@ def test_not_a_calibration_file(tmp_path: Path) -> None:
         load_calibration(bad)
     with pytest.raises(CalibrationFileError, match="no such calibration file"):
         load_calibration(tmp_path / "missing.toml")
+
+
+def test_a_rotation_rounded_by_hand_says_by_how_much() -> None:
+    data = _data()
+    sensor = data["sensor"][1]  # type: ignore[index]
+    pose = sensor["world_from_sensor"]
+    sensor["world_from_sensor"] = [[round(v, 4) for v in row] for row in pose]
+    with pytest.raises(CalibrationFileError) as info:
+        parse_calibration(data, "cal.toml")
+    text = str(info.value)
+    assert "sensor 'left'" in text and "R R^T differs from the identity by" in text
+    assert "over the 1e-06 allowed (were its numbers rounded?" in text

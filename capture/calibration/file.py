@@ -19,6 +19,11 @@ FORMAT_VERSION = 1
 # A stored rotation must be orthonormal to this tolerance (TOML keeps 17 significant digits,
 # so a proper rotation written by us is orthonormal to ~1e-15).
 ORTHONORMAL_TOLERANCE = 1e-6
+# A sensor farther than this from the world origin (the reference sensor) is no studio's.
+MAX_SENSOR_DISTANCE_M = 100.0
+# A sensor's latency offset (its frames' delay against the reference's) beyond this is no
+# device's: they are tens of milliseconds.
+MAX_TIME_OFFSET_MS = 2000.0
 
 
 class CalibrationFileError(CaptureError, ValueError):
@@ -113,10 +118,21 @@ def _check_pose(value: object, where: str) -> npt.NDArray[np.float64]:
     if not np.allclose(m[3], [0.0, 0.0, 0.0, 1.0], atol=ORTHONORMAL_TOLERANCE):
         raise CalibrationFileError(f"{where}: the last row must be [0, 0, 0, 1], got {m[3]}")
     r = m[:3, :3]
-    if not np.allclose(r @ r.T, np.eye(3), atol=ORTHONORMAL_TOLERANCE):
-        raise CalibrationFileError(f"{where}: the 3x3 part is not a rotation (not orthonormal)")
+    off = float(np.abs(r @ r.T - np.eye(3)).max())
+    if off > ORTHONORMAL_TOLERANCE:
+        raise CalibrationFileError(
+            f"{where}: the 3x3 part is not a rotation: R R^T differs from the identity by "
+            f"{off:.2g}, over the {ORTHONORMAL_TOLERANCE:g} allowed (were its numbers rounded? "
+            "'dojo calibrate' writes them in full)"
+        )
     if np.linalg.det(r) < 0:
         raise CalibrationFileError(f"{where}: the 3x3 part is a reflection (det -1)")
+    distance = float(np.linalg.norm(m[:3, 3]))
+    if distance > MAX_SENSOR_DISTANCE_M:
+        raise CalibrationFileError(
+            f"{where}: the sensor sits {distance:.3g} m from the world origin; a studio is "
+            f"at most {MAX_SENSOR_DISTANCE_M:g} m across (is the translation in metres?)"
+        )
     return m
 
 
@@ -125,6 +141,18 @@ def _number(raw: dict[str, object], key: str, where: str) -> float:
     if not isinstance(value, int | float) or isinstance(value, bool) or not math.isfinite(value):
         raise CalibrationFileError(f"{where}: {key!r} must be a finite number, got {value!r}")
     return float(value)
+
+
+def _time_offset_ms(raw: dict[str, object], where: str) -> float:
+    if "time_offset_ms" not in raw:
+        return 0.0
+    value = _number(raw, "time_offset_ms", where)
+    if abs(value) > MAX_TIME_OFFSET_MS:
+        raise CalibrationFileError(
+            f"{where}: time_offset_ms = {value:g}; a sensor's latency offset is within "
+            f"+-{MAX_TIME_OFFSET_MS:g} ms (a few tens of ms is usual): calibrate again"
+        )
+    return value
 
 
 def parse_calibration(
@@ -163,9 +191,7 @@ def parse_calibration(
                 world_from_sensor=_check_pose(raw["world_from_sensor"], where),
                 residual_rms_mm=_number(raw, "residual_rms_mm", where),
                 samples=samples,
-                time_offset_ms=_number(raw, "time_offset_ms", where)
-                if "time_offset_ms" in raw
-                else 0.0,
+                time_offset_ms=_time_offset_ms(raw, where),
                 chained_through=tuple(chain),
             )
         )
