@@ -476,3 +476,17 @@ def test_eval_accuracy_seed_help_says_its_default_and_use() -> None:
     seed = next(a for a in accuracy._actions if a.dest == "seed")
     assert seed.default == 0 and "default 0" in seed.help
     assert "installation" in seed.help and "same seed" in seed.help
+
+
+def test_an_output_whose_partial_is_left_over_names_the_flag(tmp_path: Path) -> None:
+    from trainer.errors import UserError
+    from trainer.studio_network import claim_output
+
+    out = tmp_path / "session.mcap"
+    (tmp_path / "session.mcap.partial").write_bytes(b"cut off")
+    with pytest.raises(UserError) as info:
+        claim_output(out, "--record", "--overwrite", False)
+    text = str(info.value)
+    assert "session.mcap.partial exists (a recording under this name was cut off)" in text
+    assert "pass --overwrite" in text and "overwrite=True" not in text
+    claim_output(out, "--record", "--overwrite", True)  # asked: it may go, once replaced

@@ -470,9 +470,11 @@ def test_a_second_connection_under_a_nodes_id_is_refused_and_cuts_nobody_off(
             before = studio.status().node("front").skeleton_frames
             pump(studio, 2.0, got)
             status = studio.status()
+            times = [t for t, _ in studio.events()]
     finally:
         context.destroy(linger=0)
 
+    assert times == sorted(times) and times[0] >= 0  # one clock: never backwards
     front = status.node("front")
     assert front.alive and front.skeleton_frames - before >= 40  # 30 fps went on after it
     assert not any(np.nanmax(np.abs(r.frame.joints_in_sensor)) > 50 for r in got)  # type: ignore[union-attr]
@@ -518,3 +520,20 @@ def test_a_nodes_id_passes_to_a_new_connection_only_once_the_old_one_is_gone() -
             assert studio.status().node("left").sessions == 2
     finally:
         context.destroy(linger=0)
+
+
+def test_event_times_never_run_backwards_when_the_session_waits_for_its_nodes() -> None:
+    context: zmq.Context[zmq.Socket[bytes]] = zmq.Context()
+    try:
+        with NetworkStudio(loopback(["left"]), wait_for_nodes_s=5.0) as studio:
+            time.sleep(0.3)  # listening a while before anyone says hello
+            sock = raw_socket(context, studio.endpoint)
+            hello(sock, "left")
+            assert any(isinstance(m, Welcome) for m in _raw_messages(sock, 2.0))
+            events = studio.events()
+    finally:
+        context.destroy(linger=0)
+    times = [t for t, _ in events]
+    assert times == sorted(times) and times[0] >= 0.0
+    assert any(text.startswith("session started") for _, text in events)
+    assert times[-1] >= 0.3  # seconds since listening, the one clock of them all

@@ -33,10 +33,16 @@ def open_studio(path: str, bind: str | None, wait_s: float) -> Any:
 
 def claim_output(path: Path, flag: str, replace_flag: str, replace: bool) -> None:
     """Check that an output file may be written: nothing of the user's is lost."""
-    from capture.recording.paths import OutputPathError, check_output_path
+    from capture.recording.paths import OutputPathError, check_output_path, partial_path_for
 
     if path.is_file() and not replace:
         raise UserError(f"{path} exists; choose another {flag} or pass {replace_flag}")
+    partial = partial_path_for(path)
+    if partial.is_file() and not replace:
+        raise UserError(
+            f"{partial} exists (a recording under this name was cut off); choose another "
+            f"{flag}, or pass {replace_flag} to replace it once the new one is complete"
+        )
     try:
         check_output_path(path)
     except OutputPathError as exc:

@@ -478,10 +478,11 @@ class NetworkStudio:
         return self.status().missing
 
     def events(self) -> list[tuple[float, str]]:
-        """Everything reported so far (session seconds, text): joins, losses, refusals."""
+        """Everything reported so far: joins, losses, refusals, as (seconds since the
+        server started listening, text). One clock for all, so that the times never run
+        backwards; the "session started" event says when the session's time zero came."""
         with self._lock:
-            zero = self._zero_mono if self._zero_mono is not None else self._start_mono
-            return [((t - zero) / 1e9, text) for t, text in self._events]
+            return [((t - self._start_mono) / 1e9, text) for t, text in self._events]
 
     def latest_points(self) -> dict[str, PointCloudFrame]:
         with self._lock:
