@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import contextlib
+import logging
 import struct
 
 import numpy as np
 import pytest
 
 from capture.frames import KINECT_V2_DEPTH, DepthFrame, SensorInfo, SkeletonFrame
+from capture.net.log_limit import BAD_LOG_PER_S, BadMessageLog
 from capture.net.wire import (
     ENVELOPE,
     MAGIC,
@@ -21,6 +23,7 @@ from capture.net.wire import (
     Ping,
     PointCloudFrame,
     Pong,
+    Refused,
     Streams,
     Welcome,
     WireError,
@@ -50,6 +53,7 @@ BODIES: list[Body] = [
     Pong(17, 123, -456),
     Streams(3, 12.5),
     Bye("the driver's input ended"),
+    Refused("sensor 'front' is already connected from 10.0.0.2"),
     PointCloudFrame("front", 4, 5, 6, np.arange(30, dtype=np.float32).reshape(10, 3)),
 ]
 
@@ -143,3 +147,30 @@ def test_stream_flags_and_hello_values_are_checked() -> None:
     bad = Hello(1, "x", SensorInfo("front", KINECT_V2_DEPTH, -30.0))
     with pytest.raises(WireError, match="finite and positive"):
         decode_message(encode_message("front", 1, 1, bad))
+
+
+@pytest.mark.parametrize("fps", [float("nan"), float("inf"), 0.0, -5.0, 1e9])
+def test_a_node_takes_only_a_depth_rate_a_sensor_can_give(fps: float) -> None:
+    # A server (or anyone speaking as one) asking for NaN or a billion frames a second.
+    for body in (Streams(1, fps), Welcome(1, 0, 0, 1, 250, fps)):
+        with pytest.raises(WireError, match=r"depth frames/s must be a number in \(0, 90\]"):
+            decode_message(encode_message("server", 1, 1, body))
+
+
+@pytest.mark.parametrize("heartbeat_ms", [0, 10, 60_000])
+def test_a_node_takes_only_a_sane_heartbeat(heartbeat_ms: int) -> None:
+    with pytest.raises(WireError, match="heartbeat every"):
+        decode_message(encode_message("server", 1, 1, Welcome(1, 0, 0, 0, heartbeat_ms, 15.0)))
+
+
+def test_the_nodes_log_of_bad_messages_is_limited(caplog: pytest.LogCaptureFixture) -> None:
+    clock = [0]
+    limited = BadMessageLog(logging.getLogger("test.limit"), lambda: clock[0])
+    with caplog.at_level(logging.WARNING, logger="test.limit"):
+        for _ in range(1000):  # a flood within one second
+            limited("the server", "streams: depth frames/s must be ...")
+        clock[0] = 1_500_000_000
+        limited("the server", "one more, a second later")
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == BAD_LOG_PER_S + 2
+    assert f"the server: {1000 - BAD_LOG_PER_S} more bad messages were not logged" in lines

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import stat
 import struct
 import sys
 from collections.abc import Iterator
@@ -70,6 +72,23 @@ def test_save_png_writes_the_frame(window: Window, tmp_path: Path) -> None:
     assert loaded.get_size() == (960, 540)
     drawn = pygame.surfarray.array3d(window.surface)
     assert (pygame.surfarray.array3d(loaded) == drawn).all()
+
+
+def test_saved_screens_are_owner_only_from_the_first_byte(
+    window: Window, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A screen shows a student's name and scores. Under a umask that keeps nothing back
+    # and with no chmod afterwards, the folder made for it and the file are still closed.
+    monkeypatch.setattr(os, "chmod", lambda *a, **k: None)
+    old = os.umask(0)
+    try:
+        window.draw(sample_practice(10))
+        out = window.save_png(tmp_path / "frames" / "practice.png")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o600
+    assert stat.S_IMODE(out.parent.stat().st_mode) == 0o700
+    assert [p.name for p in out.parent.iterdir()] == ["practice.png"]  # no temporary left
 
 
 def test_save_png_refuses_other_formats(window: Window, tmp_path: Path) -> None:

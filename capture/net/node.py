@@ -29,6 +29,7 @@ from capture.camera import depth_to_points
 from capture.drivers.base import Driver, Wanted
 from capture.errors import CaptureError
 from capture.frames import DepthFrame, Intrinsics, SensorInfo, SkeletonFrame
+from capture.net.log_limit import BadMessageLog
 from capture.net.wire import (
     STREAM_DEPTH,
     STREAM_POINTS,
@@ -119,6 +120,7 @@ class NodeLink:
         self.node_id = node_id
         self.endpoint = check_server_endpoint(endpoint)
         self._clock: Clock = clock or time.monotonic_ns
+        self._bad_log = BadMessageLog(log, self._clock)
         self._seq = 0
         self.context: zmq.Context[zmq.Socket[bytes]] = zmq.Context()
         sock = self.context.socket(zmq.DEALER)
@@ -170,7 +172,7 @@ class NodeLink:
                 try:
                     out.append((now, decode_message(data)))
                 except WireError as exc:
-                    log.warning("dropped a message from the server: %s", exc)
+                    self._bad_log("the server", str(exc))
         self._read_monitor()
         return out
 

@@ -49,8 +49,10 @@ from capture.net.keys import (
     load_public_key,
     load_secret_pair,
 )
+from capture.net.log_limit import BadMessageLog
 from capture.net.studio_file import StudioFile, check_bind, load_studio_file
 from capture.net.wire import (
+    MAX_DEPTH_FPS,
     MAX_MESSAGE_BYTES,
     SERVER_ID,
     STREAM_DEPTH,
@@ -88,8 +90,6 @@ MAX_QUEUED_DEPTH = 64  # depth images are 434 KB each raw
 # Messages queued to one node before sends to it are dropped (it is not reading).
 SEND_HIGH_WATER = 100
 RECEIVE_HIGH_WATER = 20_000
-# At most this many log lines a second about one sender's bad messages; the rest counted.
-BAD_LOG_PER_S = 5
 # Depth frames per second asked of a node by default (calibration needs ~20 for the wand).
 DEFAULT_DEPTH_FPS = 15.0
 # After the last node of the studio has said hello, the session starts this much later.
@@ -231,28 +231,6 @@ class _Peer:
     stale_burst: int = 0
 
 
-class _BadLog:
-    """One log line per bad message, at most BAD_LOG_PER_S a second per sender."""
-
-    def __init__(self, clock: Clock) -> None:
-        self._clock = clock
-        self._window: dict[str, tuple[int, int, int]] = {}  # who -> (start, lines, held)
-
-    def __call__(self, who: str, reason: str) -> None:
-        now = self._clock()
-        start, lines, held = self._window.get(who, (now, 0, 0))
-        if now - start >= 1_000_000_000:
-            if held:
-                log.warning("%s: %d more bad messages were not logged", who, held)
-            start, lines, held = now, 0, 0
-        if lines < BAD_LOG_PER_S:
-            log.warning("dropped a message from %s: %s", who, reason)
-            lines += 1
-        else:
-            held += 1
-        self._window[who] = (start, lines, held)
-
-
 def _tcp_endpoint(bind: str) -> str:
     """Port 0 asks for a free port (ZeroMQ spells it ``*``)."""
     return bind[:-2] + ":*" if bind.endswith(":0") else bind
@@ -308,7 +286,7 @@ class NetworkStudio:
         self._commands: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
         self._routes: dict[bytes, tuple[str, str]] = {}  # routing id -> (user id, address)
         self._refusal_sent: dict[bytes, int] = {}  # routing id -> when it was last told
-        self._bad_log = _BadLog(self._clock)
+        self._bad_log = BadMessageLog(log, self._clock)
         self._start_mono = 0
         self._zero_mono: int | None = None
         self._last_arrival_ns = -1
@@ -497,6 +475,8 @@ class NetworkStudio:
     ) -> None:
         """Ask nodes for depth frames and/or point clouds (for calibration, for the view)."""
         flags = (STREAM_DEPTH if depth else 0) | (STREAM_POINTS if points else 0)
+        if not 0.0 < depth_fps <= MAX_DEPTH_FPS:  # what a node takes (capture.net.wire)
+            raise ValueError(f"depth_fps must be in (0, {MAX_DEPTH_FPS:g}], got {depth_fps!r}")
         ids = list(self._peers) if sensor_ids is None else list(sensor_ids)
         unknown = sorted(set(ids) - set(self._peers))
         if unknown:

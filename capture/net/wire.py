@@ -61,6 +61,11 @@ TEXT_HEAD: Final = struct.Struct("<H")  # a text body (BYE, REFUSED): its length
 STREAM_DEPTH: Final = 0x1
 STREAM_POINTS: Final = 0x2
 KNOWN_STREAM_FLAGS: Final = STREAM_DEPTH | STREAM_POINTS
+# What a server may ask of a node: depth images at most at a depth sensor's own rate, and
+# a heartbeat between 20 a second and one each 10 s.
+MAX_DEPTH_FPS: Final = 90.0
+MIN_HEARTBEAT_MS: Final = 50
+MAX_HEARTBEAT_MS: Final = 10_000
 # The server's own id in the envelopes it sends.
 SERVER_ID: Final = "server"
 
@@ -335,6 +340,14 @@ def _check_skeleton(frame: SkeletonFrame) -> SkeletonFrame:
     return frame
 
 
+def _check_depth_fps(value: object, what: str) -> None:
+    """A depth rate a node can be asked for: finite, above 0, at most a sensor's rate."""
+    if not isinstance(value, float) or not 0.0 < value <= MAX_DEPTH_FPS:
+        raise WireError(
+            f"{what}: depth frames/s must be a number in (0, {MAX_DEPTH_FPS:g}], got {value!r}"
+        )
+
+
 def _read_text(payload: memoryview, what: str) -> str:
     if len(payload) < TEXT_HEAD.size:
         raise WireError(f"{what} payload is shorter than its header")
@@ -375,6 +388,11 @@ def _decode_body(kind: MessageType, sender: str, payload: memoryview) -> Body:
         )
     if kind == MessageType.WELCOME:
         session, zero, offset, flags, hb, fps = _exact(payload, WELCOME, "welcome")
+        _check_depth_fps(fps, "welcome")
+        if not MIN_HEARTBEAT_MS <= hb <= MAX_HEARTBEAT_MS:  # type: ignore[operator]
+            raise WireError(
+                f"welcome: heartbeat every {hb} ms; expected {MIN_HEARTBEAT_MS}-{MAX_HEARTBEAT_MS}"
+            )
         return Welcome(session, zero, offset, flags, hb, fps)  # type: ignore[arg-type]
     if kind == MessageType.HEARTBEAT:
         sent, dropped, depth, flags = _exact(payload, HEARTBEAT, "heartbeat")
@@ -387,6 +405,7 @@ def _decode_body(kind: MessageType, sender: str, payload: memoryview) -> Body:
         return Pong(ping_id, t0, t1)  # type: ignore[arg-type]
     if kind == MessageType.STREAMS:
         flags, fps = _exact(payload, STREAMS, "streams")
+        _check_depth_fps(fps, "streams")
         if int(flags) & ~KNOWN_STREAM_FLAGS:  # type: ignore[call-overload]
             raise WireError(f"streams: unknown flags {flags:#x}")
         return Streams(flags, fps)  # type: ignore[arg-type]

@@ -11,6 +11,8 @@ import os
 import sys
 from pathlib import Path
 
+from capture.atomic import write_atomically
+from expert_db.private_paths import make_private_folder
 from trainer.errors import UserError
 from trainer.ui import screens
 from trainer.ui._pygame import pygame
@@ -128,15 +130,17 @@ class Window:
         return out
 
     def save_png(self, path: str | Path) -> Path:
-        """Write what is on screen to ``path`` (a ``.png``; folders are created)."""
+        """Write what is on screen to ``path`` (a ``.png``). A screen shows a student's name
+        and scores: the file is owner-only from its first byte, and a folder made for it
+        is too (0700), as the reports are."""
         out = Path(path)
         if out.suffix.lower() != ".png":
             raise ValueError(f"{out}: a frame is saved as PNG; give a path ending in .png")
         try:
-            out.parent.mkdir(parents=True, exist_ok=True)
+            make_private_folder(out.parent)
         except (FileExistsError, NotADirectoryError) as exc:
-            raise UserError(f"{out.parent}: cannot save screens there: {exc.strerror}") from exc
-        pygame.image.save(self._surface, str(out))
+            raise UserError(f"{out.parent}: cannot save screens there: {exc}") from exc
+        write_atomically(out, lambda f: pygame.image.save(self._surface, f, out.name))
         return out
 
     def close(self) -> None:
