@@ -19,8 +19,9 @@ the right rate for such files so that callers can pass it.
 from __future__ import annotations
 
 import math
+import os
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from io import StringIO
 from pathlib import Path
@@ -55,6 +56,8 @@ from expert_db.joint_maps import (
 from expert_db.number_table import parse_number_rows
 
 F64 = npt.NDArray[np.float64]
+# Frames walked down the tree at a time: every joint's rotations for these, and no more.
+FK_FRAMES = 4096
 
 POSITION_CHANNELS: dict[str, int] = {"xposition": 0, "yposition": 1, "zposition": 2}
 ROTATION_CHANNELS: dict[str, str] = {"xrotation": "X", "yrotation": "Y", "zrotation": "Z"}
@@ -140,59 +143,68 @@ class BvhFile:
     def file_fps(self) -> float:
         return snap_fps(1.0 / self.frame_time_s)
 
-    def local_translations(self) -> F64:
-        """Per joint and frame: translation from the parent, ``(J, T, 3)``."""
-        trans = np.empty((len(self.names), self.frame_count, 3))
-        for j, (chans, start) in enumerate(zip(self.channels, self.channel_starts, strict=True)):
-            trans[j] = self.offsets[j]
-            for k, ch in enumerate(chans):
-                axis = POSITION_CHANNELS.get(ch.lower())
-                if axis is not None:
-                    trans[j, :, axis] = self.motion[:, start + k]
+    def _local_translation(self, j: int, frames: slice = slice(None)) -> F64:
+        """Joint ``j``'s translation from its parent in ``frames``, ``(T, 3)``."""
+        motion = self.motion[frames]
+        trans = np.empty((motion.shape[0], 3))
+        trans[:] = self.offsets[j]
+        start = self.channel_starts[j]
+        for k, ch in enumerate(self.channels[j]):
+            axis = POSITION_CHANNELS.get(ch.lower())
+            if axis is not None:
+                trans[:, axis] = motion[:, start + k]
         return trans
 
-    def local_transforms(self) -> tuple[F64, F64]:
-        """Per joint and frame: local rotation ``(J, T, 3, 3)`` and translation ``(J, T, 3)``."""
-        rot = np.empty((len(self.names), self.frame_count, 3, 3))
-        trans = self.local_translations()
-        for j, (chans, start) in enumerate(zip(self.channels, self.channel_starts, strict=True)):
-            axes = ""
-            cols: list[int] = []
-            for k, ch in enumerate(chans):
-                key = ch.lower()
-                if key in ROTATION_CHANNELS:
-                    axes += ROTATION_CHANNELS[key]
-                    cols.append(start + k)
-            if axes:
-                # Upper case: intrinsic rotations, i.e. R = R_first @ R_second @ R_third.
-                angles = self.motion[:, cols]
-                rot[j] = Rotation.from_euler(axes, angles, degrees=True).as_matrix()
-            else:
-                rot[j] = np.eye(3)
-        return rot, trans
+    def _local_rotation(self, j: int, frames: slice) -> F64:
+        """Joint ``j``'s rotation against its parent in ``frames``, ``(T, 3, 3)``."""
+        motion = self.motion[frames]
+        start = self.channel_starts[j]
+        axes = ""
+        cols: list[int] = []
+        for k, ch in enumerate(self.channels[j]):
+            key = ch.lower()
+            if key in ROTATION_CHANNELS:
+                axes += ROTATION_CHANNELS[key]
+                cols.append(start + k)
+        if not axes:
+            return np.broadcast_to(np.eye(3), (motion.shape[0], 3, 3))
+        # Upper case: intrinsic rotations, i.e. R = R_first @ R_second @ R_third.
+        angles = motion[:, cols]
+        return np.asarray(Rotation.from_euler(axes, angles, degrees=True).as_matrix())
 
-    def global_transforms(self) -> tuple[F64, F64]:
-        """Per joint and frame: world rotation ``(J, T, 3, 3)`` and position ``(J, T, 3)``."""
-        rot_l, trans_l = self.local_transforms()
-        rot_g = np.empty_like(rot_l)
-        pos_g = np.empty_like(trans_l)
+    def positions(self, frames: slice = slice(None)) -> F64:
+        """World positions of every point (joints then End Sites) in ``frames`` (all by
+        default), ``(T, P, 3)``, file units.
+
+        Computed :data:`FK_FRAMES` frames at a time (each frame stands alone), so that a
+        long take never holds the rotations of every joint in every frame.
+        """
+        first, stop, _ = frames.indices(self.frame_count)
+        count = len(self.names)
+        out = np.empty((max(stop - first, 0), count + len(self.end_site_parents), 3))
+        for start in range(first, stop, FK_FRAMES):
+            block = slice(start, min(start + FK_FRAMES, stop))
+            self._walk(out[start - first : block.stop - first], block)
+        return out
+
+    def _walk(self, out: F64, frames: slice) -> None:
+        """Fill ``out`` ``(T, P, 3)`` with the points of ``frames``, down the tree (parents
+        come first in the file)."""
+        count = len(self.names)
+        ends_of: dict[int, list[int]] = {}
+        for e, p in enumerate(self.end_site_parents):
+            ends_of.setdefault(p, []).append(e)
+        world_rot: list[F64] = []
         for j, p in enumerate(self.parents):
+            rot_l, trans_l = self._local_rotation(j, frames), self._local_translation(j, frames)
             if p < 0:
-                rot_g[j], pos_g[j] = rot_l[j], trans_l[j]
+                rot, out[:, j] = rot_l, trans_l
             else:
-                rot_g[j] = rot_g[p] @ rot_l[j]
-                pos_g[j] = pos_g[p] + np.einsum("tik,tk->ti", rot_g[p], trans_l[j])
-        return rot_g, pos_g
-
-    def positions(self) -> F64:
-        """World positions of every point (joints then End Sites), ``(T, P, 3)``, file units."""
-        rot_g, pos_g = self.global_transforms()
-        ends = [
-            pos_g[p] + rot_g[p] @ off
-            for p, off in zip(self.end_site_parents, self.end_site_offsets, strict=True)
-        ]
-        points = np.concatenate([pos_g, np.asarray(ends).reshape(-1, self.frame_count, 3)])
-        return np.ascontiguousarray(points.transpose(1, 0, 2))
+                rot = world_rot[p] @ rot_l
+                out[:, j] = out[:, p] + np.einsum("tik,tk->ti", world_rot[p], trans_l)
+            for e in ends_of.get(j, []):
+                out[:, count + e] = out[:, j] + rot @ self.end_site_offsets[e]
+            world_rot.append(rot)
 
     def rest_offsets(self) -> F64:
         """Bone vectors of every point without rotation, ``(P, 3)``.
@@ -201,9 +213,12 @@ class BvhFile:
         may leave OFFSET at zero); the root keeps its OFFSET, since its channels place the
         whole body rather than a bone.
         """
-        bones = np.median(self.local_translations(), axis=1)
-        roots = np.array(self.parents) < 0
-        bones[roots] = self.offsets[roots]
+        bones = np.array(
+            [
+                self.offsets[j] if p < 0 else np.median(self._local_translation(j), axis=0)
+                for j, p in enumerate(self.parents)
+            ]
+        ).reshape(-1, 3)
         return np.concatenate([bones, self.end_site_offsets.reshape(-1, 3)])
 
     def rest_positions(self) -> F64:
@@ -352,29 +367,119 @@ def _parse_joint(toks: _Tokens, skel: _Skeleton, parent: int, name_line: int) ->
         raise MalformedFileError(toks.path, f"joint {name!r} has no OFFSET", line=name_line)
 
 
-def _header_value(path: str, lines: list[str], index: int, label: str, after: int) -> str:
+# Frame lines parsed at a time: the text of a long take is never held whole, only these.
+FRAME_BLOCK_LINES = 1024
+
+
+def _header_value(
+    path: str, line: tuple[int, str] | None, label: str, after: int
+) -> tuple[int, str]:
+    """``line`` (number, text) as ``<label>: <value>``: its number and the value."""
     pattern = re.compile(rf"^\s*{label}\s*:\s*(\S+)\s*$", re.IGNORECASE)
-    if index >= len(lines):
+    if line is None:
         raise MalformedFileError(
             path, f"the file ends after line {after}: expected '{label}: <value>'", line=after
         )
-    match = pattern.match(lines[index])
+    match = pattern.match(line[1])
     if match is None:
         raise MalformedFileError(
-            path, f"expected '{label}: <value>', found {lines[index].strip()!r}", line=index + 1
+            path, f"expected '{label}: <value>', found {line[1].strip()!r}", line=line[0]
         )
-    return match.group(1)
+    return line[0], match.group(1)
+
+
+class _FrameTable:
+    """The MOTION section's frame lines, parsed a block at a time into one ``(T, C)``
+    array. Errors come in the order a whole-file parse reports them: a line with the wrong
+    number of values first (at once), then a frame count that disagrees with the header,
+    then a value that is not a number, then a NaN or infinite one (the first of each)."""
+
+    def __init__(self, source: str, frame_count: int, names: list[str], size_hint: int) -> None:
+        self.source = source
+        self.frame_count = frame_count
+        self.width = len(names)
+        self.names = names
+        # Each value takes at least two characters: a header that promises more frames
+        # than the text can hold is a mismatch, reported once the lines are counted.
+        fits = frame_count * self.width * 2 <= size_hint + self.width * 2
+        self.motion: F64 | None = np.empty((frame_count, self.width)) if fits else None
+        self.rows = 0
+        self.last_line = 0
+        self.not_a_number: MalformedFileError | None = None
+        self.not_finite: NonFiniteValueError | None = None
+        self._block: list[list[str]] = []
+        self._lines: list[int] = []
+
+    def add(self, number: int, text: str) -> None:
+        row = text.split()
+        if len(row) != self.width:
+            raise ChannelCountError(self.source, line=number, expected=self.width, found=len(row))
+        self._block.append(row)
+        self._lines.append(number)
+        self.last_line = number
+        if len(self._block) >= FRAME_BLOCK_LINES:
+            self._flush()
+
+    def _describe(self, c: int) -> str:
+        return f"{self.names[c]} (value {c + 1})"
+
+    def _flush(self) -> None:
+        block, lines = self._block, self._lines
+        self._block, self._lines = [], []
+        first, self.rows = self.rows, self.rows + len(block)
+        if self.motion is None or self.rows > self.motion.shape[0] or self.not_a_number:
+            return  # only counted from here: an error is already certain
+        try:
+            values = parse_number_rows(self.source, block, lines, self._describe)
+        except NonFiniteValueError as exc:
+            self.not_finite = self.not_finite or exc
+            return
+        except MalformedFileError as exc:
+            self.not_a_number = exc
+            return
+        self.motion[first : self.rows] = values
+
+    def finish(self, header_line: int) -> F64:
+        """The frames; errors at the line of the last frame (the header's without one)."""
+        self._flush()
+        if self.motion is None or self.rows != self.frame_count:
+            state = "truncated: " if self.rows < self.frame_count else ""
+            raise MalformedFileError(
+                self.source,
+                f"{state}the header says {self.frame_count} frames but {self.rows} frame "
+                "lines follow",
+                line=self.last_line or header_line,
+            )
+        if self.rows == 0:
+            raise MalformedFileError(self.source, "the file has no frames", line=header_line)
+        if self.not_a_number is not None:
+            raise self.not_a_number
+        if self.not_finite is not None:
+            raise self.not_finite
+        return self.motion
 
 
 def parse_bvh_text(text: str, source: str = "<text>") -> BvhFile:
     """Parse BVH text; errors name ``source``, the line and what was expected."""
-    lines = text.splitlines()
-    motion_at = next((i for i, ln in enumerate(lines) if ln.strip().upper() == "MOTION"), None)
-    if motion_at is None:
+    return parse_bvh_lines(iter(text.splitlines()), source, len(text))
+
+
+def parse_bvh_lines(lines: Iterator[str], source: str, size_hint: int) -> BvhFile:
+    """Parse BVH from its lines (without line ends), holding only the hierarchy and the
+    parsed frames, never the whole text; ``size_hint``: about how many characters follow."""
+    numbered = enumerate(lines, 1)
+    hierarchy: list[str] = []
+    motion_line = None
+    for n, text in numbered:
+        if text.strip().upper() == "MOTION":
+            motion_line = n
+            break
+        hierarchy.append(text)
+    if motion_line is None:
         raise MalformedFileError(
             source, "no MOTION section: the file is truncated or is not a BVH file"
         )
-    toks = _Tokens(source, lines[:motion_at])
+    toks = _Tokens(source, hierarchy)
     toks.keyword("HIERARCHY")
     skel = _Skeleton()
     root_line = toks.keyword("ROOT")
@@ -387,61 +492,37 @@ def parse_bvh_text(text: str, source: str = "<text>") -> BvhFile:
             source, f"expected MOTION after the skeleton, found {what}", line=extra[1]
         )
 
-    # Header lines of the MOTION section, skipping blank lines.
-    idx = motion_at + 1
-    while idx < len(lines) and not lines[idx].strip():
-        idx += 1
-    frames_tok = _header_value(source, lines, idx, "Frames", motion_at + 1)
+    # Header lines of the MOTION section: blank lines before 'Frames' are skipped.
+    frames_line = next(((n, t) for n, t in numbered if t.strip()), None)
+    at, frames_tok = _header_value(source, frames_line, "Frames", motion_line)
     if not frames_tok.isdigit():
         raise MalformedFileError(
-            source, f"expected a whole number of frames, found {frames_tok!r}", line=idx + 1
+            source, f"expected a whole number of frames, found {frames_tok!r}", line=at
         )
     frame_count = int(frames_tok)
-    idx += 1
-    time_tok = _header_value(source, lines, idx, r"Frame\s+Time", idx)
+    at, time_tok = _header_value(source, next(numbered, None), r"Frame\s+Time", at)
     try:
         frame_time = float(time_tok)
     except ValueError:
         frame_time = math.nan
     if not (math.isfinite(frame_time) and frame_time > 0):
         raise MalformedFileError(
-            source, f"expected a positive Frame Time in seconds, found {time_tok!r}", line=idx + 1
+            source, f"expected a positive Frame Time in seconds, found {time_tok!r}", line=at
         )
-    first_data = idx + 1
 
     channel_count = sum(len(c) for c in skel.channels)
     if channel_count == 0:
         raise MalformedFileError(source, "the skeleton has no channels")
-    numbered = [(n, ln) for n, ln in enumerate(lines[first_data:], first_data + 1) if ln.strip()]
-    rows = [ln.split() for _, ln in numbered]
-    counts = np.fromiter((len(r) for r in rows), dtype=np.int64, count=len(rows))
-    bad = np.flatnonzero(counts != channel_count)
-    if bad.size:
-        k = int(bad[0])
-        raise ChannelCountError(
-            source, line=numbered[k][0], expected=channel_count, found=int(counts[k])
-        )
-    if len(rows) != frame_count:
-        last = numbered[-1][0] if numbered else first_data
-        state = "truncated: " if len(rows) < frame_count else ""
-        raise MalformedFileError(
-            source,
-            f"{state}the header says {frame_count} frames but {len(rows)} frame lines follow",
-            line=last,
-        )
-    if frame_count == 0:
-        raise MalformedFileError(source, "the file has no frames", line=first_data)
     col_names = [
         f"channel {c} of joint {n!r}"
         for n, chans in zip(skel.names, skel.channels, strict=True)
         for c in chans
     ]
-    motion = parse_number_rows(
-        source,
-        rows,
-        [n for n, _ in numbered],
-        lambda c: f"{col_names[c]} (value {c + 1})",
-    )
+    table = _FrameTable(source, frame_count, col_names, size_hint)
+    for n, text in numbered:
+        if text.strip():
+            table.add(n, text)
+    motion = table.finish(at)
     return BvhFile(
         source_path=source,
         names=tuple(skel.names),
@@ -456,12 +537,13 @@ def parse_bvh_text(text: str, source: str = "<text>") -> BvhFile:
 
 
 def parse_bvh(path: str | Path) -> BvhFile:
-    """Read and parse a BVH file (any line endings)."""
+    """Read and parse a BVH file (any line endings), a block of frame lines at a time."""
     try:
-        text = Path(path).read_text(encoding="utf-8", errors="replace")
+        size = os.path.getsize(path)
+        with open(path, encoding="utf-8", errors="replace", newline=None) as f:
+            return parse_bvh_lines((line.rstrip("\n") for line in f), str(path), size)
     except OSError as exc:
         raise ClipReadError(path, f"cannot read the file: {exc.strerror or exc}") from exc
-    return parse_bvh_text(text, str(path))
 
 
 def bvh_to_text(bvh: BvhFile, precision: int = 6) -> str:
@@ -717,15 +799,19 @@ def bvh_to_clip(
             reason=f"the {naming} mapping leaves joints the clip needs without a source",
         )
 
-    points = bvh.positions() * scale
     t_count = bvh.frame_count
     kinect = np.full((t_count, JOINT_COUNT, 3), np.nan)
     present = np.zeros(JOINT_COUNT, dtype=bool)
-    for joint, (_, hit) in resolved.items():
-        idx = [i for i, _ in hit]
-        w = np.array([wt for _, wt in hit])
-        kinect[:, joint] = np.einsum("tpc,p->tc", points[:, idx], w)
-        present[joint] = True
+    present[list(resolved)] = True
+    # A block of frames at a time: a long take never holds every file point of every frame.
+    for first in range(0, t_count, FK_FRAMES):
+        frames = slice(first, min(first + FK_FRAMES, t_count))
+        points = bvh.positions(frames)
+        points *= scale
+        for joint, (_, hit) in resolved.items():
+            idx = [i for i, _ in hit]
+            w = np.array([wt for _, wt in hit])
+            kinect[frames, joint] = np.einsum("tpc,p->tc", points[:, idx], w)
     kinect, states = fill_missing_joints(kinect, present)
 
     sources = {

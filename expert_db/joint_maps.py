@@ -330,7 +330,8 @@ def kinect_joint_named(name: str) -> Joint | None:
 def fill_missing_joints(
     positions: npt.NDArray[np.float64], present: npt.NDArray[np.bool_]
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.uint8]]:
-    """Synthesize Kinect joints a skeleton lacks from the joints it has.
+    """Synthesize Kinect joints a skeleton lacks from the joints it has, in ``positions``
+    itself (a long take's largest array is not copied; the readers own what they pass).
 
     ``positions``: ``(T, 25, 3)``; ``present``: ``(25,)``, which joints came from the file.
     Returns the completed positions and per-joint states: TRACKED for file joints,
@@ -342,7 +343,7 @@ def fill_missing_joints(
     - HandTip: :data:`HAND_TIP_EXTENSION` wrist->hand lengths beyond the hand;
     - Thumb and Foot are not synthesized: their direction is not given by other joints.
     """
-    pos = positions.copy()
+    pos = positions
     have = present.copy()
     states = np.where(have, TRACKED, NOT_TRACKED).astype(np.uint8)
     if pos.shape[1] != JOINT_COUNT:

@@ -497,3 +497,31 @@ Frame Time: 0.01
     bvh = parse_bvh_text(text)
     assert bvh.point_names == ("r", "r/End", "r/End2", "r/End3")
     np.testing.assert_allclose(bvh.positions()[0], [[5, 0, 0], [6, 0, 0], [5, 1, 0], [5, 0, 1]])
+
+
+def test_a_long_take_is_read_in_under_three_times_its_size(tmp_path: Path) -> None:
+    # The frame lines are parsed a block at a time and the joints walked one by one, so
+    # that a long take never holds its whole text, its tokens or every joint's rotations.
+    import tracemalloc
+
+    from expert_db.importer import load_source
+
+    take = tmp_path / "long.bvh"
+    lines = (
+        (Path(__file__).resolve().parents[1] / "assets" / "clips" / "61_01_scaled.bvh")
+        .read_text()
+        .splitlines()
+    )
+    at = lines.index("MOTION")
+    frames = lines[at + 3 :]
+    with take.open("w") as f:
+        f.write("\n".join(lines[:at]) + f"\nMOTION\nFrames: {len(frames) * 6}\n")
+        f.write("Frame Time: 0.008333\n" + ("\n".join(frames) + "\n") * 6)
+    tracemalloc.start()
+    try:
+        loaded = load_source(take, fps=60.0)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert loaded.clip.frame_count == len(frames) * 6
+    assert peak <= 3 * take.stat().st_size, f"{peak / take.stat().st_size:.2f}x the file"
