@@ -202,6 +202,21 @@ def test_node_replay_of_several_sensors_asks_for_id(
     assert "holds sensors ['a', 'b']; pick one with --id" in err and "--sensor" not in err
 
 
+def test_a_node_says_when_its_server_cannot_be_found(capsys: pytest.CaptureFixture[str]) -> None:
+    # ZeroMQ would retry an unknown host in silence for ever, and the node exit 0.
+    server = "tcp://studio-pc.invalid:5555"  # .invalid never resolves (RFC 6761)
+    argv = ["node", "--driver", "sim:0", "--id", "front", "--server", server, "--duration", "1"]
+    err = error_of(argv, capsys)
+    assert f"server {server!r}: cannot find host 'studio-pc.invalid'" in err
+
+
+def test_a_node_that_never_joined_exits_with_an_error(capsys: pytest.CaptureFixture[str]) -> None:
+    # Nothing listens on this port: the node runs its time, then says it never got in.
+    argv = ["node", "--driver", "sim:0", "--id", "front", "--duration", "0.5"]
+    err = error_of([*argv, "--server", "tcp://127.0.0.1:9"], capsys)
+    assert "node front never joined the studio at tcp://127.0.0.1:9 (no answer)" in err
+
+
 # ---------------------------------------------------------------------- 4. studio keys
 def test_keys_refuse_bad_ids_before_making_anything(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
