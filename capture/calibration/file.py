@@ -101,10 +101,7 @@ def write_calibration(cal: Calibration, path: Path, force: bool = False) -> None
         raise FileExistsError(f"{path} exists; pass --force to replace it")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        # Without force, a file that appears meanwhile (another writer) is kept, not replaced.
-        write_text_atomically(path, calibration_to_toml(cal), overwrite=force)
-    except FileExistsError:
-        raise FileExistsError(f"{path} exists; pass --force to replace it") from None
+        write_text_atomically(path, calibration_to_toml(cal))
     except OSError as exc:
         raise CalibrationFileError(f"{path}: cannot write ({exc.strerror or exc})") from exc
 
