@@ -195,3 +195,21 @@ def test_a_recording_being_written_beside_is_left_alone(data_dir: Path, tmp_path
             writer.abort(RuntimeError("test over"))
     with ProgressStore.open(data_dir) as store:
         assert recover.killed_recordings(store, data_dir) == [folder / "running.mcap.partial"]
+
+
+def test_an_earlier_session_that_cannot_be_taken_in_never_costs_this_one(
+    data_dir: Path, four_calibration: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    folder = data_dir / "sessions" / "kim"
+    folder.mkdir(parents=True)
+    (folder / "cut-off.mcap.partial").write_bytes(b"\x89MCAP0\r\n")  # killed at its start
+
+    def broken(path: Path) -> object:
+        raise RuntimeError("an error nobody foresaw")
+
+    monkeypatch.setattr(recover, "recovered_entry", broken)
+    logs: list[str] = []
+    result = _train(data_dir, four_calibration, logs, record=False)
+    assert result.session_id is not None and [s.session_id for s in _sessions(data_dir)] == [1]
+    assert any("earlier sessions could not be taken in now (an error nobody" in x for x in logs)
+    assert (folder / "cut-off.mcap.partial").exists()  # left for a later run

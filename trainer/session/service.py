@@ -14,7 +14,7 @@ import json
 import sqlite3
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -422,6 +422,22 @@ class StoredSession:
     days: list[DayBest]
 
 
+def take_in_earlier(
+    progress: ProgressStore, data_dir: Path, log: Any, this_recording: str | None
+) -> None:
+    """Sessions kept or cut off earlier, into the store; whatever goes wrong with them is
+    said and left for later, never at the cost of the session being stored now."""
+    steps: tuple[Callable[[], object], ...] = (
+        lambda: take_in_kept(progress, data_dir, log),
+        lambda: take_in_killed(progress, data_dir, log, exclude=this_recording),
+    )
+    for step in steps:
+        try:
+            step()
+        except Exception as exc:  # the session that just ran comes first
+            log(f"dojo: warning: earlier sessions could not be taken in now ({exc}); next time")
+
+
 def store_session(data_dir: Path, entry: SessionEntry, scorer: str, log: Any) -> StoredSession:
     """Add the session to the progress store, after any session kept or cut off earlier
     (trainer.session.recover). When the store cannot take it, the session is kept beside
@@ -431,8 +447,7 @@ def store_session(data_dir: Path, entry: SessionEntry, scorer: str, log: Any) ->
         with ProgressStore.open(data_dir) as progress:
             for warning in progress.warnings:
                 log(f"dojo: warning: {warning}")
-            take_in_kept(progress, data_dir, log)
-            take_in_killed(progress, data_dir, log, exclude=entry.recording)
+            take_in_earlier(progress, data_dir, log, entry.recording)
             earlier = progress.sessions(entry.student, entry.routine_id, scorer=scorer)
             session_id = progress.add_session(entry)
             days = progress.best_per_day(entry.student, entry.routine_id, scorer=scorer)
