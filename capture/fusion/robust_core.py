@@ -386,6 +386,20 @@ def square_norm(v: FloatArray) -> FloatArray:
     return np.asarray(np.matmul(v * v, tables(v.dtype).ones3))
 
 
+def square_distance(x: FloatArray, points: FloatArray) -> FloatArray:
+    """``square_norm(x - points)`` (``points`` broadcast to ``x``), the same bits; on many
+    frames coordinate by coordinate, without the ``(..., 3)`` difference in memory."""
+    if x.size <= SQUARE_NORM_SLICES_ABOVE:
+        return square_norm(x - points)
+    d = x[..., 0] - points[..., 0]
+    out = d * d
+    for k in (1, 2):
+        np.subtract(x[..., k], points[..., k], out=d)
+        d *= d
+        out += d
+    return out
+
+
 def norm(v: FloatArray) -> FloatArray:
     """Lengths of the vectors along the last axis (3 coordinates)."""
     out = square_norm(v)
@@ -558,10 +572,10 @@ def label_cost(
     inv_sigma = tables(x.dtype).paired_inv_sigma
     cand = x.take(PAIRED_JOINTS, axis=-2)
     # In place where the arrays are large (fresh temporaries cost page faults).
-    diff = cand - ref.take(PAIRED_JOINTS, axis=-2)
-    direct = norm(diff)
-    np.subtract(cand, ref.take(PAIRED_MIRROR, axis=-2), out=diff)
-    crossed = norm(diff)
+    direct = square_distance(cand, ref.take(PAIRED_JOINTS, axis=-2))
+    np.sqrt(direct, out=direct)
+    crossed = square_distance(cand, ref.take(PAIRED_MIRROR, axis=-2))
+    np.sqrt(crossed, out=crossed)
     direct *= inv_sigma
     crossed *= inv_sigma
     np.minimum(direct, SWAP_COST_CLIP, out=direct)
@@ -589,7 +603,8 @@ def candidate_weights(
     dist_gain = np.maximum(
         MIN_DISTANCE_GAIN,
         (1.0 - DISTANCE_GAIN_PER_M * REFERENCE_DISTANCE_M)
-        + DISTANCE_GAIN_PER_M * norm(x - positions.astype(x.dtype, copy=False)[None, :, None, :]),
+        + DISTANCE_GAIN_PER_M
+        * np.sqrt(square_distance(x, positions.astype(x.dtype, copy=False)[None, :, None, :])),
     )
     return np.asarray(state_w / np.square(view_gain[..., None] * dist_gain))
 
@@ -744,10 +759,8 @@ def tukey_location(
     """
     inv_scale2 = np.minimum(w * tables(w.dtype).inv_tukey2, _MAX_INV_TUKEY2)
     robust_w = w
-    d = np.empty_like(x)  # reused: on many frames each fresh large array costs page faults
     for _ in range(ROBUST_ITERATIONS):
-        np.subtract(x, centre[:, None], out=d)
-        u2 = square_norm(d)
+        u2 = square_distance(x, centre[:, None])
         u2 *= inv_scale2
         np.minimum(u2, 1.0, out=u2)
         np.subtract(1.0, u2, out=u2)
