@@ -23,6 +23,7 @@ import os
 import re
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from io import StringIO
 from pathlib import Path
 
@@ -114,7 +115,7 @@ class BvhFile:
     def channel_count(self) -> int:
         return sum(len(c) for c in self.channels)
 
-    @property
+    @cached_property  # asked for each joint of each block of frames
     def channel_starts(self) -> tuple[int, ...]:
         """Column of each joint's first channel in ``motion``."""
         starts = np.cumsum([0] + [len(c) for c in self.channels[:-1]])

@@ -236,8 +236,8 @@ def _incidence() -> tuple[FloatArray, FloatArray]:
 
 
 INCIDENCE_PARENT, INCIDENCE_CHILD = _incidence()
-# A bone's two ends (the parent's, then the child's: 48), each end's joint's incidence
-# ``(48, 25)`` and the bone vectors seen from both ends ``(25, 48)``, for poses as rows.
+# A bone's two ends (the parent's, then the child's: 48): each end's joint, its bone, its
+# sign, and each end's joint's incidence ``(48, 25)``, for poses as rows.
 BONE_ENDS = np.concatenate([BONE_PARENTS, BONE_CHILDREN])
 BONE_OF_END = np.concatenate([np.arange(len(BONES)), np.arange(len(BONES))])
 END_SIGN = np.concatenate([np.ones(len(BONES)), -np.ones(len(BONES))])
@@ -272,7 +272,6 @@ BONE_DIFF = np.zeros((len(BONES), JOINT_COUNT))
 BONE_DIFF[np.arange(len(BONES)), BONE_CHILDREN] = 1.0
 BONE_DIFF[np.arange(len(BONES)), BONE_PARENTS] = -1.0
 BONE_DIFF_T = np.ascontiguousarray(BONE_DIFF.T)
-END_DIFF_T = np.ascontiguousarray(np.concatenate([BONE_DIFF, BONE_DIFF]).T)
 ROOT_PATHS_T = np.ascontiguousarray(ROOT_PATHS.T)
 
 
@@ -838,9 +837,9 @@ def bone_projection(y: FloatArray, var: FloatArray, lengths: FloatArray) -> Floa
     along the tree's paths, in one product), so every bone ends exactly at its length.
 
     Computed on the poses as rows ``(3F, 25)`` (a frame's x, y and z over the joints), so
-    that each step is one matrix product for all frames: the bones seen from both ends
-    ``(3F, 48)`` (the parent's end, then the child's), each end's share of its bone's
-    correction, and the corrections back onto the joints.
+    that each step is one matrix product for all frames: the bones ``(3F, 24)``, each
+    bone's correction seen from both its ends ``(3F, 48)`` (the parent's end, then the
+    child's) in proportion to each end's share, and the corrections back onto the joints.
     """
     frames = y.shape[0]
     var_end = var.take(BONE_ENDS, axis=1)  # (F, 48)

@@ -18,6 +18,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable
+from urllib.parse import urlsplit
 
 import numpy as np
 import numpy.typing as npt
@@ -85,15 +86,28 @@ class NodeError(CaptureError, ValueError):
     """A server endpoint this node cannot use; the text says why."""
 
 
-def check_server_endpoint(endpoint: str) -> str:
-    """The endpoint, once its host is known to resolve (ZeroMQ retries an unknown host
-    in silence, forever); :class:`NodeError` if it is not ``tcp://HOST:PORT`` or the host
-    does not resolve."""
-    host, sep, port = endpoint.removeprefix("tcp://").rpartition(":")
-    if not endpoint.startswith("tcp://") or not sep or not host or not port.isdigit():
-        raise NodeError(f"server {endpoint!r}: expected tcp://HOST:PORT")
+def server_host_port(endpoint: str) -> tuple[str, int]:
+    """The host and port of ``tcp://HOST:PORT`` (a port of 1 to 65535); :class:`NodeError`
+    for anything else."""
+    expected = f"expected tcp://HOST:PORT with PORT 1-65535, got {endpoint!r}"
     try:
-        socket.getaddrinfo(host.strip("[]"), int(port), type=socket.SOCK_STREAM)
+        parts = urlsplit(endpoint)
+        port = parts.port
+    except ValueError:
+        raise NodeError(expected) from None
+    if parts.scheme != "tcp" or not parts.hostname or port is None or not 1 <= port <= 65535:
+        raise NodeError(expected)
+    if parts.path or parts.query or parts.fragment:
+        raise NodeError(expected)
+    return parts.hostname, port
+
+
+def check_server_endpoint(endpoint: str) -> str:
+    """The endpoint, once it is ``tcp://HOST:PORT`` and its host is known to resolve
+    (ZeroMQ retries an unknown host in silence, forever); :class:`NodeError` else."""
+    host, port = server_host_port(endpoint)
+    try:
+        socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
     except (OSError, UnicodeError) as exc:
         raise NodeError(f"server {endpoint!r}: cannot find host {host!r} ({exc})") from exc
     return endpoint

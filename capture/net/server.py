@@ -690,7 +690,8 @@ class NetworkStudio:
         last = self._refusal_sent.get(routing_id)
         if last is None or arrival - last >= REFUSAL_EVERY_NS:
             self._refusal_sent[routing_id] = arrival
-            self._send_to(routing_id, Refused(text))
+            with contextlib.suppress(zmq.ZMQError):  # best effort: it is no node's
+                self._send_to(routing_id, Refused(text))
         return False
 
     def _on_hello(self, peer: _Peer, hello: Hello, m: Message, arrival: int) -> None:
@@ -847,21 +848,18 @@ class NetworkStudio:
 
     # ----- sending (thread only) -----
     def _send_to(self, routing_id: bytes, body: Body) -> None:
-        """Best effort, to a connection that is no node's."""
-        if self._router is None:
-            return
+        """Send ``body`` to one connection without blocking (``zmq.Again``: its queue is
+        full; another ``zmq.ZMQError``: it is gone)."""
+        assert self._router is not None
         self._seq += 1
         data = encode_message(SERVER_ID, self._clock(), self._seq, body)
-        with contextlib.suppress(zmq.ZMQError):  # its queue is full, or it is gone
-            self._router.send_multipart([routing_id, data], zmq.NOBLOCK)
+        self._router.send_multipart([routing_id, data], zmq.NOBLOCK)
 
     def _send(self, peer: _Peer, body: Body) -> bool:
         if self._router is None or peer.routing_id is None:
             return False
-        self._seq += 1
-        data = encode_message(SERVER_ID, self._clock(), self._seq, body)
         try:
-            self._router.send_multipart([peer.routing_id, data], zmq.NOBLOCK)
+            self._send_to(peer.routing_id, body)
         except zmq.Again:
             peer.send_drops += 1
             peer.last_send_drop_mono = self._clock()

@@ -29,18 +29,12 @@ DRIVER_HELP = "sim:K (sensor K of the simulated studio), replay:FILE, kinect2 or
 
 def server_endpoint(text: str) -> str:
     """``--server``: ``tcp://HOST:PORT`` with a port of 1 to 65535."""
-    from urllib.parse import urlsplit
+    from capture.net.node import NodeError, server_host_port
 
-    expected = f"expected tcp://HOST:PORT with PORT 1-65535, got {text!r}"
     try:
-        parts = urlsplit(text)
-        port = parts.port
-    except ValueError:
-        raise argparse.ArgumentTypeError(expected) from None
-    if parts.scheme != "tcp" or not parts.hostname or port is None or not 1 <= port <= 65535:
-        raise argparse.ArgumentTypeError(expected)
-    if parts.path or parts.query or parts.fragment:
-        raise argparse.ArgumentTypeError(expected)
+        server_host_port(text)
+    except NodeError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
     return text
 
 

@@ -386,8 +386,7 @@ def run_and_store(
     print(outcome_text(plan, outcome, stored.earlier))
     if stored.session_id is not None:
         print(f"  session {stored.session_id} stored in {data_dir}")
-    session_id = stored.session_id
-    return TrainResult(session_id, path, outcome, stats, png, snapshot, progress_view)
+    return TrainResult(stored.session_id, path, outcome, stats, png, snapshot, progress_view)
 
 
 def finish_recording(engine: SessionEngine, outcome: SessionOutcome, log: Any) -> Path | None:
@@ -413,11 +412,10 @@ def finish_recording(engine: SessionEngine, outcome: SessionOutcome, log: Any) -
 
 @dataclass(frozen=True)
 class StoredSession:
-    """Where a session ended up: its id in the progress store, or the file that keeps it
-    until the next session takes it in (None for both: nowhere could be written)."""
+    """What storing a session gave: its id in the progress store (None when the store
+    could not take it: it was kept for the next session, and a line said where)."""
 
     session_id: int | None
-    kept_in: Path | None
     earlier: list[SessionEntry]  # the student's earlier sessions of the routine (this scorer)
     days: list[DayBest]
 
@@ -451,7 +449,7 @@ def store_session(data_dir: Path, entry: SessionEntry, scorer: str, log: Any) ->
             earlier = progress.sessions(entry.student, entry.routine_id, scorer=scorer)
             session_id = progress.add_session(entry)
             days = progress.best_per_day(entry.student, entry.routine_id, scorer=scorer)
-        return StoredSession(session_id, None, earlier, days)
+        return StoredSession(session_id, earlier, days)
     except (ProgressError, OSError, sqlite3.Error) as exc:
         kept = keep_session(entry, data_dir)
         where = (
@@ -464,7 +462,7 @@ def store_session(data_dir: Path, entry: SessionEntry, scorer: str, log: Any) ->
             f"({exc}); {where}"
         )
         days = best_by_day([*earlier, entry])
-        return StoredSession(None, kept, earlier, [d for d in days if d.best.trend == entry.trend])
+        return StoredSession(None, earlier, [d for d in days if d.best.trend == entry.trend])
 
 
 @dataclass
