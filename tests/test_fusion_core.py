@@ -94,6 +94,21 @@ def test_the_rules_give_the_same_numbers_for_one_frame_and_for_all(
     per_frame_equal(cue, [s[0] for s in singles_cue])
     per_frame_equal(weight, [s[1] for s in singles_cue])
 
+    # The candidates and the label mirror (on one frame each is evaluated another way).
+    raw = np.where(valid[..., None], x, np.nan)
+    for got, want in zip(
+        core.candidates(raw, states),
+        zip(*[core.candidates(raw[f], states[f]) for f in one], strict=True),
+        strict=True,
+    ):
+        per_frame_equal(got, list(want))
+    swapped = np.zeros(states.shape[:2], dtype=bool)
+    swapped[::3, 1] = swapped[5:12, 2] = True
+    assert not np.array_equal(core.mirror_labels(x, swapped), x)
+    for values in (x, valid, states):
+        mirrored = core.mirror_labels(values, swapped)
+        per_frame_equal(mirrored, [core.mirror_labels(values[f], swapped[f]) for f in one])
+
     # The bone projection.
     var = np.full(location.shape[:2], 1e-4)
     bones = core.bone_projection(location, var, lengths)

@@ -2,7 +2,8 @@
 process: the two run on the same inputs, alternating call by call.
 
     git worktree add /tmp/before 51be3c8
-    python3 tools/bench_fusion_versions.py --before /tmp/before [--pairs 40] [--passes 5]
+    python3 tools/bench_fusion_versions.py --before /tmp/before [--pairs 40] [--passes 25]
+    python3 tools/bench_fusion_versions.py --before /tmp/before --control
 
 Timing two checkouts in two processes, one after the other, mixes the code with the
 process: on a shared machine the two can read 1.4x apart for the same code. Here the older
@@ -30,26 +31,24 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from capture.arrays import FloatArray  # noqa: E402
 from capture.bench.fusion import BENCH_SECONDS, BENCH_SEED, LAYOUTS, _reference  # noqa: E402
-from capture.clip import MotionClip  # noqa: E402
 from capture.fusion.batch import fuse_robust_batch  # noqa: E402
+from capture.fusion.model import ReferenceModel, SensorView  # noqa: E402
 from capture.fusion.robust import RobustFuser  # noqa: E402
 from capture.layout import load_layout  # noqa: E402
 from capture.sim.synced import synced_views  # noqa: E402
 from expert_db.readers import read_clip  # noqa: E402
 from trainer.paths import DEMO_CLIP, DEMO_CLIP_FPS  # noqa: E402
 
-# The older modules' imports of each other, pointed at the names they are loaded under.
-_RENAMES = (
-    ("from capture.fusion import", "from before_fusion import"),
-    ("from capture.fusion_robust import", "from before_fusion_robust import"),
-)
-
 
 def _load(name: str, source: Path, folder: Path) -> ModuleType:
+    """``source`` loaded as module ``name``, its imports of the other older modules pointed
+    at the names they are loaded under (the prefix of ``name``: ``before_``, ``control_``)."""
+    prefix = name.split("_", 1)[0]
     text = source.read_text()
-    for old, new in _RENAMES:
-        text = text.replace(old, new)
+    for old in ("fusion", "fusion_robust"):
+        text = text.replace(f"from capture.{old} import", f"from {prefix}_{old} import")
     path = folder / f"{name}.py"
     path.write_text(text)
     spec = importlib.util.spec_from_file_location(name, path)
@@ -74,52 +73,63 @@ def _paired(now: Callable[[], object], before: Callable[[], object], pairs: int)
     return statistics.median(ratios)
 
 
-def _compare(
-    clip: MotionClip,
-    layout: str,
-    before: tuple[ModuleType, ModuleType, ModuleType],
-    pairs: int,
-    passes: int,
-) -> list[str]:
-    """The table's rows for one studio layout (``SENSORS`` where its sensor count goes)."""
-    fusion, robust, batch = before
-    views, truth = synced_views(clip, load_layout(layout), seconds=BENCH_SECONDS, seed=BENCH_SEED)
-    ref = _reference(truth)
-    ref_before = fusion.ReferenceModel.from_t_pose(ref.t_pose)
-    arrays = (
+Forms = tuple[Callable[[], object], Callable[[], object]]  # (batch, live) of one take
+
+
+def _today(views: list[SensorView], ref: ReferenceModel) -> Forms:
+    arrays = _arrays(views)
+
+    def batch_form() -> object:
+        return fuse_robust_batch(*arrays, ref)[0]
+
+    def live_form() -> object:
+        fuser = RobustFuser()
+        fuser.reset(ref)
+        return [fuser.step(v) for v in views]
+
+    return batch_form, live_form
+
+
+def _older(
+    modules: tuple[ModuleType, ModuleType, ModuleType], views: list[SensorView], ref: ReferenceModel
+) -> Forms:
+    fusion, robust, batch = modules
+    arrays = _arrays(views)
+    ref_old = fusion.ReferenceModel.from_t_pose(ref.t_pose)
+    views_old = [
+        fusion.SensorView(v.time_s, v.joints, v.tracking, v.sensor_positions, v.sensor_forward)
+        for v in views
+    ]
+
+    def batch_form() -> object:
+        return batch.fuse_robust_batch(*arrays, ref_old)[0]
+
+    def live_form() -> object:
+        fuser = robust.RobustFuser()
+        fuser.reset(ref_old)
+        return [fuser.step(v) for v in views_old]
+
+    return batch_form, live_form
+
+
+def _arrays(
+    views: list[SensorView],
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    return (
         np.stack([v.joints for v in views]),
         np.stack([v.tracking for v in views]),
         views[0].sensor_positions,
         views[0].sensor_forward,
         np.array([v.time_s for v in views]),
     )
-    views_before = [
-        fusion.SensorView(v.time_s, v.joints, v.tracking, v.sensor_positions, v.sensor_forward)
-        for v in views
-    ]
 
-    def batch_now() -> object:
-        return fuse_robust_batch(*arrays, ref)[0]
 
-    def batch_before() -> object:
-        return batch.fuse_robust_batch(*arrays, ref_before)[0]
-
-    def live_now() -> None:
-        fuser = RobustFuser()
-        fuser.reset(ref)
-        for v in views:
-            fuser.step(v)
-
-    def live_before() -> None:
-        fuser = robust.RobustFuser()
-        fuser.reset(ref_before)
-        for v in views_before:
-            fuser.step(v)
-
-    diff = float(np.nanmax(np.abs(np.asarray(batch_now()) - np.asarray(batch_before()))))
+def _compare(now: Forms, before: Forms, pairs: int, passes: int) -> list[str]:
+    """The table's rows for one studio layout (``SENSORS`` where its sensor count goes)."""
+    diff = float(np.nanmax(np.abs(np.asarray(now[0]()) - np.asarray(before[0]()))))
     return [
-        f"| batch | SENSORS | {_paired(batch_now, batch_before, pairs):.3f} | {diff:.2g} m |",
-        f"| live | SENSORS | {_paired(live_now, live_before, passes):.3f} | |",
+        f"| batch | SENSORS | {_paired(now[0], before[0], pairs):.3f} | {diff:.2g} m |",
+        f"| live | SENSORS | {_paired(now[1], before[1], passes):.3f} | |",
     ]
 
 
@@ -127,20 +137,37 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--before", required=True, help="a checkout of the code before the core")
     parser.add_argument("--pairs", type=int, default=40, help="batch calls per form (40)")
-    parser.add_argument("--passes", type=int, default=5, help="live passes of the take (5)")
+    parser.add_argument("--passes", type=int, default=25, help="live passes of the take (25)")
+    parser.add_argument(
+        "--control",
+        action="store_true",
+        help="time a second copy of the older code in place of this checkout's: the ratios "
+        "the same code reads against itself, the noise of the measurement",
+    )
     args = parser.parse_args()
     old = Path(args.before) / "capture"
     if not (old / "fusion_batch.py").is_file():
         raise SystemExit(f"{old}: no fusion_batch.py; --before needs a checkout such as 51be3c8")
     with tempfile.TemporaryDirectory() as tmp:
-        fusion = _load("before_fusion", old / "fusion.py", Path(tmp))
-        robust = _load("before_fusion_robust", old / "fusion_robust.py", Path(tmp))
-        batch = _load("before_fusion_batch", old / "fusion_batch.py", Path(tmp))
+        copies: dict[str, tuple[ModuleType, ModuleType, ModuleType]] = {
+            prefix: tuple(  # type: ignore[misc]
+                _load(f"{prefix}_{name}", old / f"{name}.py", Path(tmp))
+                for name in ("fusion", "fusion_robust", "fusion_batch")
+            )
+            for prefix in (("before", "control") if args.control else ("before",))
+        }
         clip = read_clip(DEMO_CLIP, fps=DEMO_CLIP_FPS)
-        print("| form | sensors | now / before | largest difference |")
+        label = "control / before" if args.control else "now / before"
+        print(f"| form | sensors | {label} | largest difference |")
         print("| --- | --- | --- | --- |")
         for sensors, layout in LAYOUTS.items():
-            for line in _compare(clip, layout, (fusion, robust, batch), args.pairs, args.passes):
+            views, truth = synced_views(
+                clip, load_layout(layout), seconds=BENCH_SECONDS, seed=BENCH_SEED
+            )
+            ref = _reference(truth)
+            before = _older(copies["before"], views, ref)
+            now = _older(copies["control"], views, ref) if args.control else _today(views, ref)
+            for line in _compare(now, before, args.pairs, args.passes):
                 print(line.replace("SENSORS", str(sensors)))
     return 0
 

@@ -272,6 +272,10 @@ BONE_DIFF = np.zeros((len(BONES), JOINT_COUNT))
 BONE_DIFF[np.arange(len(BONES)), BONE_CHILDREN] = 1.0
 BONE_DIFF[np.arange(len(BONES)), BONE_PARENTS] = -1.0
 BONE_DIFF_T = np.ascontiguousarray(BONE_DIFF.T)
+# Each bone's difference once per end (the parent's end, then the child's): the rounds of
+# the projection work per end, and a product with +-1 entries is exact, so the two copies
+# are the bits of one.
+END_DIFF_T = np.ascontiguousarray(BONE_DIFF_T[:, BONE_OF_END])
 ROOT_PATHS_T = np.ascontiguousarray(ROOT_PATHS.T)
 
 
@@ -416,7 +420,10 @@ def candidates(raw: FloatArray, states: StateArray) -> tuple[FloatArray, BoolArr
     """
     # A sum is finite exactly when its three terms are (written out: a reduction over a
     # last axis of 3 is slow on many frames).
-    finite = np.isfinite(raw[..., 0] + raw[..., 1] + raw[..., 2])
+    if raw.size <= SQUARE_NORM_SLICES_ABOVE:
+        finite = np.isfinite(raw.sum(axis=-1))  # one frame: the same sum in fewer calls
+    else:
+        finite = np.isfinite(raw[..., 0] + raw[..., 1] + raw[..., 2])
     valid = (states != NOT_TRACKED) & finite
     return np.where(valid[..., None], raw, 0.0), valid
 
@@ -434,6 +441,10 @@ def mirror_labels(values: npt.NDArray[ScalarT], swapped: BoolArray) -> npt.NDArr
 
     ``values`` ``(F, S, 25)`` or ``(F, S, 25, 3)``, ``swapped`` ``(F, S)``.
     """
+    if values.size <= SQUARE_NORM_SLICES_ABOVE:
+        # One frame: a selection between the two labellings is fewer calls.
+        flags = swapped.reshape(swapped.shape + (1,) * (values.ndim - 2))
+        return np.asarray(np.where(flags, values.take(MIRROR_INDEX, axis=2), values))
     out = values.copy()
     frames, sensors = np.nonzero(swapped)
     if frames.size:  # only the swapped sensors' rows are touched
@@ -546,7 +557,8 @@ def view_cosines(centre: FloatArray, facing: FloatArray, positions: FloatArray) 
     to_x = positions[None, :, 0] - centre[:, None, 0]
     to_z = positions[None, :, 2] - centre[:, None, 2]
     dot = to_x * facing[:, None, 0] + to_z * facing[:, None, 1]
-    return np.asarray(np.clip(dot / np.maximum(np.hypot(to_x, to_z), 1e-9), -1, 1))
+    cos = dot / np.maximum(np.hypot(to_x, to_z), 1e-9)
+    return np.asarray(np.minimum(np.maximum(cos, -1.0, out=cos), 1.0, out=cos))  # np.clip: slower
 
 
 # --- swap evidence ------------------------------------------------------------------------
@@ -628,18 +640,21 @@ def bone_plausibility(x: FloatArray, valid: BoolArray, lengths: FloatArray) -> F
     resid *= tables(x.dtype).bone_inv_sigma
     padded = np.full((*x.shape[:2], len(BONES) + 1), np.inf, dtype=resid.dtype)
     np.copyto(padded[:, :, : len(BONES)], resid, where=complete)
-    # The minimum over each joint's bones column by column: a reduction over a last axis
-    # of 3 or 4 is slow on many frames.
-    best = padded.take(INCIDENT_BONES[:, 0], axis=2)
-    for col in range(1, INCIDENT_BONES.shape[1]):
-        np.minimum(best, padded.take(INCIDENT_BONES[:, col], axis=2), out=best)
+    if padded.size <= SQUARE_NORM_SLICES_ABOVE:
+        best = padded.take(INCIDENT_BONES, axis=2).min(axis=-1)  # one frame: fewer calls
+    else:
+        # The minimum over each joint's bones column by column: a reduction over a last
+        # axis of 3 or 4 is slow on many frames.
+        best = padded.take(INCIDENT_BONES[:, 0], axis=2)
+        for col in range(1, INCIDENT_BONES.shape[1]):
+            np.minimum(best, padded.take(INCIDENT_BONES[:, col], axis=2), out=best)
     u = best * (1.0 / BONE_CHECK_C)
     np.minimum(u, 1.0, out=u)
     np.multiply(u, u, out=u)
     np.subtract(1.0, u, out=u)
     np.square(u, out=u)
     np.copyto(u, 1.0, where=~np.isfinite(best))
-    return u
+    return np.asarray(u)
 
 
 @lru_cache(maxsize=16)
@@ -819,10 +834,14 @@ def fuse_candidates(
 
 
 def _bone_length(d: FloatArray) -> FloatArray:
-    """``(F, B)``: the lengths of bone vectors ``d`` ``(F, 3, B)`` (floored, never 0)."""
-    n2 = d[:, 0] * d[:, 0]
-    n2 += d[:, 1] * d[:, 1]
-    n2 += d[:, 2] * d[:, 2]
+    """``(F, B)``: the lengths of bone vectors ``d`` ``(F, 3, B)`` (floored, never 0).
+
+    x^2 + y^2 + z^2 summed in that order (the bits of the three products added in place):
+    on a take by one einsum (one pass), on one frame by a product with ones (fewer calls)."""
+    if d.size <= SQUARE_NORM_SLICES_ABOVE:  # one frame: the product with ones is cheaper
+        n2 = np.matmul(tables(d.dtype).ones3, d * d)
+    else:
+        n2 = np.einsum("fkb,fkb->fb", d, d)
     n2 += BONE_LENGTH2_FLOOR
     return np.asarray(np.sqrt(n2, out=n2))
 
@@ -850,13 +869,12 @@ def bone_projection(y: FloatArray, var: FloatArray, lengths: FloatArray) -> Floa
     share_target = share * lengths.take(BONE_OF_END)
     pose = y.transpose(0, 2, 1).reshape(3 * frames, JOINT_COUNT)
     for _ in range(BONE_ITERATIONS):
-        d = (pose @ BONE_DIFF_T).reshape(frames, 3, len(BONES))
-        # Each end's move along its bone (F, 48), in place: fresh temporaries of a whole
-        # take cost page faults.
-        factor = _bone_length(d).take(BONE_OF_END, axis=1)
+        # Each end's bone (F, 3, 48) and its move along it, in place: fresh temporaries of
+        # a whole take cost page faults, and on one frame each call counts.
+        move = (pose @ END_DIFF_T).reshape(frames, 3, 2 * len(BONES))
+        factor = _bone_length(move)
         np.divide(share_target, factor, out=factor)
         np.subtract(share, factor, out=factor)
-        move = d.take(BONE_OF_END, axis=2)
         move *= factor[:, None]
         pose = pose + move.reshape(3 * frames, 2 * len(BONES)) @ END_INCIDENCE_T
     d = (pose @ BONE_DIFF_T).reshape(frames, 3, len(BONES))
