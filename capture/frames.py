@@ -38,6 +38,12 @@ class SensorInfo:
     sensor_id: str
     intrinsics: Intrinsics
     nominal_fps: float = 30.0
+    # False for a driver without a body tracker (depth only: its frames never hold a body).
+    tracks_bodies: bool = True
+    # The sync cable: "standalone" (none), "master" (its captures trigger the others) or
+    # "subordinate" (captures on the master's pulse, ``sync_delay_us`` after it).
+    sync_role: str = "standalone"
+    sync_delay_us: int = 0
 
 
 @dataclass(frozen=True)

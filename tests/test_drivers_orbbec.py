@@ -16,8 +16,8 @@ from capture.drivers.orbbec import (
     OrbbecDriver,
     depth_mm_from_sdk,
     intrinsics_from_sdk,
-    to_frame_size,
 )
+from capture.drivers.shared import to_frame_size
 from capture.frames import DepthFrame, SkeletonFrame
 from trainer.cli import main
 

@@ -129,6 +129,7 @@ LIBRARY_HOMES = [
     ("matplotlib", ("expert_db.clip_report", "trainer.progress.charts")),
     ("pykinect2", ("capture.drivers.kinect2",)),
     ("pyorbbecsdk", ("capture.drivers.orbbec",)),
+    ("ctypes", ("capture.drivers.k4a_binding", "capture.drivers.azure")),
 ]
 
 

@@ -47,6 +47,8 @@ def depth() -> DepthFrame:
 
 BODIES: list[Body] = [
     Hello(2**63 + 5, "sim:front", SensorInfo("front", KINECT_V2_DEPTH, 30.0)),
+    # A depth-only sensor on the sync cable, 160 us after its master.
+    Hello(7, "orbbec", SensorInfo("front", KINECT_V2_DEPTH, 30.0, False, "subordinate", 160)),
     Welcome(99, -5_000_000_000, -123, 3, 250, 15.0),
     Heartbeat(10, 2, 1, 1),
     Ping(2**64 - 1, 17),
@@ -106,7 +108,7 @@ def test_random_bytes_are_wire_errors_only() -> None:
 def test_wrong_version_names_the_sender_and_both_versions() -> None:
     data = bytearray(encode_message("left", 1, 1, Heartbeat(1, 0, 0, 0)))
     struct.pack_into("<H", data, 4, WIRE_VERSION + 1)
-    with pytest.raises(WireError, match=r"wire version 2 from 'left'.*speaks version 1"):
+    with pytest.raises(WireError, match=r"wire version 3 from 'left'.*speaks version 2"):
         decode_message(bytes(data))
 
 

@@ -141,6 +141,50 @@ class ScriptedScreen:
         return Path(path)
 
 
+def _blind(frames: Iterator[SkeletonFrame], sensors: set[str]) -> Iterator[SkeletonFrame]:
+    """The frames with ``sensors`` seeing no body (a driver without a body tracker)."""
+    from dataclasses import replace
+
+    from capture.drivers.shared import no_body
+
+    for f in frames:
+        if f.sensor_id in sensors:
+            blank = no_body(f.sensor_id, f.frame_index, f.device_time_ns, f.host_time_ns)
+            f = replace(blank)
+        yield f
+
+
+def test_the_tpose_screen_names_a_sensor_that_sees_no_body(
+    data_dir: Path, four_calibration: Path
+) -> None:
+    timeline, capture, cal = _session_parts(data_dir, four_calibration)
+    engine = SessionEngine(SessionPlan("Kim", timeline), live_capture(cal))
+    blind = engine.capture.sensor_ids[2]
+    screen = ScriptedScreen()
+    frames = _blind(capture.frames(), {blind})
+    outcome, _ = run_session(engine, frames, screen, RunOptions(fast=True))
+    messages = [s.message for s in screen.snapshots if type(s).__name__ == "TPoseSnapshot"]
+    named = messages[-1].partition("(no body seen yet by ")[2].rstrip(")").split(", ")
+    assert blind in named and engine.capture.sensor_ids[0] not in named
+    assert "no body" not in messages[0]  # not before the trackers had a chance
+    assert outcome.complete  # the others see the T-pose
+
+
+def test_a_tpose_nobody_saw_names_the_blind_sensors(data_dir: Path, four_calibration: Path) -> None:
+    from trainer.session.engine import SessionError
+
+    timeline, capture, cal = _session_parts(data_dir, four_calibration)
+    engine = SessionEngine(SessionPlan("Kim", timeline), live_capture(cal))
+    front, second = engine.capture.sensor_ids[:2]
+    with pytest.raises(SessionError, match=rf"no body seen by {front}, {second}\)"):
+        run_session(
+            engine,
+            _blind(capture.frames(), {front, second}),
+            ScriptedScreen(),
+            RunOptions(fast=True),
+        )
+
+
 def test_engine_runs_every_phase_and_scores_the_other_performer(
     data_dir: Path, four_calibration: Path
 ) -> None:

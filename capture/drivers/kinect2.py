@@ -32,6 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from capture.drivers.base import Capture, DriverError, Wanted, depth_due, missing_sdk
+from capture.drivers.shared import choose_body, no_body
 from capture.frames import (
     DEPTH_HEIGHT,
     DEPTH_WIDTH,
@@ -84,17 +85,13 @@ def body_arrays(
 def pick_body(bodies: Sequence[Any], previous_id: int | None) -> Any | None:
     """The body to follow: the one followed so far, else the tracked one nearest the axis."""
     tracked = [b for b in bodies if b is not None and getattr(b, "is_tracked", False)]
-    if not tracked:
-        return None
-    for b in tracked:
-        if previous_id is not None and int(b.tracking_id) == previous_id:
-            return b
 
-    def off_axis(b: Any) -> float:
+    def spine_base(b: Any) -> tuple[float, float, float]:
         p = b.joints[int(J.SpineBase)].Position
-        return math.hypot(float(p.x), float(p.y)) if float(p.z) > 0 else math.inf
+        return float(p.x), float(p.y), float(p.z)
 
-    return min(tracked, key=off_axis)
+    k = choose_body([(int(b.tracking_id), spine_base(b)) for b in tracked], previous_id)
+    return None if k is None else tracked[k]
 
 
 def skeleton_from_body_frame(
@@ -105,17 +102,7 @@ def skeleton_from_body_frame(
     body = pick_body(list(body_frame.bodies), previous_id)
     device_ns = int(body_frame.relative_time) * TIMESPAN_NS
     if body is None:
-        joints = np.full((JOINT_COUNT, 3), np.nan, dtype=np.float32)
-        frame = SkeletonFrame(
-            sensor_id,
-            frame_index,
-            device_ns,
-            host_time_ns,
-            False,
-            joints,
-            np.zeros(JOINT_COUNT, np.uint8),
-        )
-        return frame, None
+        return no_body(sensor_id, frame_index, device_ns, host_time_ns), None
     joints, states = body_arrays(body.joints)
     tracked = bool((states != NOT_TRACKED).any())
     frame = SkeletonFrame(sensor_id, frame_index, device_ns, host_time_ns, tracked, joints, states)

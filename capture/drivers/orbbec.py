@@ -2,7 +2,9 @@
 
 ``pyorbbecsdk2`` bundles the Orbbec SDK and imports as ``pyorbbecsdk``; install it with
 ``--no-deps`` (its metadata pins numpy<2, which this project does not use). The Femto has
-no body tracker of its own, so the node sends, per depth frame, a skeleton frame without a
+no body tracker of its own in this SDK (``SensorInfo.tracks_bodies`` is False, and the node
+says so when it starts; ``--driver azure`` runs a Femto Bolt or Mega with body tracking
+through Orbbec's K4A wrapper), so the node sends, per depth frame, a skeleton frame without a
 body (the frame's timing still reaches the server: clocks, liveness) and, when asked, the
 depth image.
 
@@ -27,15 +29,12 @@ import numpy as np
 import numpy.typing as npt
 
 from capture.drivers.base import Capture, DriverError, Wanted, depth_due, missing_sdk
+from capture.drivers.shared import no_body, to_frame_size
 from capture.frames import (
-    DEPTH_HEIGHT,
-    DEPTH_WIDTH,
     DepthFrame,
     Intrinsics,
     SensorInfo,
-    SkeletonFrame,
 )
-from capture.skeleton import JOINT_COUNT
 
 INSTALL_HINT = "pip install --no-deps pyorbbecsdk2 (it bundles the Orbbec SDK)"
 NFOV_UNBINNED = (640, 576)
@@ -53,24 +52,6 @@ def depth_mm_from_sdk(data: Any, width: int, height: int, scale: float) -> npt.N
         raise DriverError(f"Orbbec depth frame has {raw.size} pixels, expected {width}x{height}")
     depth = raw.reshape(height, width).astype(np.float64) * float(scale)
     return np.clip(np.rint(depth), 0, 65535).astype(np.uint16)
-
-
-def to_frame_size(
-    depth: npt.NDArray[np.uint16], intrinsics: Intrinsics
-) -> tuple[npt.NDArray[np.uint16], Intrinsics]:
-    """Centre-crop (or zero-pad) to 512x424, moving the principal point with the image."""
-    h, w = depth.shape
-    out = np.zeros((DEPTH_HEIGHT, DEPTH_WIDTH), dtype=np.uint16)
-    dx, dy = (w - DEPTH_WIDTH) // 2, (h - DEPTH_HEIGHT) // 2  # source offset (negative: pad)
-    sx0, sy0 = max(dx, 0), max(dy, 0)
-    tx0, ty0 = max(-dx, 0), max(-dy, 0)
-    cw, ch = min(w - sx0, DEPTH_WIDTH - tx0), min(h - sy0, DEPTH_HEIGHT - ty0)
-    out[ty0 : ty0 + ch, tx0 : tx0 + cw] = depth[sy0 : sy0 + ch, sx0 : sx0 + cw]
-    k = intrinsics
-    moved = Intrinsics(
-        k.fx, k.fy, k.cx - dx, k.cy - dy, DEPTH_WIDTH, DEPTH_HEIGHT, k.min_range_m, k.max_range_m
-    )
-    return out, moved
 
 
 def intrinsics_from_sdk(k: Any) -> Intrinsics:
@@ -94,18 +75,6 @@ def _import_sdk() -> Any:
     return pyorbbecsdk
 
 
-def no_body(sensor_id: str, index: int, device_ns: int, host_ns: int) -> SkeletonFrame:
-    return SkeletonFrame(
-        sensor_id,
-        index,
-        device_ns,
-        host_ns,
-        False,
-        np.full((JOINT_COUNT, 3), np.nan, dtype=np.float32),
-        np.zeros(JOINT_COUNT, dtype=np.uint8),
-    )
-
-
 class OrbbecDriver:
     """An Orbbec Femto on this PC (``device_index`` among those attached)."""
 
@@ -115,7 +84,9 @@ class OrbbecDriver:
         self.name = "orbbec"
         self._pipeline: Any = None
         self._sdk_intrinsics: Intrinsics | None = None
-        self.info = SensorInfo(sensor_id, Intrinsics(500.0, 500.0, 255.5, 211.5))
+        self.info = SensorInfo(
+            sensor_id, Intrinsics(500.0, 500.0, 255.5, 211.5), tracks_bodies=False
+        )
         self._index = 0
         self._last_device_ns: int | None = None
         self._background_sent = False
@@ -144,7 +115,9 @@ class OrbbecDriver:
         self._pipeline = pipeline
         self._sdk_intrinsics = sdk_k
         blank = np.zeros((sdk_k.height, sdk_k.width), dtype=np.uint16)
-        self.info = SensorInfo(self.sensor_id, to_frame_size(blank, sdk_k)[1], float(FPS))
+        self.info = SensorInfo(
+            self.sensor_id, to_frame_size(blank, sdk_k)[1], float(FPS), tracks_bodies=False
+        )
         return self.info
 
     def start(self, studio_zero_ns: int, now_ns: int) -> None:

@@ -132,6 +132,8 @@ class NodeStatus:
     address: str = ""
     last_seen_s: float | None = None  # seconds since its last message
     skeleton_frames: int = 0
+    body_frames: int = 0  # skeleton frames holding a body
+    tracks_bodies: bool = True  # its driver has a body tracker (its hello says)
     depth_frames: int = 0
     point_clouds: int = 0
     dropped_bad: int = 0
@@ -165,6 +167,12 @@ class StudioStatus:
     def missing(self) -> tuple[str, ...]:
         return tuple(n.sensor_id for n in self.nodes if not n.alive)
 
+    @property
+    def without_skeletons(self) -> tuple[str, ...]:
+        """Alive nodes that have sent no skeleton with a body: a driver without a body
+        tracker, or a sensor that has not seen anyone yet."""
+        return tuple(n.sensor_id for n in self.nodes if n.alive and n.body_frames == 0)
+
     def node(self, sensor_id: str) -> NodeStatus:
         for n in self.nodes:
             if n.sensor_id == sensor_id:
@@ -187,6 +195,13 @@ class StudioStatus:
             )
         if self.missing:
             lines.append(f"missing: {', '.join(self.missing)}")
+        for n in self.nodes:
+            if n.alive and not n.tracks_bodies:
+                lines.append(
+                    f"no body tracker: {n.sensor_id} (driver {n.driver}) sends no skeletons"
+                )
+            elif n.alive and n.body_frames == 0:
+                lines.append(f"no body seen yet by: {n.sensor_id}")
         for r in self.refused:
             lines.append(f"refused: {r}")
         return "\n".join(lines)
@@ -211,6 +226,7 @@ class _Peer:
     ping_id: int = 0
     pending_pings: set[int] = field(default_factory=set)
     skeleton_frames: int = 0
+    body_frames: int = 0  # skeleton frames holding a body
     depth_frames: int = 0
     point_clouds: int = 0
     dropped_bad: int = 0
@@ -704,9 +720,18 @@ class NetworkStudio:
             peer.pending_pings.clear()
             peer.needs_continuity = peer.last_device_out is not None
             what = "restarted" if peer.sessions > 1 else "connected"
-            self._event_locked(
-                f"sensor {peer.node_id!r} {what} from {peer.address or '?'} (driver {hello.driver})"
+            cable = (
+                "" if hello.sensor.sync_role == "standalone" else f", sync {hello.sensor.sync_role}"
             )
+            self._event_locked(
+                f"sensor {peer.node_id!r} {what} from {peer.address or '?'} "
+                f"(driver {hello.driver}{cable})"
+            )
+            if not hello.sensor.tracks_bodies:
+                self._event_locked(
+                    f"sensor {peer.node_id!r}: its driver ({hello.driver}) has no body tracker; "
+                    "it sends depth only, no skeletons"
+                )
         peer.driver = hello.driver
         peer.info = replace(hello.sensor, sensor_id=peer.node_id)
         peer.clock.add_one_way(m.send_time_ns, arrival)
@@ -820,6 +845,7 @@ class NetworkStudio:
         host = self._session_arrival(arrival)
         peer.last_device_out, peer.last_index_out, peer.last_host_out = device, index, host
         peer.skeleton_frames += 1
+        peer.body_frames += body.body_tracked
         frame = replace(
             body,
             sensor_id=peer.node_id,
@@ -921,6 +947,8 @@ class NetworkStudio:
             address=p.address,
             last_seen_s=None if p.last_seen_mono is None else (now - p.last_seen_mono) / 1e9,
             skeleton_frames=p.skeleton_frames,
+            body_frames=p.body_frames,
+            tracks_bodies=p.info.tracks_bodies,
             depth_frames=p.depth_frames,
             point_clouds=p.point_clouds,
             dropped_bad=p.dropped_bad,

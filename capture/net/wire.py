@@ -27,7 +27,7 @@ from capture.recording.format import decode_depth, decode_skeleton, encode_depth
 from capture.skeleton import NOT_TRACKED
 
 MAGIC: Final = b"DJNW"
-WIRE_VERSION: Final = 1
+WIRE_VERSION: Final = 2  # 2: the hello says what the sensor can do (HELLO_CAPABILITIES)
 # magic, version, message type, flags (reserved, 0), sender's send time (its own clock, ns),
 # sequence number (per sender session, wraps at 2**32), sender id length
 ENVELOPE: Final = struct.Struct("<4sHBBqIH")
@@ -56,6 +56,11 @@ PONG: Final = struct.Struct("<Iqq")
 POINTS_HEAD: Final = struct.Struct("<qqqI")
 # stream flags, depth frames per second
 STREAMS: Final = struct.Struct("<Bf")
+# After the sensor's description (since wire version 2): capability flags (bit 0: no body
+# tracker), the sync cable's role (SYNC_ROLES) and a subordinate's delay (us).
+HELLO_CAPABILITIES: Final = struct.Struct("<BBI")
+NO_BODY_TRACKER: Final = 0x01
+SYNC_ROLES: Final = ("standalone", "master", "subordinate")
 TEXT_HEAD: Final = struct.Struct("<H")  # a text body (BYE, REFUSED): its length
 
 STREAM_DEPTH: Final = 0x1
@@ -232,6 +237,11 @@ def encode_body(body: Body) -> tuple[MessageType, bytes]:
                 k.max_range_m,
                 body.sensor.nominal_fps,
             )
+            + HELLO_CAPABILITIES.pack(
+                0 if body.sensor.tracks_bodies else NO_BODY_TRACKER,
+                SYNC_ROLES.index(body.sensor.sync_role),
+                body.sensor.sync_delay_us,
+            )
         )
     if isinstance(body, Welcome):
         return MessageType.WELCOME, WELCOME.pack(
@@ -374,17 +384,21 @@ def _decode_body(kind: MessageType, sender: str, payload: memoryview) -> Body:
         if len(payload) < HELLO_HEAD.size:
             raise WireError("hello payload is shorter than its header")
         session, name_len = HELLO_HEAD.unpack_from(payload, 0)
-        if len(payload) != HELLO_HEAD.size + name_len + SENSOR_INFO.size:
+        info_at = HELLO_HEAD.size + name_len
+        if len(payload) != info_at + SENSOR_INFO.size + HELLO_CAPABILITIES.size:
             raise WireError(f"hello payload is {len(payload)} bytes, its layout says otherwise")
-        driver = bytes(payload[HELLO_HEAD.size : HELLO_HEAD.size + name_len]).decode("utf-8")
-        fx, fy, cx, cy, w, h, lo, hi, fps = SENSOR_INFO.unpack_from(
-            payload, HELLO_HEAD.size + name_len
-        )
+        driver = bytes(payload[HELLO_HEAD.size : info_at]).decode("utf-8")
+        fx, fy, cx, cy, w, h, lo, hi, fps = SENSOR_INFO.unpack_from(payload, info_at)
         values = np.array([fx, fy, cx, cy, lo, hi, fps])
         if not np.isfinite(values).all() or min(fx, fy, fps, w, h) <= 0:
             raise WireError("hello: the sensor's intrinsics and rate must be finite and positive")
+        flags, role, delay_us = HELLO_CAPABILITIES.unpack_from(payload, info_at + SENSOR_INFO.size)
+        if flags & ~NO_BODY_TRACKER or role >= len(SYNC_ROLES):
+            raise WireError(f"hello: unknown capability flags {flags:#x} or sync role {role}")
+        k = Intrinsics(fx, fy, cx, cy, w, h, lo, hi)
+        tracks = not flags & NO_BODY_TRACKER
         return Hello(
-            session, driver, SensorInfo(sender, Intrinsics(fx, fy, cx, cy, w, h, lo, hi), fps)
+            session, driver, SensorInfo(sender, k, fps, tracks, SYNC_ROLES[role], delay_us)
         )
     if kind == MessageType.WELCOME:
         session, zero, offset, flags, hb, fps = _exact(payload, WELCOME, "welcome")

@@ -24,7 +24,10 @@ from trainer.arg_types import non_negative_float, non_negative_int, positive_flo
 from trainer.errors import UserError, call_command
 from trainer.studio_network import claim_output, open_studio
 
-DRIVER_HELP = "sim:K (sensor K of the simulated studio), replay:FILE, kinect2 or orbbec"
+DRIVER_HELP = (
+    "sim:K (sensor K of the simulated studio), replay:FILE, azure (Azure Kinect, or a Femto "
+    "Bolt / Mega through Orbbec's K4A wrapper, with body tracking), kinect2, or orbbec (depth only)"
+)
 
 
 def server_endpoint(text: str) -> str:
@@ -77,9 +80,30 @@ def add_node_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -
     sim.add_argument("--wand", action="store_true", help="wave the calibration wand first")
     sim.add_argument("--wand-seconds", type=positive_float, help="length of the wand phase")
     sim.add_argument("--fps", type=positive_float, help="override the motion file's frame rate")
-    dev = node.add_argument_group("kinect2 / orbbec drivers")
+    dev = node.add_argument_group("azure / kinect2 / orbbec drivers")
     dev.add_argument(
         "--device", type=non_negative_int, default=0, help="which attached device (default 0)"
+    )
+    dev.add_argument(
+        "--sync",
+        choices=("standalone", "master", "subordinate"),
+        default="standalone",
+        help="azure: the sync cable's role: master (its sync-out jack triggers the others), "
+        "subordinate (captures on the master's pulse; start it before the master), or "
+        "standalone (no cable; default)",
+    )
+    dev.add_argument(
+        "--sync-delay-us",
+        type=non_negative_int,
+        default=0,
+        help="azure, subordinate: capture this many us after the master's pulse (default 0; "
+        "160 us apart keeps the sensors' lasers from meeting)",
+    )
+    dev.add_argument(
+        "--processing",
+        choices=("gpu", "cpu", "cuda", "tensorrt", "directml"),
+        default="gpu",
+        help="azure: where the body tracker runs (default gpu: CUDA on an NVIDIA card)",
     )
     node.add_argument("--verbose", action="store_true", help="log every event")
     node.set_defaults(func=run_node)
@@ -100,6 +124,16 @@ def open_driver(args: argparse.Namespace) -> Any:
         if args.id is None:
             _one_sensor_of(rest)
         return ReplayDriver(rest, args.id, loop=args.loop)
+    if kind == "azure":
+        from capture.drivers.azure import AzureKinectDriver
+
+        return AzureKinectDriver(
+            args.id or "azure",
+            device_index=args.device,
+            sync_role=args.sync,
+            sync_delay_us=args.sync_delay_us,
+            processing_mode=args.processing,
+        )
     if kind == "kinect2":
         from capture.drivers.kinect2 import Kinect2Driver
 
@@ -178,6 +212,12 @@ def run_node(args: argparse.Namespace) -> int:
     if node_id is None:
         raise UserError("give this node an --id")
     check_node_id(node_id)
+    if not info.tracks_bodies:
+        print(
+            f"node {node_id}: the {args.driver} driver has no body tracker: this node sends "
+            "depth only (calibration, the live view), no skeletons",
+            file=sys.stderr,
+        )
     if (args.keys is None) != (args.server_key is None):
         raise UserError("CURVE needs both --keys (this node's) and --server-key (the server's)")
     keys = None if args.keys is None else load_secret_pair(args.keys)

@@ -52,6 +52,9 @@ from trainer.ui.snapshots import (
 )
 
 TPOSE_S = 2.0
+# Synced instants of the T-pose after which a sensor that saw no body is named on screen
+# (half a second at 30 fps: a tracker takes a few frames to find a body).
+TPOSE_UNSEEN_AFTER = 15
 COUNTDOWN_S = 3.0
 # The practice runs on this long after the expert's motion ends, so a student reacting
 # late still finishes the last move on the record.
@@ -216,9 +219,11 @@ class SessionEngine:
             try:
                 reference = self.capture.reference_from(self._tpose)
             except ReconstructionError as exc:
+                unseen = self._sensors_without_body()
+                blind = f"; no body seen by {', '.join(unseen)}" if unseen else ""
                 raise SessionError(
-                    f"the T-pose was not seen ({exc}); stand facing the front sensor with "
-                    "arms out to the sides, then start again"
+                    f"the T-pose was not seen ({exc}{blind}); stand facing the front sensor "
+                    "with arms out to the sides, then start again"
                 ) from exc
             self.bone_lengths = bone_lengths_by_name(reference.bone_lengths_m)
             self.phase = "countdown"
@@ -326,15 +331,29 @@ class SessionEngine:
         i = int(np.clip(round(time_s * clip.fps), 0, clip.frame_count - 1))
         return np.asarray(clip.positions_m[i], dtype=np.float64)
 
+    def _sensors_without_body(self) -> list[str]:
+        """The sensors that have seen no body in the T-pose so far (a driver without a body
+        tracker, a sensor facing away, a person out of its range)."""
+        if not self._tpose:
+            return []
+        seen = np.zeros(len(self.capture.sensor_ids), dtype=bool)
+        for instant in self._tpose:
+            seen |= (instant.tracking != 0).any(axis=1)
+        return [sid for sid, ok in zip(self.capture.sensor_ids, seen, strict=True) if not ok]
+
     def snapshot(self) -> TPoseSnapshot | CountdownSnapshot | PracticeSnapshot:
         t = self._last_time_s
         if self.phase == "tpose":
             left = max(0.0, self.plan.tpose_s - t)
+            unseen = self._sensors_without_body()
+            message = "Stand facing the screen, arms out to the sides"
+            if unseen and len(self._tpose) >= TPOSE_UNSEEN_AFTER:
+                message += f" (no body seen yet by {', '.join(unseen)})"
             return TPoseSnapshot(
                 student_joints=self._tpose[-1].joints[0] if self._tpose else None,
                 progress=min(1.0, t / self.plan.tpose_s),
                 seconds_left=left,
-                message="Stand facing the screen, arms out to the sides",
+                message=message,
                 bone_lengths_m=self.bone_lengths,
             )
         if self.phase == "countdown":
