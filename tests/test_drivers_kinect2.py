@@ -1,21 +1,22 @@
-"""The Kinect v2 driver's conversion of SDK data, on SDK-shaped data built here.
-
-The joint buffers are ctypes structures laid out as the SDK's ``_Joint`` (``JointType``,
-``CameraSpacePoint Position``, ``TrackingState``); body frames carry ``bodies`` and
-``relative_time`` as ``pykinect2.PyKinectRuntime.KinectBodyFrameData`` does.
-"""
+"""The Kinect v2 driver against a fake Kinect for Windows SDK 2.0 runtime compiled here
+(``tests/fake_sdk/fake_kinect20.c``: GetDefaultKinectSensor and COM objects whose method
+tables follow Kinect.h's vtables), through the project's ctypes binding; and its
+conversions on SDK structures built here."""
 
 from __future__ import annotations
 
 import ctypes
-import importlib.util
-from dataclasses import dataclass
+import shutil
+import subprocess
+import time
+from collections.abc import Iterator
+from pathlib import Path
 from types import SimpleNamespace
-from typing import Any
 
 import numpy as np
 import pytest
 
+from capture.drivers import kinect20_binding as k20
 from capture.drivers.base import DriverError, Wanted
 from capture.drivers.kinect2 import (
     Kinect2Driver,
@@ -23,80 +24,89 @@ from capture.drivers.kinect2 import (
     depth_image,
     depth_is_mirrored,
     intrinsics_from_sdk,
-    pick_body,
-    skeleton_from_body_frame,
+    skeleton_from_bodies,
 )
 from capture.frames import KINECT_V2_DEPTH, DepthFrame, SkeletonFrame
+from capture.skeleton import INFERRED, NOT_TRACKED, TRACKED
 from capture.skeleton import Joint as J
 from trainer.cli import main
 
-
-class CameraSpacePoint(ctypes.Structure):
-    _fields_ = [("x", ctypes.c_float), ("y", ctypes.c_float), ("z", ctypes.c_float)]
+FAKE_SOURCE = Path(__file__).parent / "fake_sdk" / "fake_kinect20.c"
 
 
-class SdkJoint(ctypes.Structure):
-    _fields_ = [
-        ("JointType", ctypes.c_int),
-        ("Position", CameraSpacePoint),
-        ("TrackingState", ctypes.c_int),
-    ]
+@pytest.fixture(scope="module")
+def fake_runtime(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    cc = shutil.which("cc")
+    assert cc is not None, "the driver tests need a C compiler (cc); .ci/run installs gcc"
+    out = tmp_path_factory.mktemp("fake_kinect20") / "libfake_kinect20.so"
+    subprocess.run(
+        [cc, "-shared", "-fPIC", "-O1", "-Wall", "-Werror", "-o", str(out), str(FAKE_SOURCE)],
+        check=True,
+    )
+    return out
 
 
-@dataclass
-class Body:  # what pykinect2's KinectBody holds
-    is_tracked: bool
-    tracking_id: int
-    joints: Any
+@pytest.fixture
+def fake(fake_runtime: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[ctypes.CDLL]:
+    monkeypatch.setenv(k20.KINECT20_LIBRARY_ENV, str(fake_runtime))
+    monkeypatch.delenv("FAKE_KINECT_AVAILABLE", raising=False)
+    monkeypatch.delenv("FAKE_KINECT_BODIES", raising=False)
+    lib = ctypes.CDLL(str(fake_runtime))
+    lib.fake_calls.restype = ctypes.c_char_p
+    lib.fake_reset()
+    yield lib
 
 
-def sdk_joints(states: list[int], base: tuple[float, float, float] = (0.1, 0.2, 2.5)) -> Any:
-    buf = (SdkJoint * 25)()
+def read_for(driver: Kinect2Driver, seconds: float, wanted: Wanted) -> list[object]:
+    frames: list[object] = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        frames += driver.read(time.monotonic_ns(), wanted)
+        time.sleep(0.005)
+    return frames
+
+
+def sdk_joints(
+    states: list[int], base: tuple[float, float, float] = (0.1, 0.2, 2.5)
+) -> ctypes.Array[k20.Joint]:
+    buf = (k20.Joint * 25)()
     for j in range(25):
         buf[j].JointType = j
         buf[j].TrackingState = states[j]
         if states[j]:
-            buf[j].Position = CameraSpacePoint(base[0] + 0.01 * j, base[1] - 0.02 * j, base[2])
+            buf[j].Position = k20.CameraSpacePoint(base[0] + 0.01 * j, base[1] - 0.02 * j, base[2])
     return buf
 
 
 def test_joints_states_and_nan_where_not_tracked() -> None:
     states = [2] * 25
-    states[J.HandTipLeft], states[J.FootRight] = 0, 1
-    joints, tracking = body_arrays(sdk_joints(states))
-    assert joints.dtype == np.float32 and tracking.dtype == np.uint8
-    assert np.isnan(joints[J.HandTipLeft]).all() and tracking[J.HandTipLeft] == 0
-    assert tracking[J.FootRight] == 1
-    assert joints[J.Head] == pytest.approx([0.13, 0.14, 2.5], abs=1e-6)
+    states[J.HandLeft] = 1
+    states[J.FootRight] = 0
+    positions, got = body_arrays(sdk_joints(states))
+    assert (
+        got[J.HandLeft] == INFERRED and got[J.Head] == TRACKED and got[J.FootRight] == NOT_TRACKED
+    )
+    assert np.isnan(positions[J.FootRight]).all()
+    assert positions[J.Head] == pytest.approx([0.13, 0.14, 2.5])
 
 
 def test_joint_type_decides_the_slot_not_the_position_in_the_buffer() -> None:
     buf = sdk_joints([2] * 25)
-    head = (buf[J.Head].Position.x, buf[J.Head].Position.y)
-    buf[J.Head].JointType, buf[J.Neck].JointType = int(J.Neck), int(J.Head)  # swapped buffer
-    joints, _ = body_arrays(buf)
-    assert tuple(joints[J.Neck, :2]) == pytest.approx(head)
+    buf[0].JointType, buf[3].JointType = 3, 0  # SpineBase and Head listed the other way
+    positions, _ = body_arrays(buf)
+    assert positions[J.Head] == pytest.approx([0.1, 0.2, 2.5])
 
 
-def test_body_pick_follows_the_same_body_then_the_nearest_to_the_axis() -> None:
-    far = Body(True, 11, sdk_joints([2] * 25, base=(1.2, 0.0, 2.5)))
-    near = Body(True, 22, sdk_joints([2] * 25, base=(0.05, 0.0, 2.5)))
-    slots = [Body(False, 0, None), far, Body(False, 0, None), near, Body(False, 0, None), None]
-    assert pick_body(slots, None) is near
-    assert pick_body(slots, 11) is far  # keeps following the body it had
-    assert pick_body([Body(False, 0, None)] * 6, 22) is None
-
-
-def test_body_frame_to_skeleton_frame() -> None:
-    body = Body(True, 5, sdk_joints([2] * 25))
-    data = SimpleNamespace(bodies=[body, Body(False, 0, None)], relative_time=123_456)
-    frame, followed = skeleton_from_body_frame(data, "front", 3, 99, None)
-    assert followed == 5 and frame.body_tracked and frame.device_time_ns == 12_345_600
-    empty, none = skeleton_from_body_frame(
-        SimpleNamespace(bodies=[Body(False, 0, None)] * 6, relative_time=1), "front", 4, 100, 5
+def test_a_body_frame_follows_its_body_then_the_nearest_to_the_axis() -> None:
+    near, far = sdk_joints([2] * 25, (0.0, 0.0, 2.0)), sdk_joints([2] * 25, (1.5, 0.0, 2.0))
+    frame, followed = skeleton_from_bodies(
+        10_000_000, [(11, far), (22, near)], "front", 4, 99, None
     )
-    assert none is None and not empty.body_tracked
-    assert np.isnan(empty.joints_in_sensor).all() and not empty.tracking.any()
+    assert followed == 22 and frame.device_time_ns == 1_000_000_000 and frame.body_tracked
+    _, followed = skeleton_from_bodies(10_333_333, [(11, far), (22, near)], "front", 5, 99, 11)
+    assert followed == 11  # keeps following the body it had
+    nobody, none = skeleton_from_bodies(10_666_666, [], "front", 6, 99, 11)
+    assert none is None and not nobody.body_tracked
 
 
 def test_depth_mirroring_is_asked_of_the_mapper_and_undone() -> None:
@@ -123,61 +133,85 @@ def test_depth_mirroring_is_asked_of_the_mapper_and_undone() -> None:
     assert intrinsics_from_sdk(zeros, mirrored=True) == KINECT_V2_DEPTH
 
 
-class FakeRuntime:
-    """PyKinectRuntime's polling surface: new-frame flags and last frames."""
-
-    def __init__(self) -> None:
-        self.body_ticks = 0
-        self.new_depth = False
-
-    def has_new_body_frame(self) -> bool:
-        return True
-
-    def get_last_body_frame(self) -> Any:
-        self.body_ticks += 333_333
-        return SimpleNamespace(
-            bodies=[Body(True, 1, sdk_joints([2] * 25))], relative_time=self.body_ticks
-        )
-
-    def has_new_depth_frame(self) -> bool:
-        return True
-
-    def get_last_depth_frame(self) -> np.ndarray:
-        return np.full(512 * 424, 2000, np.uint16)
-
-    def close(self) -> None:
-        pass
-
-
-def test_driver_reads_bodies_and_depth_with_the_background_first() -> None:
+def test_the_runtime_gives_bodies_depth_and_intrinsics_and_everything_is_released(
+    fake: ctypes.CDLL,
+) -> None:
     driver = Kinect2Driver("front")
-    driver._runtime = FakeRuntime()
-    got = [
-        f for t in range(4) for f in driver.read(t * 33_000_000, Wanted(depth=True, depth_fps=30))
-    ]
-    skel = [f for f in got if isinstance(f, SkeletonFrame)]
-    depth = [f for f in got if isinstance(f, DepthFrame)]
-    assert [f.frame_index for f in skel] == [0, 1, 2, 3]
-    assert np.all(np.diff([f.device_time_ns for f in skel]) > 0)
-    assert depth[0].is_background and not any(d.is_background for d in depth[1:])
-    assert depth[1].device_time_ns == skel[1].device_time_ns  # a body frame's time
+    info = driver.open()
+    try:
+        frames = read_for(driver, 0.5, Wanted(depth=True, depth_fps=15.0))
+    finally:
+        driver.close()
+    # The fake mirrors its image as a real Kinect v2 does: the principal point 257.25 becomes
+    # 511 - 257.25 in our column order, once the intrinsics stop reading zero.
+    k = info.intrinsics
+    assert (k.fx, k.fy, k.cx, k.cy) == (365.5, 365.5, 253.75, 206.75)
+    skeletons = [f for f in frames if isinstance(f, SkeletonFrame)]
+    depth = [f for f in frames if isinstance(f, DepthFrame)]
+    assert len(skeletons) >= 10 and [f.frame_index for f in skeletons] == list(
+        range(len(skeletons))
+    )
+    # RelativeTime: 1 s, then 333,333 ticks of 100 ns per frame.
+    assert [f.device_time_ns for f in skeletons[:2]] == [1_000_000_000, 1_033_333_300]
+    first = skeletons[0]
+    assert first.body_tracked
+    assert first.joints_in_sensor[J.Head] == pytest.approx([0.0, 0.7, 2.0])
+    assert first.joints_in_sensor[J.ShoulderLeft] == pytest.approx([0.18, 0.45, 2.0])
+    assert first.tracking[J.HandLeft] == INFERRED and first.tracking[J.FootRight] == NOT_TRACKED
+    assert np.isnan(first.joints_in_sensor[J.FootRight]).all()  # the SDK's 0, 0, 0
+    assert skeletons[5].joints_in_sensor[J.SpineBase, 0] == pytest.approx(0.005)
+    assert depth[0].is_background and depth[0].frame_index == -1
+    assert not any(d.is_background for d in depth[1:]) and len(depth) >= 3
+    # The fake's 2 m stripe lies 0.1-0.2 body-widths to the sensor's left at 1 m (x/z in
+    # 0.1-0.2): in our columns, left of the principal point.
+    row = depth[1].depth_mm[200]
+    near = np.flatnonzero(row == 2000)
+    assert near.size and (near < k.cx).all()
+    u = round(k.cx - k.fx * 0.15)
+    assert row[u] == 2000 and row[round(k.cx + k.fx * 0.15)] == 3000
+    assert bytes(fake.fake_calls()).decode().split() == [
+        "get_default_sensor", "open", "body_open_reader", "depth_open_reader", "close",
+    ]  # fmt: skip
+    assert fake.fake_live_objects() == 0  # every interface released, the sensor too
 
 
-@pytest.mark.skipif(
-    importlib.util.find_spec("pykinect2") is not None, reason="pykinect2 is installed"
-)
-def test_without_pykinect2_the_error_says_what_to_install(
+def test_two_bodies_the_one_on_the_axis_is_followed(
+    fake: ctypes.CDLL, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("FAKE_KINECT_BODIES", "2")
+    driver = Kinect2Driver("front")
+    driver.open()
+    try:
+        skeletons = [f for f in read_for(driver, 0.2, Wanted()) if isinstance(f, SkeletonFrame)]
+    finally:
+        driver.close()
+    assert skeletons and all(abs(f.joints_in_sensor[J.SpineBase, 0]) < 0.1 for f in skeletons)
+    assert fake.fake_live_objects() == 0
+
+
+def test_no_sensor_available_or_no_runtime_says_what_is_wrong(
+    fake: ctypes.CDLL,
+    monkeypatch: pytest.MonkeyPatch,
+    tmp_path: Path,
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    with pytest.raises(DriverError, match="pip install pykinect2"):
+    monkeypatch.setenv("FAKE_KINECT_AVAILABLE", "0")
+    monkeypatch.setattr(k20.KinectSession.open, "__defaults__", (0.3,))
+    with pytest.raises(DriverError, match=r"no Kinect v2 became available within 0.3 s"):
+        Kinect2Driver("front").open()
+    assert (
+        fake.fake_live_objects() == 0 and bytes(fake.fake_calls()).decode().split()[-1] == "close"
+    )
+    monkeypatch.setenv(k20.KINECT20_LIBRARY_ENV, str(tmp_path / "Kinect20.dll"))
+    with pytest.raises(DriverError, match=r"Kinect v2 runtime .* could not be loaded.*SDK 2.0"):
         Kinect2Driver("front").open()
     assert main(["node", "--driver", "kinect2", "--server", "tcp://127.0.0.1:9"]) == 2
-    assert "pykinect2" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "Kinect for Windows SDK 2.0" in err and "Traceback" not in err
 
 
 @pytest.mark.hardware
 def test_a_real_kinect_joints_land_on_the_body_in_depth() -> None:
-    pytest.importorskip("pykinect2")
     driver = Kinect2Driver("front")
     try:
         info = driver.open()

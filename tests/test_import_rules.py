@@ -127,9 +127,9 @@ LIBRARY_HOMES = [
     ("rerun", ("capture.view",)),
     ("serial", ("capture.imu", "trainer.commands.imu")),
     ("matplotlib", ("expert_db.clip_report", "trainer.progress.charts")),
-    ("pykinect2", ("capture.drivers.kinect2",)),
     ("pyorbbecsdk", ("capture.drivers.orbbec",)),
-    ("ctypes", ("capture.drivers.k4a_binding", "capture.drivers.azure")),
+    ("ctypes", ("capture.drivers.k4a_binding", "capture.drivers.azure",
+                "capture.drivers.kinect20_binding")),
 ]
 
 
