@@ -128,8 +128,14 @@ LIBRARY_HOMES = [
     ("serial", ("capture.imu", "trainer.commands.imu")),
     ("matplotlib", ("expert_db.clip_report", "trainer.progress.charts")),
     ("pyorbbecsdk", ("capture.drivers.orbbec",)),
-    ("ctypes", ("capture.drivers.k4a_binding", "capture.drivers.azure",
-                "capture.drivers.kinect20_binding")),
+    (
+        "ctypes",
+        (
+            "capture.drivers.k4a_binding",
+            "capture.drivers.azure",
+            "capture.drivers.kinect20_binding",
+        ),
+    ),
 ]
 
 
