@@ -29,6 +29,10 @@ class Intrinsics:
 
 # One Kinect v2 unit's depth intrinsics (docs/simulator.md, Depth images).
 KINECT_V2_DEPTH = Intrinsics(fx=365.456, fy=365.456, cx=254.878, cy=205.395)
+# An Azure Kinect's depth camera in the narrow unbinned mode (640x576, fx about 504 px),
+# centre-cropped to 512x424 as the azure driver sends it: where a source has no factory
+# calibration of its own (a body-tracking file).
+AZURE_NFOV_CROPPED = Intrinsics(504.0, 504.0, 255.5, 211.5, min_range_m=0.5, max_range_m=3.86)
 
 
 @dataclass(frozen=True)

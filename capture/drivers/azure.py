@@ -5,9 +5,9 @@ The depth camera runs in the narrow field of view unbinned mode (640x576) at 30 
 colour camera off. Every capture goes to the body tracker, which works on its own thread
 (on the GPU by default); its results are taken as they come. What the conversion does:
 
-- the 32 k4abt joints become our 25 (:data:`K4ABT_OF_JOINT`): the same joints by name,
-  SpineShoulder from SPINE_CHEST (where the clavicles start); the eyes, ears, nose and
-  clavicles are dropped;
+- the 32 k4abt joints become our 25 (:mod:`capture.k4abt_joints`): the same joints by
+  name, SpineShoulder from SPINE_CHEST (where the clavicles start); the eyes, ears, nose
+  and clavicles are dropped;
 - confidence levels become tracking states: MEDIUM and HIGH tracked, LOW (predicted, as
   when occluded) inferred, NONE not tracked (NaN);
 - positions in mm in the depth camera's space (x right, y down, z ahead) become metres in
@@ -34,8 +34,9 @@ import numpy.typing as npt
 from capture.drivers import k4a_binding as k4a
 from capture.drivers.base import Capture, DriverError, Wanted, depth_due
 from capture.drivers.shared import choose_body, no_body, to_frame_size
-from capture.frames import DepthFrame, Intrinsics, SensorInfo, SkeletonFrame
-from capture.skeleton import INFERRED, JOINT_COUNT, NOT_TRACKED, TRACKED
+from capture.frames import AZURE_NFOV_CROPPED, DepthFrame, Intrinsics, SensorInfo, SkeletonFrame
+from capture.k4abt_joints import K4ABT_OF_JOINT, k4abt_to_ours
+from capture.skeleton import INFERRED, NOT_TRACKED, TRACKED
 from capture.skeleton import Joint as J
 
 FPS = 30
@@ -44,24 +45,7 @@ NFOV_UNBINNED_RANGE_M = (0.5, 3.86)
 NO_WAIT_MS = 0
 # Captures taken per read at most (the SDK queues a few when the node was busy).
 CAPTURES_PER_READ = 4
-# For each of our joints (Joint order), the k4abt joint it is taken from.
-K4ABT_OF_JOINT: tuple[int, ...] = (
-    0,  # SpineBase <- PELVIS
-    1,  # SpineMid <- SPINE_NAVEL
-    3,  # Neck <- NECK
-    26,  # Head <- HEAD
-    5, 6, 7, 8,  # ShoulderLeft, ElbowLeft, WristLeft, HandLeft
-    12, 13, 14, 15,  # ShoulderRight, ElbowRight, WristRight, HandRight
-    18, 19, 20, 21,  # HipLeft, KneeLeft, AnkleLeft, FootLeft
-    22, 23, 24, 25,  # HipRight, KneeRight, AnkleRight, FootRight
-    2,  # SpineShoulder <- SPINE_CHEST
-    9, 10,  # HandTipLeft, ThumbLeft
-    16, 17,  # HandTipRight, ThumbRight
-)  # fmt: skip
-assert len(K4ABT_OF_JOINT) == JOINT_COUNT
 STATE_OF_CONFIDENCE = (NOT_TRACKED, INFERRED, TRACKED, TRACKED)  # NONE, LOW, MEDIUM, HIGH
-# The depth camera's axes to ours: x and y reversed; and mm to m.
-_AXES_M = np.array([-1e-3, -1e-3, 1e-3])
 
 
 def skeleton_arrays(
@@ -69,7 +53,7 @@ def skeleton_arrays(
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8]]:
     """A k4abt skeleton as our ``(25, 3) float32`` metres (NaN where not tracked) and states."""
     raw = np.ctypeslib.as_array(skeleton.joints)  # structured: position, orientation, level
-    positions = np.asarray(raw["position"], dtype=np.float64)[list(K4ABT_OF_JOINT)] * _AXES_M
+    positions = k4abt_to_ours(raw["position"])
     levels = np.asarray(raw["confidence_level"])[list(K4ABT_OF_JOINT)]
     states = np.array(
         [
@@ -161,7 +145,7 @@ class AzureKinectDriver:
         self._background_sent = False
         self._last_depth_ns: int | None = None
         self.captures_dropped = 0  # captures the tracker had no room for
-        self.info = SensorInfo(sensor_id, Intrinsics(504.0, 504.0, 255.5, 211.5))
+        self.info = SensorInfo(sensor_id, AZURE_NFOV_CROPPED)
 
     def open(self) -> SensorInfo:
         lib = k4a.load_k4a()

@@ -13,7 +13,7 @@ from collections.abc import Iterator
 
 from capture.drivers.base import DriverError
 from capture.drivers.timeline import DepthImage, PlayedDriver, TimelinePlayer
-from capture.frames import DepthFrame, SkeletonFrame
+from capture.frames import DepthFrame, SensorInfo, SkeletonFrame
 from capture.recording.format import RecordingError
 from capture.recording.reader import Recording
 
@@ -91,3 +91,18 @@ class ReplayDriver(PlayedDriver):
     def _background(self) -> DepthImage | None:
         frame = self.recording.background_frames().get(self.sensor_id)
         return None if frame is None else frame.depth_mm
+
+
+class FramesDriver(PlayedDriver):
+    """Skeleton frames already in memory (a body-tracking file read by the caller) as a node
+    driver: each due at the session's time zero plus its ``host_time_ns`` (from 0)."""
+
+    def __init__(
+        self, info: SensorInfo, frames: list[SkeletonFrame], name: str, loop: bool = False
+    ) -> None:
+        if not frames:
+            raise DriverError(f"{name}: no frames to replay")
+        self.sensor_id = info.sensor_id
+        self.name = name
+        self.info = info
+        self.player = TimelinePlayer(frames, info.nominal_fps, loop)

@@ -25,8 +25,9 @@ from trainer.errors import UserError, call_command
 from trainer.studio_network import claim_output, open_studio
 
 DRIVER_HELP = (
-    "sim:K (sensor K of the simulated studio), replay:FILE, azure (Azure Kinect, or a Femto "
-    "Bolt / Mega through Orbbec's K4A wrapper, with body tracking), kinect2, or orbbec (depth only)"
+    "sim:K (sensor K of the simulated studio), replay:FILE (a recording, a k4abt JSON or a "
+    "Kinect v2 CSV), azure (Azure Kinect, or a Femto Bolt / Mega through Orbbec's K4A "
+    "wrapper, with body tracking), kinect2, or orbbec (depth only)"
 )
 
 
@@ -119,6 +120,8 @@ def open_driver(args: argparse.Namespace) -> Any:
     if kind == "replay":
         if not rest:
             raise UserError("--driver replay:FILE needs the recording's path")
+        if not rest.lower().endswith(".mcap"):
+            return _body_file_driver(rest, args)
         from capture.drivers.replay import ReplayDriver
 
         if args.id is None:
@@ -143,6 +146,16 @@ def open_driver(args: argparse.Namespace) -> Any:
 
         return OrbbecDriver(args.id or "orbbec", device_index=args.device)
     raise UserError(f"unknown driver {spec!r}; use {DRIVER_HELP}")
+
+
+def _body_file_driver(path: str, args: argparse.Namespace) -> Any:
+    """A body-tracking file (k4abt JSON, Kinect v2 CSV) played as its sensor."""
+    from capture.drivers.replay import FramesDriver
+    from trainer.body_files import on_host_clock, read_body_file
+
+    body = read_body_file(path, args.id)
+    frames = on_host_clock([body], shared_clock=False)
+    return FramesDriver(body.info, frames, f"replay:{path}", loop=args.loop)
 
 
 def _one_sensor_of(path: str) -> None:

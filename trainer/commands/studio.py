@@ -110,6 +110,32 @@ def add_studio_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]
     ins.add_argument("--json", action="store_true", help="print JSON instead of text")
     ins.set_defaults(func=run_inspect)
 
+    imp = sub.add_parser(
+        "import",
+        help="make one studio recording of body-tracking files, one per sensor",
+        description="Read each sensor's body-tracker output (the Azure Kinect Body Tracking "
+        "SDK offline processor's JSON, or a Kinect v2 CSV) and write them as one studio "
+        "recording (MCAP) that inspect, replay, calibrate and reconstruct read. Sensor ids "
+        "come from the file names unless --id gives them; the first file's sensor is the "
+        "reference.",
+    )
+    imp.add_argument("files", nargs="+", help="body-tracking files, one per sensor")
+    imp.add_argument("--out", required=True, help="recording to write (.mcap)")
+    imp.add_argument(
+        "--id",
+        action="append",
+        dest="ids",
+        help="the sensor id of each file, in order (repeat once per file)",
+    )
+    imp.add_argument(
+        "--shared-clock",
+        action="store_true",
+        help="the files' timestamps are on one clock (one PC, or sensors on a sync cable): "
+        "keep them; without it each file starts at 0 and the recording is marked unsynced",
+    )
+    imp.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    imp.set_defaults(func=run_import)
+
     err = sub.add_parser(
         "error-model",
         help="measure the simulated trackers' joint errors against the truth",
@@ -323,4 +349,28 @@ def run_error_model(args: argparse.Namespace) -> int:
     report = error_model_report(studio)
     report["motion"] = str(args.motion)
     print(json.dumps(report, indent=2) if args.json else error_model_text(report))
+    return 0
+
+
+def run_import(args: argparse.Namespace) -> int:
+    from trainer.body_files import import_studio
+
+    out = check_output_path(args.out, suffix=".mcap", inputs=args.files)
+    if out.exists() and not args.overwrite:
+        raise UserError(f"{out} exists; choose another --out or pass --overwrite")
+    try:
+        done = import_studio(args.files, out, args.ids, args.shared_clock, args.overwrite)
+    except ValueError as exc:
+        raise UserError(str(exc)) from exc
+    for f in done.files:
+        bodies = sum(fr.body_tracked for fr in f.frames)
+        print(
+            f"{f.info.sensor_id}: {len(f.frames)} frames ({bodies} with a body) at "
+            f"{f.info.nominal_fps:.1f} fps from {f.path} ({f.kind})"
+        )
+    note = "" if done.clock == "shared" else ": each file starts at 0"
+    print(
+        f"wrote {done.out}: {len(done.files)} sensors, {done.frames} frames, "
+        f"clock {done.clock}{note}"
+    )
     return 0
