@@ -75,6 +75,31 @@ REAL_DATA_MODULES = {
 }
 
 
+def compile_fake_sdk(source: str, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Build ``tests/fake_sdk/SOURCE.c`` into a shared library (the fake device SDKs the
+    driver tests load through the project's real ctypes bindings)."""
+    import shutil
+    import subprocess
+
+    cc = shutil.which("cc")
+    assert cc is not None, "the driver tests need a C compiler (cc); .ci/run installs gcc"
+    src = Path(__file__).parent / "fake_sdk" / f"{source}.c"
+    out = tmp_path_factory.mktemp(source) / f"lib{source}.so"
+    flags = ["-shared", "-fPIC", "-O1", "-Wall", "-Wextra", "-Werror"]
+    subprocess.run([cc, *flags, "-o", str(out), str(src)], check=True)
+    return out
+
+
+@pytest.fixture(scope="session")
+def fake_k4a_library(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return compile_fake_sdk("fake_k4a", tmp_path_factory)
+
+
+@pytest.fixture(scope="session")
+def fake_kinect20_library(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return compile_fake_sdk("fake_kinect20", tmp_path_factory)
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     if DATA.is_dir():
         return

@@ -5,7 +5,6 @@ and the error paths, through the real ctypes binding."""
 from __future__ import annotations
 
 import ctypes
-import shutil
 import subprocess
 import time
 from collections.abc import Iterator
@@ -24,26 +23,14 @@ from capture.skeleton import Joint as J
 FAKE_SOURCE = Path(__file__).parent / "fake_sdk" / "fake_k4a.c"
 
 
-@pytest.fixture(scope="module")
-def fake_library(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    cc = shutil.which("cc")
-    assert cc is not None, "the driver tests need a C compiler (cc); .ci/run installs gcc"
-    out = tmp_path_factory.mktemp("fake_k4a") / "libfake_k4a.so"
-    subprocess.run(
-        [cc, "-shared", "-fPIC", "-O1", "-Wall", "-Werror", "-o", str(out), str(FAKE_SOURCE)],
-        check=True,
-    )
-    return out
-
-
 @pytest.fixture
-def fake(fake_library: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[ctypes.CDLL]:
+def fake(fake_k4a_library: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[ctypes.CDLL]:
     """The fake library, reset, with both SDK paths pointing at it."""
-    monkeypatch.setenv(k4a.K4A_LIBRARY_ENV, str(fake_library))
-    monkeypatch.setenv(k4a.K4ABT_LIBRARY_ENV, str(fake_library))
+    monkeypatch.setenv(k4a.K4A_LIBRARY_ENV, str(fake_k4a_library))
+    monkeypatch.setenv(k4a.K4ABT_LIBRARY_ENV, str(fake_k4a_library))
     for name in ("FAKE_K4A_DEVICES", "FAKE_K4A_SYNC_IN", "FAKE_K4A_SYNC_OUT", "FAKE_K4ABT_FAIL"):
         monkeypatch.delenv(name, raising=False)
-    lib = ctypes.CDLL(str(fake_library))
+    lib = ctypes.CDLL(str(fake_k4a_library))
     lib.fake_calls.restype = ctypes.c_char_p
     lib.fake_tracker_fx.restype = ctypes.c_float
     lib.fake_reset()
@@ -230,7 +217,7 @@ def test_a_tracker_that_falls_behind_drops_captures_not_the_node(
 
 
 def test_a_node_process_on_the_azure_driver_feeds_the_studio_and_a_depth_only_node_is_named(
-    fake_library: Path, monkeypatch: pytest.MonkeyPatch
+    fake_k4a_library: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import os
     import sys
@@ -250,8 +237,8 @@ def test_a_node_process_on_the_azure_driver_feeds_the_studio_and_a_depth_only_no
         ServerConfig("tcp://127.0.0.1:0"),
         (NodeEntry("front"), NodeEntry("side")),
     )
-    env = {**os.environ, k4a.K4A_LIBRARY_ENV: str(fake_library)}
-    env[k4a.K4ABT_LIBRARY_ENV] = str(fake_library)
+    env = {**os.environ, k4a.K4A_LIBRARY_ENV: str(fake_k4a_library)}
+    env[k4a.K4ABT_LIBRARY_ENV] = str(fake_k4a_library)
     context: zmq.Context[zmq.Socket[bytes]] = zmq.Context()
     with NetworkStudio(studio_file) as studio:
         node = subprocess.Popen(

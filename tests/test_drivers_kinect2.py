@@ -6,8 +6,6 @@ conversions on SDK structures built here."""
 from __future__ import annotations
 
 import ctypes
-import shutil
-import subprocess
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -34,24 +32,12 @@ from trainer.cli import main
 FAKE_SOURCE = Path(__file__).parent / "fake_sdk" / "fake_kinect20.c"
 
 
-@pytest.fixture(scope="module")
-def fake_runtime(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    cc = shutil.which("cc")
-    assert cc is not None, "the driver tests need a C compiler (cc); .ci/run installs gcc"
-    out = tmp_path_factory.mktemp("fake_kinect20") / "libfake_kinect20.so"
-    subprocess.run(
-        [cc, "-shared", "-fPIC", "-O1", "-Wall", "-Werror", "-o", str(out), str(FAKE_SOURCE)],
-        check=True,
-    )
-    return out
-
-
 @pytest.fixture
-def fake(fake_runtime: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[ctypes.CDLL]:
-    monkeypatch.setenv(k20.KINECT20_LIBRARY_ENV, str(fake_runtime))
+def fake(fake_kinect20_library: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[ctypes.CDLL]:
+    monkeypatch.setenv(k20.KINECT20_LIBRARY_ENV, str(fake_kinect20_library))
     monkeypatch.delenv("FAKE_KINECT_AVAILABLE", raising=False)
     monkeypatch.delenv("FAKE_KINECT_BODIES", raising=False)
-    lib = ctypes.CDLL(str(fake_runtime))
+    lib = ctypes.CDLL(str(fake_kinect20_library))
     lib.fake_calls.restype = ctypes.c_char_p
     lib.fake_reset()
     yield lib

@@ -66,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     commands_calibrate.add_calibrate_command(sub)
     commands_reconstruct.add_reconstruct_command(sub)
     add_node_command(sub)
+    from trainer.commands.doctor import add_doctor_command
+
+    add_doctor_command(sub)
     add_library_commands(sub)
     add_score_commands(sub)
     from trainer.commands.report import add_report_commands  # report, progress, dashboard
