@@ -75,6 +75,17 @@ def _import_sdk() -> Any:
     return pyorbbecsdk
 
 
+def sdk_status() -> tuple[str, int | None]:
+    """What ``dojo doctor`` reports: the SDK's version and how many devices it sees (None
+    when it cannot say); :class:`DriverError` when the package is missing."""
+    ob = _import_sdk()
+    version = getattr(ob, "__version__", "unknown version")
+    try:
+        return f"pyorbbecsdk {version}", int(ob.Context().query_devices().get_count())
+    except ob.OBError as exc:
+        return f"pyorbbecsdk {version} ({exc})", None
+
+
 class OrbbecDriver:
     """An Orbbec Femto on this PC (``device_index`` among those attached)."""
 

@@ -100,21 +100,14 @@ def _kinect2() -> DriverCheck:
 
 
 def _orbbec() -> DriverCheck:
+    from capture.drivers.orbbec import sdk_status
+
     try:
-        import pyorbbecsdk
-    except ImportError:
-        return DriverCheck(
-            "orbbec",
-            False,
-            "the pyorbbecsdk2 package is not installed",
-            install=install_line("orbbec"),
-        )
-    version = getattr(pyorbbecsdk, "__version__", "unknown version")
-    try:
-        count = int(pyorbbecsdk.Context().query_devices().get_count())
-    except Exception as exc:  # the SDK's own error types: the count is then unknown
-        return DriverCheck("orbbec", True, f"pyorbbecsdk {version} ({exc})", None)
-    return DriverCheck("orbbec", True, f"pyorbbecsdk {version}", count)
+        found, count = sdk_status()
+    except DriverError:
+        missing = "the pyorbbecsdk2 package is not installed"
+        return DriverCheck("orbbec", False, missing, install=install_line("orbbec"))
+    return DriverCheck("orbbec", True, found, count)
 
 
 DRIVER_CHECKS: dict[str, Callable[[], DriverCheck]] = {
