@@ -134,6 +134,12 @@ def add_eval_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) 
         help="comma-separated seeds, each 0 or more (default 0,1,2)",
     )
     cal.add_argument("--icp", action="store_true", help="also refine with ICP on the T-pose")
+    cal.add_argument(
+        "--from-body",
+        action="store_true",
+        help="also calibrate from the body alone (a minute of the salsa and a PRECOG take, "
+        "no wand) and report its pose and time-offset errors beside the wand's",
+    )
     cal.add_argument("--json", action="store_true", help="print JSON instead of text")
     cal.set_defaults(func=run_eval_calibration)
 

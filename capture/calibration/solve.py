@@ -204,6 +204,16 @@ def world_from_reference(
     normal, offset = fit_floor_plane(
         points, np.array([0.0, 1.0, 0.0]), np.random.default_rng(FLOOR_RANSAC_SEED)
     )
+    return world_from_floor(normal, offset, sensor_positions_in_ref)
+
+
+def world_from_floor(
+    normal: npt.ArrayLike, offset: float, sensor_positions_in_ref: Mapping[str, FloatArray]
+) -> tuple[FloatArray, float]:
+    """The world frame from the floor in the reference's space (``normal . p = offset``,
+    normal up): up is the normal, y = 0 the floor, the reference on the +z axis looking
+    toward the origin, the origin under the centre of the sensors. Returns ``world_from_ref``
+    and the reference's height."""
     n = np.asarray(normal, dtype=np.float64)
     height = -float(offset)
     forward = np.array([0.0, 0.0, 1.0]) - n[2] * n

@@ -55,14 +55,23 @@ def add_calibrate_command(sub: argparse._SubParsersAction[argparse.ArgumentParse
         help="refine each pose with ICP on the T-pose point clouds (off by default: "
         "see docs/calibration.md for why)",
     )
+    cal.add_argument(
+        "--from-body",
+        action="store_true",
+        help="no wand: find each sensor's time offset and pose from what the sensors see of "
+        "one person at once (a T-pose, then 20 s or more of free movement), the floor from "
+        "the feet (docs/calibration.md, 'From the body')",
+    )
     cal.add_argument("--json", action="store_true", help="print JSON instead of text")
     cal.set_defaults(func=run_calibrate)
 
 
 def calibrate_recording(
-    path: Path, reference: str | None = None, use_icp: bool = False
+    path: Path, reference: str | None = None, use_icp: bool = False, from_body: bool = False
 ) -> tuple[CalibrationOutcome, Recording, float]:
     """Read, detect and solve; returns the outcome, the recording and the total seconds."""
+    from capture.calibration.body import body_frames, calibrate_from_body
+
     start = time.perf_counter()
     rec = Recording(path)
     ref = reference or rec.metadata.get("reference_sensor") or rec.sensor_ids[0]
@@ -70,8 +79,11 @@ def calibrate_recording(
     skeletons = (f for f in rec.frames(kinds={"skeleton"}) if isinstance(f, SkeletonFrame))
     depths = (f for f in rec.frames(kinds={"depth"}) if isinstance(f, DepthFrame))
     try:
-        data = gather_calibration_data(sensors, skeletons, depths, path.name)
-        outcome = calibrate(data, ref, use_icp=use_icp)
+        if from_body:
+            outcome = calibrate_from_body(body_frames(skeletons), ref)
+        else:
+            data = gather_calibration_data(sensors, skeletons, depths, path.name)
+            outcome = calibrate(data, ref, use_icp=use_icp)
     except CalibrationError as exc:
         raise UserError(f"{path}: calibration failed: {exc}") from exc
     return outcome, rec, time.perf_counter() - start
@@ -157,8 +169,16 @@ def run_calibrate(args: argparse.Namespace) -> int:
     elif args.recording is None:
         raise UserError("give a wand recording, or --studio STUDIO.toml to record one live")
     print(f"calibrating from {args.recording} ...", file=sys.stderr)
-    outcome, rec, total = calibrate_recording(Path(args.recording), args.reference, args.icp)
+    if args.from_body and (args.icp or args.studio):
+        raise UserError("--from-body reads a recording of the body: without --icp or --studio")
+    outcome, rec, total = calibrate_recording(
+        Path(args.recording), args.reference, args.icp, args.from_body
+    )
     report = outcome_report(outcome, rec, total)
+    if args.from_body:
+        from capture.calibration.body import BODY_VERDICT_RULE
+
+        report["verdict_rule"] = BODY_VERDICT_RULE
     try:
         write_calibration(outcome.to_calibration(Path(args.recording).name), out, args.force)
     except (CalibrationFileError, FileExistsError) as exc:

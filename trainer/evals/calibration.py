@@ -16,20 +16,28 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from capture.bench.icp import time_icp
 from capture.calibration.solve import calibrate, gather_calibration_data
 from capture.calibration.truth import errors_against_truth
 from capture.calibration.wand_detect import detect_wand_tip
 from capture.frames import DepthFrame, SkeletonFrame
+from capture.geometry import invert_pose
 from capture.layout import load_layout
+from capture.rigid import pose_difference
 from capture.sim.studio import SimulatedStudio, SimulationConfig
 from trainer.arg_types import seed_list
 from trainer.bench.writer import write_bench_section
 from trainer.errors import UserError
 from trainer.motion_input import load_motion
-from trainer.paths import WAND_CLIP
+from trainer.paths import DEMO_CLIP, DEMO_CLIP_FPS, SHARED_DATA, WAND_CLIP
 
 EVAL_CLIP = WAND_CLIP
+# The real clips calibration from the body is evaluated on (path, frame-rate override).
+# PRECOG takes are 5-14 s: a performer's six sequences are played one after the other.
+BODY_CLIPS = ("salsa", "precog")
+PRECOG_PERFORMER = 3
 # The calibration targets, printed beside the measurements.
 TARGET_ROTATION_DEG = 0.3
 TARGET_TRANSLATION_MM = 5.0
@@ -77,6 +85,133 @@ def simulate_and_calibrate(layout_name: str, seed: int, use_icp: bool = False) -
             for s in outcome.sensors
         },
     }
+
+
+# Calibration from the body: a minute of a real clip's motion after the T-pose (or the
+# whole clip where it is shorter), and the goals it is held to.
+BODY_SECONDS = 60.0
+BODY_TPOSE_S = 2.0
+BODY_TARGET_ROTATION_DEG = 1.0
+BODY_TARGET_TRANSLATION_MM = 20.0
+BODY_TARGET_OFFSET_MS = 5.0
+
+
+def _body_clip(name: str) -> Any:
+    from capture.clip import clip_from_positions
+
+    if name == "salsa":
+        return load_motion(str(DEMO_CLIP), DEMO_CLIP_FPS)
+    folder = SHARED_DATA / "precog_fight"
+    takes = [load_motion(str(folder / f"Seq{k}_{PRECOG_PERFORMER}.csv")) for k in range(1, 7)]
+    positions = np.concatenate([t.positions_m for t in takes])
+    return clip_from_positions(positions, takes[0].fps)
+
+
+def body_calibration_run(clip_name: str, layout_name: str, seed: int) -> dict[str, Any]:
+    """Simulate ``clip_name``'s motion in a studio, calibrate from the body alone, and
+    compare every sensor's pose and time offset with the truth."""
+    from capture.calibration.body import body_frames, calibrate_from_body
+
+    layout = load_layout(layout_name)
+    config = SimulationConfig(seconds=BODY_SECONDS, seed=seed, tpose_seconds=BODY_TPOSE_S)
+    studio = SimulatedStudio(_body_clip(clip_name), layout, config)
+    skeletons = (f for f in studio.frames(("skeleton",)) if isinstance(f, SkeletonFrame))
+    outcome = calibrate_from_body(body_frames(skeletons), layout.reference_sensor)
+    errors = errors_against_truth(
+        {s.sensor_id: s.world_from_sensor for s in outcome.sensors},
+        studio.true_world_from_sensor,
+        layout.reference_sensor,
+    )
+    # The pose solve apart from the floor: each sensor against the reference.
+    ref = layout.reference_sensor
+    world = {s.sensor_id: s.world_from_sensor for s in outcome.sensors}
+    relative = {
+        sid: pose_difference(
+            invert_pose(world[ref]) @ world[sid],
+            invert_pose(studio.true_world_from_sensor[ref]) @ studio.true_world_from_sensor[sid],
+        )
+        for sid in world
+    }
+    # The truth of a time offset: the difference of the two sensors' delivery latencies.
+    latency = {sid: run.clock.latency_s for sid, run in studio.runs.items()}
+    ref_latency = latency[layout.reference_sensor]
+    return {
+        "clip": clip_name,
+        "layout": layout_name,
+        "seed": seed,
+        "seconds": studio.end_s,
+        "solve_s": outcome.solve_s,
+        "sensors": {
+            s.sensor_id: {
+                "rotation_deg": errors[s.sensor_id].rotation_deg,
+                "translation_mm": errors[s.sensor_id].translation_mm,
+                "offset_error_ms": s.time_offset_ms - 1e3 * (latency[s.sensor_id] - ref_latency),
+                "relative_rotation_deg": relative[s.sensor_id][0],
+                "relative_translation_mm": relative[s.sensor_id][1],
+                "samples": s.samples,
+                "verdict": s.verdict,
+            }
+            for s in outcome.sensors
+        },
+    }
+
+
+def evaluate_body(seeds: list[int], layouts: list[str]) -> dict[str, Any]:
+    runs = []
+    for clip_name in BODY_CLIPS:
+        for layout_name in layouts:
+            for seed in seeds:
+                print(
+                    f"  from the body: {clip_name}, {layout_name}, seed {seed} ...", file=sys.stderr
+                )
+                runs.append(body_calibration_run(clip_name, layout_name, seed))
+    keys = ("rotation_deg", "translation_mm", "offset_error_ms")
+    worst = {
+        key: max(abs(v[key]) for r in runs for v in r["sensors"].values())
+        for key in (*keys, "relative_rotation_deg", "relative_translation_mm")
+    }
+    within = sum(
+        v["rotation_deg"] <= BODY_TARGET_ROTATION_DEG
+        and v["translation_mm"] <= BODY_TARGET_TRANSLATION_MM
+        and abs(v["offset_error_ms"]) <= BODY_TARGET_OFFSET_MS
+        for r in runs
+        for v in r["sensors"].values()
+    )
+    total = sum(len(r["sensors"]) for r in runs)
+    return {"runs": runs, "worst": worst, "sensors_within_goals": within, "sensors": total}
+
+
+def body_text(result: dict[str, Any]) -> str:
+    lines = [
+        "calibration from the body (no wand): "
+        f"{BODY_SECONDS:g} s of motion after a {BODY_TPOSE_S:g} s T-pose (or the whole clip)",
+        f"{'clip':8s}{'layout':>7s}{'seed':>5s}  {'worst rot':>9s}{'worst pos':>11s}"
+        f"{'worst offset':>14s}  per sensor: rot deg / pos mm / offset ms",
+    ]
+    for r in result["runs"]:
+        v = r["sensors"].values()
+        per = ", ".join(
+            f"{sid} {x['rotation_deg']:.2f}/{x['translation_mm']:.0f}/{x['offset_error_ms']:+.1f}"
+            for sid, x in r["sensors"].items()
+        )
+        lines.append(
+            f"{r['clip']:8s}{r['layout']:>7s}{r['seed']:5d}  "
+            f"{max(x['rotation_deg'] for x in v):7.2f}deg"
+            f"{max(x['translation_mm'] for x in v):9.1f}mm"
+            f"{max(abs(x['offset_error_ms']) for x in v):12.1f}ms  {per}"
+        )
+    w = result["worst"]
+    lines.append(
+        f"against the reference alone (the floor apart): worst {w['relative_rotation_deg']:.2f} "
+        f"deg, {w['relative_translation_mm']:.1f} mm"
+    )
+    lines.append(
+        f"worst over every run: {w['rotation_deg']:.2f} deg, {w['translation_mm']:.1f} mm, "
+        f"{w['offset_error_ms']:.1f} ms; goals {BODY_TARGET_ROTATION_DEG:g} deg, "
+        f"{BODY_TARGET_TRANSLATION_MM:g} mm, {BODY_TARGET_OFFSET_MS:g} ms: "
+        f"{result['sensors_within_goals']} of {result['sensors']} sensors within all three"
+    )
+    return "\n".join(lines)
 
 
 def evaluate(layout_name: str, seeds: list[int], use_icp: bool) -> dict[str, Any]:
@@ -142,10 +277,12 @@ def run_eval_calibration(args: argparse.Namespace) -> int:
     seeds = _seeds(args.seeds)
     layouts = ["four", "eight"] if args.layout == "both" else [args.layout]
     results = [evaluate(name, seeds, args.icp) for name in layouts]
+    body = evaluate_body(seeds, layouts) if args.from_body else None
     if args.json:
-        print(json.dumps(results, indent=2))
+        print(json.dumps(results if body is None else {"wand": results, "body": body}, indent=2))
     else:
-        print("\n\n".join(evaluation_text(r) for r in results))
+        texts = [evaluation_text(r) for r in results] + ([body_text(body)] if body else [])
+        print("\n\n".join(texts))
     return 0
 
 

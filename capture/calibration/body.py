@@ -1,0 +1,621 @@
+"""Calibration from the body, no wand: each sensor's time offset and pose from what it and the
+reference sensor see of one person at once (a T-pose, then free movement).
+
+1. Each sensor's tracked joints become tracks on the host clock, one per joint (the clock
+   fit of :func:`capture.calibration.wand_sync.build_track`; inferred joints are left out).
+2. For each sensor against its parent (the reference, or a neighbour chained to it, as for
+   the wand, :func:`capture.calibration.extrinsics.chain_parents`):
+   - the coarse time offset from the torso's speed, which no rigid transform changes: the
+     cross-correlation of the two speed curves over +-``COARSE_OFFSET_S``;
+   - the fine offset, near it, from the rigid residual of the joints whose labels cannot be
+     swapped (spine, neck, head), as the wand's offset is found from its tip;
+   - a first pose from those joints (trimmed Kabsch);
+   - left and right: per sample, the source's paired joints as labelled or crossed,
+     whichever lies nearer the target's under that pose (a sensor that sees the back
+     reports them swapped; two sensors that both see it swapped agree, which is all a rigid
+     fit needs);
+   - the pose again from every joint both track, labels resolved, trimmed against outliers.
+3. The floor from the reference sensor's feet: the plane through, per frame, the lower
+   foot (RANSAC), its normal up; the world frame then follows the wand calibration's
+   conventions (:func:`capture.calibration.solve.world_from_floor`).
+
+Everything here is pure: the frames come in as arrays.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy.optimize import minimize_scalar
+
+from capture.arrays import BoolArray, FloatArray, IntArray
+from capture.calibration.extrinsics import chain_parents, trimmed_kabsch
+from capture.calibration.solve import CalibrationOutcome, SensorOutcome, world_from_floor
+from capture.calibration.wand_sync import SensorTrack, build_track
+from capture.errors import CalibrationError
+from capture.frames import SkeletonFrame
+from capture.rigid import DegenerateGeometryError
+from capture.skeleton import JOINT_COUNT, MIRROR, TRACKED
+from capture.skeleton import Joint as J
+
+# Joints whose left/right labels a tracker cannot swap: the coarse offset, the fine offset
+# and the first pose rest on them.
+LABEL_FREE: tuple[int, ...] = (J.SpineBase, J.SpineMid, J.SpineShoulder, J.Neck, J.Head)
+# Paired joints on the left side (their mirrors are the right side's).
+LEFT_JOINTS: tuple[int, ...] = tuple(j for j in range(JOINT_COUNT) if MIRROR[j] > j)
+# Samples every 50 ms, as for the wand; every one of a minute of movement is used.
+SAMPLE_PERIOD_S = 0.05
+# The coarse offset is searched this far either way: files of sensors started by hand, or
+# delivery latencies; the speed curves are sampled every COARSE_STEP_S for it.
+COARSE_OFFSET_S = 3.0
+COARSE_STEP_S = 0.01
+# The speed curves are smoothed over this before they are compared, and this many of their
+# best correlation peaks, at least PEAK_SEPARATION_S apart, are tried by the rigid fit.
+SPEED_SMOOTHING_S = 0.1
+COARSE_CANDIDATES = 5
+PEAK_SEPARATION_S = 0.2
+# Each candidate's neighbourhood, +-CANDIDATE_WINDOW_S every COARSE_STEP_S, is searched by
+# the rigid fit: a speed curve's peak can lie a couple of hundred ms from the true offset.
+CANDIDATE_WINDOW_S = 0.3
+# The fine offset, around the coarse one: a grid +-FINE_WINDOW_S every FINE_STEP_S, then a
+# bounded refinement to FINE_TOLERANCE_S.
+FINE_WINDOW_S = 0.06
+FINE_STEP_S = 0.005
+FINE_TOLERANCE_S = 0.0002
+# The offset's cost is robust beyond this residual (m): about a tracker's joint error.
+OFFSET_COST_SCALE_M = 0.05
+# Fewest common samples (50 ms apart) of the torso for a pair to be solved: 20 s.
+MIN_COMMON_SAMPLES = 400
+# Rounds of label resolution and refit.
+LABEL_ROUNDS = 2
+# The final fit (centred_fit): a joint needs this many samples seen by both sensors to take
+# part; rounds of reweighting and trimming; pairs beyond TRIM_FACTOR times their joint's
+# median residual are dropped (as for the wand: 4.6 sigma of a Gaussian 3-D distance, whose
+# median is MEDIAN_PER_SIGMA sigma per axis).
+MIN_JOINT_SAMPLES = 50
+CENTRED_ROUNDS = 4
+TRIM_FACTOR = 3.0
+MEDIAN_PER_SIGMA = 1.54
+# The floor: the lower foot of each frame of every sensor, in the reference's space; a plane
+# trimmed to the points within FLOOR_TRIM x the median distance, FLOOR_ROUNDS times.
+FLOOR_JOINTS: tuple[int, ...] = (J.FootLeft, J.FootRight)
+FLOOR_TRIM = 2.5
+FLOOR_ROUNDS = 5
+MIN_FLOOR_POINTS = 100
+# A standing person's foot joint lies this far above the floor: the median of the lower
+# foot's height in the CMU salsa takes 60_01, 60_02 and 60_03 (3.2, 3.0 and 3.0 cm); in
+# 61_01 it is 4.2 cm, in PRECOG Seq1_1, Seq1_2 and Seq1_10 7.2, 1.3 and 2.3 cm.
+FOOT_ABOVE_FLOOR_M = 0.03
+# Verdict: 30 s of common view (50 ms samples) is good, the minimum (20 s) a check.
+GOOD_BODY_SAMPLES = 600
+BODY_VERDICT_RULE = (
+    "verdict (from the body): good = 30 s or more seen with its parent sensor; check = "
+    "20-30 s; the residual is the trackers' own joint error, not the calibration's"
+)
+
+
+@dataclass(frozen=True)
+class BodyFrames:
+    """One sensor's skeleton frames as arrays: ``device_ns``, ``host_ns`` ``(T,)``,
+    ``joints`` ``(T, 25, 3)`` in its camera space, ``states`` ``(T, 25)``."""
+
+    sensor_id: str
+    device_ns: IntArray
+    host_ns: IntArray
+    joints: FloatArray
+    states: npt.NDArray[np.uint8]
+
+
+@dataclass(frozen=True)
+class BodyPairSolution:
+    target: str
+    source: str
+    target_from_source: FloatArray
+    offset_ns: int
+    coarse_offset_ns: int
+    residual_rms_mm: float
+    samples: int  # common samples of the torso
+    points_used: int  # joint pairs the final fit kept
+    swapped_share: float  # of the samples, those with the source's labels crossed
+
+
+@dataclass(frozen=True)
+class BodySensorSolution:
+    sensor_id: str
+    ref_from_sensor: FloatArray
+    time_offset_ms: float
+    residual_rms_mm: float
+    samples: int
+    chained_through: tuple[str, ...]
+    swapped_share: float
+
+
+def joint_tracks(frames: BodyFrames) -> dict[int, SensorTrack]:
+    """Per joint, its tracked positions as a track on the host clock (joints tracked in
+    fewer than two frames are left out)."""
+    out = {}
+    for j in range(JOINT_COUNT):
+        ok = (frames.states[:, j] == TRACKED) & np.isfinite(frames.joints[:, j]).all(axis=1)
+        if np.count_nonzero(ok) >= 2:
+            out[j] = build_track(
+                frames.sensor_id,
+                frames.device_ns,
+                frames.host_ns,
+                frames.device_ns[ok],
+                frames.joints[ok, j],
+            )
+    return out
+
+
+def _positions(tracks: Mapping[int, SensorTrack], joints: Sequence[int], t: IntArray) -> FloatArray:
+    """``(T, len(joints), 3)``: each joint's track at ``t``, NaN where it has none."""
+    out = np.full((t.size, len(joints), 3), np.nan)
+    for k, j in enumerate(joints):
+        if j in tracks:
+            out[:, k] = tracks[j].positions_at(t)
+    return out
+
+
+def _torso_centre(tracks: Mapping[int, SensorTrack], t: IntArray) -> FloatArray:
+    """``(T, 3)``: the mean of the label-free joints known at each time (NaN if none)."""
+    p = _positions(tracks, LABEL_FREE, t)
+    known = np.isfinite(p[..., 0])
+    count = known.sum(axis=1)
+    total = np.where(known[..., None], p, 0.0).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count[:, None] > 0, total / count[:, None], np.nan)
+
+
+def _span(tracks: Mapping[int, SensorTrack]) -> tuple[int, int]:
+    return min(t.start_ns for t in tracks.values()), max(t.end_ns for t in tracks.values())
+
+
+def _speed(tracks: Mapping[int, SensorTrack], t: IntArray) -> FloatArray:
+    centre = _torso_centre(tracks, t)
+    return np.asarray(np.linalg.norm(np.gradient(centre, axis=0), axis=1))
+
+
+def coarse_offsets_ns(
+    target: Mapping[int, SensorTrack], source: Mapping[int, SensorTrack]
+) -> list[int]:
+    """Candidate shifts of ``source``'s clock against ``target``'s, best first: the peaks of
+    the normalised cross-correlation of the two torso speed curves over +-COARSE_OFFSET_S
+    (a rhythmic dance has several, a beat apart; the rigid fit tells them apart), and 0."""
+    step = round(COARSE_STEP_S * 1e9)
+    (t0, t1), (s0, s1) = _span(target), _span(source)
+    lag = round(COARSE_OFFSET_S / COARSE_STEP_S)
+    times = np.arange(min(t0, s0) - lag * step, max(t1, s1) + lag * step, step, dtype=np.int64)
+    a, b = _smoothed(_speed(target, times)), _smoothed(_speed(source, times))
+    scores = np.full(2 * lag + 1, -np.inf)
+    for k in range(-lag, lag + 1):
+        bb = np.roll(b, -k)  # source at t + k steps
+        ok = np.isfinite(a) & np.isfinite(bb)
+        if k > 0:
+            ok[-k:] = False
+        elif k < 0:
+            ok[:-k] = False
+        if np.count_nonzero(ok) < MIN_COMMON_SAMPLES:
+            continue
+        x, y = a[ok] - a[ok].mean(), bb[ok] - bb[ok].mean()
+        denom = float(np.sqrt((x * x).sum() * (y * y).sum()))
+        if denom > 0:
+            scores[k + lag] = float((x * y).sum()) / denom
+    peaks = [
+        k for k in range(1, scores.size - 1)
+        if np.isfinite(scores[k]) and scores[k] >= scores[k - 1] and scores[k] >= scores[k + 1]
+    ]  # fmt: skip
+    peaks.sort(key=lambda k: -scores[k])
+    chosen: list[int] = []
+    for k in peaks:
+        if all(abs(k - c) * COARSE_STEP_S >= PEAK_SEPARATION_S for c in chosen):
+            chosen.append(k)
+        if len(chosen) == COARSE_CANDIDATES:
+            break
+    candidates = [(k - lag) * step for k in chosen]
+    return candidates + ([0] if 0 not in candidates else [])
+
+
+def _smoothed(x: FloatArray) -> FloatArray:
+    """A moving mean over SPEED_SMOOTHING_S (NaN stays NaN): the trackers' jitter out."""
+    width = max(1, round(SPEED_SMOOTHING_S / COARSE_STEP_S))
+    known = np.isfinite(x)
+    kernel = np.ones(width)
+    total = np.convolve(np.where(known, x, 0.0), kernel, mode="same")
+    count = np.convolve(known.astype(float), kernel, mode="same")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(known & (count > 0), total / count, np.nan)
+
+
+def _centred_cost(a: FloatArray, b: FloatArray) -> float:
+    """The robust cost of fitting ``b`` onto ``a`` (``(T, J, 3)``, NaN where unknown), each
+    joint about its own mean (a tracker's constant joint offsets do not count); ``inf``
+    with too few pairs."""
+    valid = np.isfinite(a[..., 0]) & np.isfinite(b[..., 0])
+    if np.count_nonzero(valid) < MIN_COMMON_SAMPLES:
+        return float("inf")
+    count = np.maximum(valid.sum(axis=0), 1)[:, None]
+    a0, b0 = np.where(valid[..., None], a, 0.0), np.where(valid[..., None], b, 0.0)
+    p, q = b0 - b0.sum(axis=0) / count, a0 - a0.sum(axis=0) / count
+    p, q = p[valid], q[valid]
+    u, _, vt = np.linalg.svd(p.T @ q)
+    rotation = vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T))]) @ u.T
+    r = np.linalg.norm(p @ rotation.T - q, axis=1)
+    scale = OFFSET_COST_SCALE_M
+    return float(scale**2 * np.mean(np.log1p((r / scale) ** 2)))
+
+
+def _cost_at(
+    target: Mapping[int, SensorTrack],
+    source: Mapping[int, SensorTrack],
+    joints: Sequence[int],
+    t: IntArray,
+    delta: int,
+    swapped: BoolArray | None = None,
+) -> float:
+    """:func:`_centred_cost` of ``joints`` with the source at ``t + delta`` (its labels
+    crossed where ``swapped``; ``joints`` then every joint, in order)."""
+    b = _positions(source, joints, t + delta)
+    if swapped is not None:
+        b = np.where(swapped[:, None, None], b[:, list(MIRROR)], b)
+    return _centred_cost(_positions(target, joints, t), b)
+
+
+def _label_free_cost(
+    target: Mapping[int, SensorTrack], source: Mapping[int, SensorTrack], t: IntArray, delta: int
+) -> float:
+    return _cost_at(target, source, LABEL_FREE, t, delta)
+
+
+def _refine(cost: Callable[[int], float], around: int, half_window_ns: int) -> int:
+    """The minimum of ``cost`` within ``around`` +- ``half_window_ns`` (bounded search)."""
+    found = minimize_scalar(
+        lambda d: cost(round(d)),
+        bounds=(float(around - half_window_ns), float(around + half_window_ns)),
+        method="bounded",
+        options={"xatol": FINE_TOLERANCE_S * 1e9},
+    )
+    return round(float(found.x))
+
+
+def fine_offset_ns(
+    target: Mapping[int, SensorTrack], source: Mapping[int, SensorTrack], t: IntArray, around: int
+) -> int:
+    """The offset near ``around`` with the least centred cost of the label-free joints."""
+    step = round(FINE_STEP_S * 1e9)
+    half = round(FINE_WINDOW_S / FINE_STEP_S)
+    grid = around + step * np.arange(-half, half + 1)
+    costs = [_label_free_cost(target, source, t, int(d)) for d in grid]
+    k = int(np.argmin(costs))
+    if not np.isfinite(costs[k]):
+        return around
+    return _refine(lambda d: _label_free_cost(target, source, t, d), int(grid[k]), step)
+
+
+def _swapped(moved: FloatArray, target: FloatArray) -> BoolArray:
+    """Per sample ``(T,)``: do the source's paired joints (``moved`` into the target's space,
+    ``(T, 25, 3)``) lie nearer the target's crossed than as labelled?"""
+    left, right = list(LEFT_JOINTS), [MIRROR[j] for j in LEFT_JOINTS]
+
+    def dist(a: FloatArray, b: FloatArray) -> FloatArray:
+        d = np.linalg.norm(a - b, axis=-1)
+        return np.where(np.isfinite(d), d, 0.0)
+
+    both = (
+        np.isfinite(moved[:, left, 0]) & np.isfinite(moved[:, right, 0])
+        & np.isfinite(target[:, left, 0]) & np.isfinite(target[:, right, 0])
+    )  # fmt: skip
+    direct = (
+        (dist(moved[:, left], target[:, left]) + dist(moved[:, right], target[:, right])) * both
+    ).sum(axis=1)
+    crossed = (
+        (dist(moved[:, left], target[:, right]) + dist(moved[:, right], target[:, left])) * both
+    ).sum(axis=1)
+    return np.asarray(crossed < direct)
+
+
+@dataclass(frozen=True)
+class CentredFit:
+    target_from_source: FloatArray
+    residual_rms_mm: float  # of the kept pairs, each joint about its own mean
+    points_used: int
+
+
+def centred_fit(source: FloatArray, target: FloatArray) -> CentredFit:
+    """``target_from_source`` from two sensors' joints ``(T, 25, 3)`` (NaN where unknown),
+    each joint free to carry its own constant offset between the two trackers.
+
+    A tracker's joint centres are not the anatomical ones, and two trackers place them
+    differently: a constant offset per joint, which a plain fit of all points turns into a
+    tilt (the head is always high and the feet low). Here each joint is taken about its own
+    mean over the samples, so the rotation rests on the joints' motion only; each joint
+    counts with the inverse of its residual variance (robust: from the median), which the
+    data give, and pairs beyond TRIM_FACTOR times their joint's median residual are
+    dropped, a few rounds. The translation is the weighted mean of the joints' own ones.
+    """
+    valid = np.isfinite(source[..., 0]) & np.isfinite(target[..., 0])
+    enough = valid.sum(axis=0) >= MIN_JOINT_SAMPLES
+    valid &= enough[None, :]
+    if np.count_nonzero(enough) < 3:
+        raise DegenerateGeometryError("fewer than three joints seen by both often enough")
+    src0, tgt0 = np.where(valid[..., None], source, 0.0), np.where(valid[..., None], target, 0.0)
+    count = np.maximum(valid.sum(axis=0), 1)[:, None]
+    mean_s, mean_t = src0.sum(axis=0) / count, tgt0.sum(axis=0) / count
+    p, q = src0 - mean_s, tgt0 - mean_t
+    weight = enough.astype(np.float64)
+    keep = valid
+    rotation = np.eye(3)
+    residual = np.zeros(valid.shape)
+    for _ in range(CENTRED_ROUNDS):
+        w = np.where(keep, weight[None, :], 0.0)[..., None]
+        h = (p * w).reshape(-1, 3).T @ q.reshape(-1, 3)
+        u, _, vt = np.linalg.svd(h)
+        d = np.sign(np.linalg.det(vt.T @ u.T))
+        rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+        residual = np.where(valid, np.linalg.norm(p @ rotation.T - q, axis=2), np.nan)
+        median = np.nanmedian(np.where(enough[None, :], residual, np.nan), axis=0)
+        spread = np.where(enough, median, np.inf)
+        weight = np.where(enough, 1.0 / (spread / MEDIAN_PER_SIGMA) ** 2, 0.0)
+        keep = valid & (residual <= TRIM_FACTOR * spread[None, :])
+    if not np.isfinite(rotation).all() or weight.sum() <= 0:
+        raise DegenerateGeometryError("the joints' motion fixes no rotation")
+    shifts = mean_t - mean_s @ rotation.T
+    out = np.eye(4)
+    out[:3, :3] = rotation
+    out[:3, 3] = (shifts * weight[:, None]).sum(axis=0) / weight.sum()
+    kept = residual[keep]
+    rms = float(np.sqrt(np.mean(kept**2)) * 1e3) if kept.size else float("inf")
+    return CentredFit(out, rms, int(np.count_nonzero(keep)))
+
+
+def _best_coarse(
+    target_id: str,
+    target: Mapping[int, SensorTrack],
+    source_id: str,
+    source: Mapping[int, SensorTrack],
+    period: int,
+) -> int:
+    """The offset near the coarse candidates whose label-free joints fit best (to 10 ms)."""
+    best, best_cost = None, np.inf
+    t0, t1 = _span(target)
+    t = np.arange(t0, t1, period, dtype=np.int64)
+    step = round(COARSE_STEP_S * 1e9)
+    half = round(CANDIDATE_WINDOW_S / COARSE_STEP_S)
+    for candidate in coarse_offsets_ns(target, source):
+        for d in candidate + step * np.arange(-half, half + 1):
+            cost = _label_free_cost(target, source, t, int(d))
+            if cost < best_cost:
+                best, best_cost = int(d), cost
+    if best is None:
+        raise CalibrationError(
+            f"sensors {target_id} and {source_id} never see the body move at the same time"
+        )
+    return best
+
+
+def solve_body_pair(
+    target_id: str,
+    target: Mapping[int, SensorTrack],
+    source_id: str,
+    source: Mapping[int, SensorTrack],
+    period_s: float = SAMPLE_PERIOD_S,
+) -> BodyPairSolution:
+    """``target_from_source`` and the time offset of one pair of sensors (steps 2 above)."""
+    for sid, tracks in ((target_id, target), (source_id, source)):
+        if not any(j in tracks for j in LABEL_FREE):
+            raise CalibrationError(f"sensor {sid} never tracks the body's torso")
+    period = round(period_s * 1e9)
+    coarse = _best_coarse(target_id, target, source_id, source, period)
+    t0, t1 = _span(target)
+    s0, s1 = _span(source)
+    start, end = max(t0, s0 - coarse), min(t1, s1 - coarse)
+    if end - start < MIN_COMMON_SAMPLES * period:
+        raise CalibrationError(
+            f"sensors {target_id} and {source_id} see the body together for only "
+            f"{max(0, end - start) / 1e9:.1f} s, need {MIN_COMMON_SAMPLES * period_s:.0f} s"
+        )
+    t = np.arange(start, end, period, dtype=np.int64)
+    offset = fine_offset_ns(target, source, t, coarse)
+    a_free = _positions(target, LABEL_FREE, t).reshape(-1, 3)
+    b_free = _positions(source, LABEL_FREE, t + offset).reshape(-1, 3)
+    ok = np.isfinite(a_free[:, 0]) & np.isfinite(b_free[:, 0])
+    samples = int(np.count_nonzero(np.isfinite(a_free.reshape(t.size, -1, 3)[:, 1, 0])))
+    if np.count_nonzero(ok) < MIN_COMMON_SAMPLES:
+        raise CalibrationError(
+            f"sensors {target_id} and {source_id} track the torso together in only "
+            f"{np.count_nonzero(ok)} samples, need {MIN_COMMON_SAMPLES}"
+        )
+    try:
+        transform, _, _ = trimmed_kabsch(b_free[ok], a_free[ok])
+        every = list(range(JOINT_COUNT))
+        a_all = _positions(target, every, t)
+        b_all = _positions(source, every, t + offset)
+        swapped = np.zeros(t.size, dtype=bool)
+        for _ in range(LABEL_ROUNDS):
+            moved = b_all @ transform[:3, :3].T + transform[:3, 3]
+            swapped = _swapped(moved, a_all)
+            b_fixed = np.where(swapped[:, None, None], b_all[:, list(MIRROR)], b_all)
+            fit = centred_fit(b_fixed, a_all)
+            transform = fit.target_from_source
+        # The offset once more, on every joint now that the labels are known; then the pose.
+        step = round(FINE_STEP_S * 1e9)
+        offset = _refine(lambda d: _cost_at(target, source, every, t, d, swapped), offset, step)
+        b_all = _positions(source, every, t + offset)
+        b_fixed = np.where(swapped[:, None, None], b_all[:, list(MIRROR)], b_all)
+        fit = centred_fit(b_fixed, a_all)
+        transform = fit.target_from_source
+    except DegenerateGeometryError as exc:
+        raise CalibrationError(
+            f"the body's path seen by {source_id} and {target_id} fixes no rigid transform "
+            f"({exc}); move about the whole space"
+        ) from exc
+    return BodyPairSolution(
+        target=target_id,
+        source=source_id,
+        target_from_source=transform,
+        offset_ns=offset,
+        coarse_offset_ns=coarse,
+        residual_rms_mm=fit.residual_rms_mm,
+        samples=samples,
+        points_used=fit.points_used,
+        swapped_share=float(np.mean(swapped)),
+    )
+
+
+def _common_torso_samples(
+    a: Mapping[int, SensorTrack], b: Mapping[int, SensorTrack], period_ns: int
+) -> int:
+    """Samples where both see the torso at equal host times (for choosing the chain)."""
+    (a0, a1), (b0, b1) = _span(a), _span(b)
+    start, end = max(a0, b0), min(a1, b1)
+    if end <= start:
+        return 0
+    t = np.arange(start, end, period_ns, dtype=np.int64)
+    return int(
+        np.count_nonzero(
+            np.isfinite(_torso_centre(a, t)[:, 0]) & np.isfinite(_torso_centre(b, t)[:, 0])
+        )
+    )
+
+
+def solve_from_body(
+    frames: Mapping[str, BodyFrames], reference: str, period_s: float = SAMPLE_PERIOD_S
+) -> dict[str, BodySensorSolution]:
+    """Every sensor's ``ref_from_sensor`` and time offset from the body (steps 1 and 2)."""
+    if reference not in frames:
+        raise CalibrationError(f"reference sensor {reference} is not among {', '.join(frames)}")
+    tracks = {sid: joint_tracks(f) for sid, f in frames.items()}
+    for sid, t in tracks.items():
+        if not any(j in t for j in LABEL_FREE):
+            raise CalibrationError(
+                f"sensor {sid} never tracked a body: calibration from the body needs every "
+                "sensor to see the person (a driver without a body tracker cannot take part)"
+            )
+    period = round(period_s * 1e9)
+    ids = list(frames)
+    counts = {}
+    for i, a in enumerate(ids):
+        for b in ids[i + 1 :]:
+            counts[(a, b)] = counts[(b, a)] = _common_torso_samples(tracks[a], tracks[b], period)
+    # The coarse offsets can be seconds (files started by hand): chain on overlap of spans.
+    parents = chain_parents(ids, reference, counts, MIN_COMMON_SAMPLES)
+    lost = [s for s in ids if s != reference and s not in parents]
+    if lost:
+        raise CalibrationError(
+            f"sensors {', '.join(lost)} see the body together with no chain of sensors "
+            f"reaching {reference} for {MIN_COMMON_SAMPLES * period_s:.0f} s: move where "
+            "neighbouring sensors see you at once"
+        )
+    out = {
+        reference: BodySensorSolution(
+            reference, np.eye(4), 0.0, 0.0, len(frames[reference].host_ns), (), 0.0
+        )
+    }
+    offsets = {reference: 0}
+
+    def depth(s: str) -> int:
+        return 0 if s == reference else 1 + depth(parents[s])
+
+    for sid in sorted(parents, key=depth):
+        p = parents[sid]
+        pair = solve_body_pair(p, tracks[p], sid, tracks[sid], period_s)
+        offsets[sid] = offsets[p] + pair.offset_ns
+        chain = (*out[p].chained_through, p) if p != reference else ()
+        out[sid] = BodySensorSolution(
+            sid,
+            out[p].ref_from_sensor @ pair.target_from_source,
+            offsets[sid] * 1e-6,
+            pair.residual_rms_mm,
+            pair.samples,
+            chain,
+            pair.swapped_share,
+        )
+    return {s: out[s] for s in ids}
+
+
+def lower_feet(frames: BodyFrames) -> FloatArray:
+    """``(N, 3)``: per frame, the lower of the sensor's tracked feet (along its own y)."""
+    feet = frames.joints[:, list(FLOOR_JOINTS)]
+    ok = (frames.states[:, list(FLOOR_JOINTS)] == TRACKED) & np.isfinite(feet).all(axis=2)
+    height = np.where(ok, feet[..., 1], np.inf)
+    k = np.argmin(height, axis=1)
+    rows = np.flatnonzero(np.isfinite(height.min(axis=1)))
+    return np.asarray(feet[rows, k[rows]])
+
+
+def floor_from_feet(points: FloatArray, up_hint: FloatArray) -> tuple[FloatArray, float]:
+    """The floor through foot points (every sensor's, in one space): ``(normal, offset)``
+    with ``normal . p = offset``, the normal along ``up_hint``. A plane by total least
+    squares, trimmed to the points within FLOOR_TRIM x the median distance a few rounds (a
+    foot lifted in a step is not on the floor), then lowered by FOOT_ABOVE_FLOOR_M."""
+    p = points[np.isfinite(points).all(axis=1)]
+    if p.shape[0] < MIN_FLOOR_POINTS:
+        raise CalibrationError(
+            f"the feet were tracked in only {p.shape[0]} frames; the floor from the body "
+            f"needs {MIN_FLOOR_POINTS}: keep the whole body in the sensors' view"
+        )
+    keep = np.ones(p.shape[0], dtype=bool)
+    normal, centre = np.asarray(up_hint, dtype=np.float64), p.mean(axis=0)
+    for _ in range(FLOOR_ROUNDS):
+        centre = p[keep].mean(axis=0)
+        _, _, vt = np.linalg.svd(p[keep] - centre, full_matrices=False)
+        normal = vt[2] if vt[2] @ up_hint >= 0 else -vt[2]
+        distance = np.abs((p - centre) @ normal)
+        keep = distance <= FLOOR_TRIM * float(np.median(distance[keep]))
+    return normal, float(normal @ centre) - FOOT_ABOVE_FLOOR_M
+
+
+def calibrate_from_body(frames: Mapping[str, BodyFrames], reference: str) -> CalibrationOutcome:
+    """Every sensor's ``world_from_sensor`` from the body (see the module docstring), as
+    the wand calibration reports it."""
+    start = time.perf_counter()
+    solved = solve_from_body(frames, reference)
+    feet = [
+        lower_feet(f) @ solved[sid].ref_from_sensor[:3, :3].T + solved[sid].ref_from_sensor[:3, 3]
+        for sid, f in frames.items()
+    ]
+    normal, offset = floor_from_feet(np.concatenate(feet), np.array([0.0, 1.0, 0.0]))
+    positions = {sid: s.ref_from_sensor[:3, 3] for sid, s in solved.items()}
+    world_from_ref, height = world_from_floor(normal, offset, positions)
+    sensors = tuple(
+        SensorOutcome(
+            sensor_id=sid,
+            world_from_sensor=world_from_ref @ s.ref_from_sensor,
+            residual_rms_mm=s.residual_rms_mm,
+            samples=s.samples,
+            time_offset_ms=s.time_offset_ms,
+            chained_through=s.chained_through,
+            verdict="good" if sid == reference else body_verdict(s.samples),
+            icp=None,
+        )
+        for sid, s in solved.items()
+    )
+    return CalibrationOutcome(reference, sensors, height, time.perf_counter() - start)
+
+
+def body_verdict(samples: int) -> str:
+    """``good`` or ``check`` from the common samples. The residual says little here: it is
+    the trackers' own joint error (8-9 cm RMS in the simulated studio, both sensors'
+    together), not the calibration's."""
+    return "good" if samples >= GOOD_BODY_SAMPLES else "check"
+
+
+def body_frames(skeletons: Iterable[SkeletonFrame]) -> dict[str, BodyFrames]:
+    """Skeleton frames grouped per sensor as :class:`BodyFrames` (frames without a body
+    count for the clock fit)."""
+    by: dict[str, list[SkeletonFrame]] = {}
+    for f in skeletons:
+        by.setdefault(f.sensor_id, []).append(f)
+    return {
+        sid: BodyFrames(
+            sid,
+            np.array([f.device_time_ns for f in fs], dtype=np.int64),
+            np.array([f.host_time_ns for f in fs], dtype=np.int64),
+            np.stack([f.joints_in_sensor for f in fs]).astype(np.float64),
+            np.stack([f.tracking for f in fs]),
+        )
+        for sid, fs in by.items()
+    }
