@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import heapq
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,6 +67,7 @@ class LiveCapture:
         max_wait_s: float = LIVE_MAX_WAIT_S,
         sensor_ids: Sequence[str] | None = None,
         reference: ReferenceModel | None = None,
+        cable_synced: Collection[str] = (),
     ) -> None:
         ids = list(calibration.sensor_ids if sensor_ids is None else sensor_ids)
         missing = sorted(set(ids) - set(calibration.sensor_ids))
@@ -102,6 +103,18 @@ class LiveCapture:
         self._last_emitted_ns: int | None = None
         self.dropped_out_of_order = 0
         self.rebuilds = 0
+        self.cable_synced: frozenset[str] = frozenset(cable_synced)
+
+    def set_cable_synced(self, sensor_ids: Collection[str]) -> bool:
+        """The sensors on one sync cable (the server learns them from the nodes' hellos);
+        True when that changed the sync (rebuilt over the frames kept)."""
+        group = frozenset(sensor_ids)
+        if group == self.cable_synced:
+            return False
+        self.cable_synced = group
+        if self._active:
+            self._rebuild()
+        return True
 
     @property
     def active_sensors(self) -> tuple[str, ...]:
@@ -150,6 +163,7 @@ class LiveCapture:
             timeline,
             {s: self._offsets.get(s, 0) for s in self._active},
             self.max_wait_s,
+            self.cable_synced,
         )
         streams = [list(self._kept[s]) for s in self._active]
         for f in heapq.merge(*streams, key=lambda f: (f.host_time_ns, f.sensor_id)):

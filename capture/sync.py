@@ -15,14 +15,16 @@ The common instants are those of the fastest sensor (the one that delivered the 
 frames), as in the paper. :class:`LiveSync` does the same frame by frame with a bounded
 delay: an instant is emitted once every live sensor has a frame after it (or
 :data:`LIVE_MAX_WAIT_S` has passed), so the delay is one frame period plus the spread of the
-sensors' latencies, at most ``LIVE_MAX_WAIT_S``.
+sensors' latencies, at most ``LIVE_MAX_WAIT_S``. Sensors on one sync cable with the
+timeline sensor (``cable_synced``: Azure Kinects daisy-chained from a master) capture at the
+same pulses: their frames are paired with the instants as they are, not interpolated.
 """
 
 from __future__ import annotations
 
 import itertools
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +48,10 @@ LIVE_MAX_WAIT_S = 0.2
 LIVE_BUFFER_FRAMES = 60
 # Live clock maps are refitted every this many frames of a sensor.
 LIVE_REFIT_EVERY = 15
+# On a sync cable a sensor's frame of an instant is the one whose common time lies within
+# this of it (a third of a period: the cable's captures differ by microseconds, the clock
+# fits and the latency offsets by a few milliseconds); else it is interpolated as usual.
+CABLE_PAIRING_NS = round(NOMINAL_PERIOD_S * 1e9 / 3)
 
 
 class SyncError(CaptureError, ValueError):
@@ -198,6 +204,7 @@ class LiveSync:
         timeline_sensor: str,
         offsets_ns: Mapping[str, int] | None = None,
         max_wait_s: float = LIVE_MAX_WAIT_S,
+        cable_synced: Collection[str] = (),
     ) -> None:
         if timeline_sensor not in sensor_ids:
             raise SyncError(f"timeline sensor {timeline_sensor!r} is not one of {list(sensor_ids)}")
@@ -205,6 +212,12 @@ class LiveSync:
         self.timeline_sensor = timeline_sensor
         self.offsets = {sid: int((offsets_ns or {}).get(sid, 0)) for sid in sensor_ids}
         self.max_wait_ns = int(max_wait_s * 1e9)
+        # Sensors on one sync cable with the timeline sensor capture at its instants: their
+        # frame of an instant is taken as it is, not interpolated (CABLE_PAIRING).
+        cable = set(cable_synced)
+        self.cable_synced = (
+            frozenset(cable & set(self.sensor_ids)) if timeline_sensor in cable else frozenset()
+        )
         self._frames: dict[str, deque[SkeletonFrame]] = {
             sid: deque(maxlen=LIVE_BUFFER_FRAMES) for sid in sensor_ids
         }
@@ -277,6 +290,12 @@ class LiveSync:
                 device = np.fromiter((f.device_time_ns for f in buf), np.int64, len(buf))
                 times = self._common_ns(sid, device)
                 assert times is not None
+                if sid in self.cable_synced:
+                    k = int(np.argmin(np.abs(times - t)))
+                    if abs(int(times[k]) - t) <= CABLE_PAIRING_NS:
+                        joints[i] = buf[k].joints_in_sensor
+                        states[i] = buf[k].tracking
+                        continue
                 lo, hi = self._frames_used(times, t)
                 near = list(itertools.islice(buf, lo, hi))
                 j, st = hermite_resample(

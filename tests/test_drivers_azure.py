@@ -269,3 +269,39 @@ def test_a_node_process_on_the_azure_driver_feeds_the_studio_and_a_depth_only_no
     assert any("'side': its driver (orbbec) has no body tracker" in e for e in events)
     assert status.without_skeletons == ("side",)
     assert "no body tracker: side (driver orbbec) sends no skeletons" in status.to_text()
+
+
+def test_the_server_finds_the_sensors_on_one_sync_cable() -> None:
+    import zmq
+
+    from capture.frames import SensorInfo
+    from capture.layout import load_layout
+    from capture.net.server import NetworkStudio
+    from capture.net.studio_file import NodeEntry, ServerConfig, StudioFile
+    from capture.net.wire import Hello, encode_message
+
+    layout = load_layout("four")
+    nodes = ("front", "left", "right")
+    studio_file = StudioFile(
+        layout.name, layout, ServerConfig("tcp://127.0.0.1:0"), tuple(NodeEntry(n) for n in nodes)
+    )
+    context: zmq.Context[zmq.Socket[bytes]] = zmq.Context()
+    roles = {"front": ("master", 0), "left": ("subordinate", 160), "right": ("standalone", 0)}
+    try:
+        with NetworkStudio(studio_file) as studio:
+            sockets = []  # kept open: a socket collected before it sends says nothing
+            for k, (node, (role, delay)) in enumerate(roles.items()):
+                sock = context.socket(zmq.DEALER)
+                sockets.append(sock)
+                sock.linger = 0
+                sock.connect(studio.endpoint)
+                info = SensorInfo(node, layout.intrinsics, sync_role=role, sync_delay_us=delay)
+                sock.send(encode_message(node, time.monotonic_ns(), 1, Hello(k + 1, "azure", info)))
+            end = time.monotonic() + 5
+            while time.monotonic() < end and len(studio.status().alive) < 3:
+                studio.poll_received(0.05)
+            assert studio.cable_group() == ("front", "left")
+            events = " ".join(text for _, text in studio.events())
+            assert "(driver azure, sync master)" in events and "sync subordinate" in events
+    finally:
+        context.destroy(linger=0)

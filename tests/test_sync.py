@@ -121,3 +121,47 @@ def test_sensors_without_overlap_in_time_are_refused() -> None:
     )
     with pytest.raises(SyncError, match="do not overlap in time"):
         synchronize([early, late])
+
+
+def _cable_frames(rng: np.random.Generator) -> list[SkeletonFrame]:
+    """Two sensors capturing at the same pulses (a sync cable), each on its own device
+    clock, delivered with a few ms of jitter; the body moves on a curve."""
+    frames = []
+    for k in range(90):
+        t = k / 30.0
+        for sid, device_offset, latency in (("front", 5.0, 0.040), ("side", 900.0, 0.055)):
+            joints = np.zeros((25, 3), np.float32)
+            joints[:, 0] = np.sin(3.0 * t) + (0.1 if sid == "side" else 0.0)
+            host = t + latency + rng.normal(0.0, 0.003)
+            frames.append(
+                SkeletonFrame(sid, k, round((device_offset + t) * 1e9), round(host * 1e9), True,
+                              joints, np.full(25, 2, np.uint8))
+            )  # fmt: skip
+    frames.sort(key=lambda f: f.host_time_ns)
+    return frames
+
+
+def test_sensors_on_a_sync_cable_are_paired_by_capture_not_interpolated() -> None:
+    frames = _cable_frames(np.random.default_rng(4))
+    raw = {f.frame_index: f.joints_in_sensor for f in frames if f.sensor_id == "side"}
+    offsets = {"front": 0, "side": 15_000_000}  # the latency difference, as calibrated
+    results = {}
+    for cable in ((), ("front", "side")):
+        sync = LiveSync(["front", "side"], "front", offsets, cable_synced=cable)
+        out = []
+        for f in frames:
+            sync.push(f)
+            out += sync.pop_ready()
+        results[cable] = out[40:80]
+    paired = results[("front", "side")]
+    # On the cable every instant takes the side sensor's own frame of that pulse, unchanged.
+    side = [r[1][1, 0, 0] for r in paired]
+    assert all(any(v == x[0, 0] for x in raw.values()) for v in side)
+    assert (
+        LiveSync(["front", "side"], "side", offsets, cable_synced=("front",)).cable_synced
+        == frozenset()
+    )
+    # Without it the same instants are interpolated from the jittered frame times.
+    free = [r[1][1, 0, 0] for r in results[()]]
+    assert not all(any(v == x[0, 0] for x in raw.values()) for v in free)
+    assert np.allclose(side, free, atol=0.05)  # and both are the same motion

@@ -414,6 +414,17 @@ class NetworkStudio:
         with self._lock:
             return tuple(p.info for p in self._peers.values())
 
+    def cable_group(self) -> tuple[str, ...]:
+        """The connected sensors on one sync cable: its master and every subordinate, when
+        exactly one connected node says it is a master (else none: the software sync)."""
+        with self._lock:
+            on = [p for p in self._peers.values() if p.state == ALIVE]
+            masters = [p.node_id for p in on if p.info.sync_role == "master"]
+            if len(masters) != 1:
+                return ()
+            subs = [p.node_id for p in on if p.info.sync_role == "subordinate"]
+        return (masters[0], *subs)
+
     def poll_received(self, timeout_s: float = 0.0) -> list[Received]:
         """Everything received so far (arrival order); waits up to ``timeout_s`` for one."""
         with self._ready:

@@ -459,6 +459,8 @@ class _Serving:
 
         if self.studio.started:
             self.outputs.open(self.studio)
+        if self.fusion is not None:
+            self._follow_the_cable()
         for item in batch:
             frame = item.frame
             if isinstance(frame, PointCloudFrame):
@@ -474,6 +476,20 @@ class _Serving:
                 self.outputs.write_fused(result)
                 if self.view is not None:
                     self.view.log_result(result, self.outputs.fused_count - 1)
+
+    def _follow_the_cable(self) -> None:
+        """Pair the cable-synced sensors' frames by capture once their hellos say so."""
+        group = [s for s in self.studio.cable_group() if s in self.fusion.sensor_ids]
+        if not self.fusion.capture.set_cable_synced(group if len(group) > 1 else ()):
+            return
+        if len(group) > 1:
+            print(
+                f"sync: {', '.join(group)} on the sync cable (master {group[0]}): their frames "
+                "are paired at the master's captures, not interpolated",
+                flush=True,
+            )
+        else:
+            print("sync: no sync cable in use; every sensor is interpolated", flush=True)
 
 
 def run_serve(args: argparse.Namespace) -> int:
