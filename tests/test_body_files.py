@@ -140,7 +140,7 @@ def test_a_real_kinect_csv_and_a_json_make_one_studio_recording(
     assert code == 0
     printed = capsys.readouterr().out
     assert "front: 154 frames" in printed and "(kinect v2 csv)" in printed
-    assert "clock unsynced: each file starts at 0" in printed
+    assert "clock unsynced: the files start together" in printed
     rec = Recording(out)
     assert rec.sensor_ids == ("front", "side")
     assert rec.metadata["clock"] == "unsynced" and rec.metadata["reference_sensor"] == "front"
@@ -148,7 +148,7 @@ def test_a_real_kinect_csv_and_a_json_make_one_studio_recording(
     firsts = {
         sid: min(f.host_time_ns for f in frames if f.sensor_id == sid) for sid in rec.sensor_ids
     }
-    assert firsts == {"front": 0, "side": 0}  # unsynced: each file from its own start
+    assert firsts == {"front": 1_000_000_000, "side": 1_000_000_000}  # each from its start
     laban = [f for f in frames if f.sensor_id == "front"]
     assert laban[0].joints_in_sensor[J.Head, 2] > 1.5  # the real person, metres ahead
     assert main(["studio", "inspect", str(out)]) == 0
@@ -165,7 +165,7 @@ def test_a_real_kinect_csv_and_a_json_make_one_studio_recording(
         for f in reversed(list(Recording(shared).frames(kinds={"skeleton"})))
         if isinstance(f, SkeletonFrame)
     }
-    assert times == {"side": 0, "back": 500_000_000}
+    assert times == {"side": 1_000_000_000, "back": 1_500_000_000}
     # Nothing is overwritten unasked, and two files cannot be one sensor.
     assert main(["studio", "import", str(side), "--out", str(out)]) == 2
     assert main(["studio", "import", str(side), str(side), "--out", str(tmp_path / "x.mcap")]) == 2
@@ -190,3 +190,54 @@ def test_a_body_file_replays_as_a_nodes_sensor(tmp_path: Path) -> None:
         [0.0, 0.7, 2.0]
     )
     assert driver.finished
+
+
+def _as_k4abt_json(frames: list[SkeletonFrame], start_us: int) -> dict[str, Any]:
+    """A sensor's frames as the offline processor would write them (k4abt axes, mm, 32
+    joints: ours back in their places, the rest at the nearest one of ours)."""
+    from capture.k4abt_joints import K4ABT_OF_JOINT
+
+    ours_of = {k: j for j, k in enumerate(K4ABT_OF_JOINT)}
+    nearest = {4: J.SpineShoulder, 11: J.SpineShoulder, 27: J.Head, 28: J.Head, 29: J.Head,
+               30: J.Head, 31: J.Head}  # fmt: skip
+    out = []
+    for k, f in enumerate(frames):
+        bodies = []
+        if f.body_tracked and np.isfinite(f.joints_in_sensor[list(J)]).all():
+            mm = f.joints_in_sensor.astype(float) * np.array([-1000.0, -1000.0, 1000.0])
+            positions = [mm[ours_of.get(i, nearest.get(i, 0))].tolist() for i in range(32)]
+            bodies.append({"body_id": 1, "joint_positions": positions,
+                           "joint_orientations": [[1.0, 0.0, 0.0, 0.0]] * 32})  # fmt: skip
+        stamp = start_us + (f.device_time_ns - frames[0].device_time_ns) // 1000
+        out.append({"frame_id": k, "timestamp_usec": stamp, "num_bodies": len(bodies),
+                    "bodies": bodies})  # fmt: skip
+    return {"joint_names": list(K4ABT_JOINT_NAMES), "frames": out}
+
+
+def test_a_studio_of_body_tracking_files_calibrates_from_the_body_and_reconstructs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from capture.layout import load_layout
+    from capture.sim.studio import SimulatedStudio, SimulationConfig
+    from trainer.motion_input import load_motion
+    from trainer.paths import DEMO_CLIP, DEMO_CLIP_FPS
+
+    clip = load_motion(str(DEMO_CLIP), DEMO_CLIP_FPS)
+    config = SimulationConfig(seconds=30.0, seed=2, tpose_seconds=2.0)
+    studio = SimulatedStudio(clip, load_layout("four"), config)
+    by: dict[str, list[SkeletonFrame]] = {}
+    for f in studio.frames(("skeleton",)):
+        if isinstance(f, SkeletonFrame):
+            by.setdefault(f.sensor_id, []).append(f)
+    files = []
+    for k, sid in enumerate(("front", "left", "back", "right")):  # files started by hand
+        files.append(write(tmp_path / f"{sid}.json", _as_k4abt_json(by[sid], 100_000 * k)))
+    rec, cal, fused = tmp_path / "studio.mcap", tmp_path / "cal.toml", tmp_path / "fused.mcap"
+    assert main(["studio", "import", *map(str, files), "--out", str(rec)]) == 0
+    assert main(["calibrate", "--from-body", str(rec), "--out", str(cal)]) == 0
+    assert main(["reconstruct", str(rec), "--calibration", str(cal), "--out", str(fused)]) == 0
+    capsys.readouterr()
+    assert main(["score", str(DEMO_CLIP), str(fused), "--fps-expert", "60", "--json"]) == 0
+    score = json.loads(capsys.readouterr().out)
+    # The student is the expert's own motion, captured and fused: a high score.
+    assert score["score"]["overall_pct"] > 90, score["score"]

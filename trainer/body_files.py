@@ -5,7 +5,7 @@ A file is the Azure Kinect Body Tracking SDK offline processor's JSON
 space). Each becomes one sensor's skeleton frames at its device times. Host times (the
 studio recording's common clock) come from those device times: as they are when the files
 share a clock (one PC's timestamps, or sensors on a sync cable); otherwise each file's
-first frame is put at 0 and the recording says ``clock = unsynced``, so that what reads it
+first frame is put at 1 s and the recording says ``clock = unsynced``, so that what reads it
 knows the sensors' offsets are still to be found (calibration from the body does).
 """
 
@@ -29,6 +29,9 @@ from expert_db.kinect_csv import looks_like_kinect_v2_csv, parse_kinect_v2_csv_t
 FORMATS = "the Body Tracking SDK offline processor's JSON or a Kinect v2 CSV"
 CLOCK_KEY = "clock"
 SHARED, UNSYNCED = "shared", "unsynced"
+# Host times start here, not at 0: a clock fit's line through the first frames may put them
+# a few ms earlier, and a recording's times cannot be negative.
+HOST_START_NS = 1_000_000_000
 # Characters a file name may keep in the sensor id made from it.
 _ID_UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
 
@@ -87,8 +90,9 @@ def read_body_file(path: str | Path, sensor_id: str | None = None) -> BodyFile:
 
 
 def on_host_clock(files: Sequence[BodyFile], shared_clock: bool) -> list[SkeletonFrame]:
-    """Every file's frames with host times from 0, in host-time order: the device times
-    as they are (less the earliest) on a shared clock, else each file's from its own start."""
+    """Every file's frames with host times from :data:`HOST_START_NS`, in host-time order:
+    the device times as they are (less the earliest) on a shared clock, else each file's
+    from its own start."""
     starts = [f.frames[0].device_time_ns for f in files]
     frames = []
     for body, start in zip(files, starts, strict=True):
@@ -99,7 +103,7 @@ def on_host_clock(files: Sequence[BodyFile], shared_clock: bool) -> list[Skeleto
                     fr.sensor_id,
                     fr.frame_index,
                     fr.device_time_ns,
-                    fr.device_time_ns - origin,
+                    fr.device_time_ns - origin + HOST_START_NS,
                     fr.body_tracked,
                     fr.joints_in_sensor,
                     fr.tracking,

@@ -131,7 +131,7 @@ def add_studio_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]
         "--shared-clock",
         action="store_true",
         help="the files' timestamps are on one clock (one PC, or sensors on a sync cable): "
-        "keep them; without it each file starts at 0 and the recording is marked unsynced",
+        "keep them; without it the files start together and the recording is marked unsynced",
     )
     imp.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
     imp.set_defaults(func=run_import)
@@ -368,7 +368,7 @@ def run_import(args: argparse.Namespace) -> int:
             f"{f.info.sensor_id}: {len(f.frames)} frames ({bodies} with a body) at "
             f"{f.info.nominal_fps:.1f} fps from {f.path} ({f.kind})"
         )
-    note = "" if done.clock == "shared" else ": each file starts at 0"
+    note = "" if done.clock == "shared" else ": the files start together"
     print(
         f"wrote {done.out}: {len(done.files)} sensors, {done.frames} frames, "
         f"clock {done.clock}{note}"
