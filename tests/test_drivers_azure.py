@@ -305,3 +305,37 @@ def test_the_server_finds_the_sensors_on_one_sync_cable() -> None:
             assert "(driver azure, sync master)" in events and "sync subordinate" in events
     finally:
         context.destroy(linger=0)
+
+
+@pytest.mark.hardware
+def test_a_real_azure_kinect_joints_land_on_the_body_in_depth(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    for env in (k4a.K4A_LIBRARY_ENV, k4a.K4ABT_LIBRARY_ENV):
+        monkeypatch.delenv(env, raising=False)  # the installed SDKs, not a fake
+    driver = AzureKinectDriver("front")
+    try:
+        info = driver.open()
+    except DriverError as exc:
+        pytest.skip(f"no Azure Kinect with body tracking here: {exc}")
+    try:
+        deadline = time.monotonic() + 15
+        body: SkeletonFrame | None = None
+        image: DepthFrame | None = None
+        while time.monotonic() < deadline and (
+            body is None or image is None or image.is_background
+        ):
+            for f in driver.read(time.monotonic_ns(), Wanted(depth=True, depth_fps=30)):
+                if isinstance(f, SkeletonFrame) and f.body_tracked:
+                    body = f
+                elif isinstance(f, DepthFrame):
+                    image = f
+            time.sleep(0.005)
+        if body is None or image is None:
+            pytest.skip("nobody stood in front of the Azure Kinect")
+        x, y, z = body.joints_in_sensor[J.SpineMid]
+        k = info.intrinsics
+        u, v = round(k.cx - k.fx * x / z), round(k.cy - k.fy * y / z)
+        assert abs(image.depth_mm[v, u] / 1000 - z) < 0.15  # our projection hits the body
+    finally:
+        driver.close()
