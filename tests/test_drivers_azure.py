@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from device_helpers import joints_land_on_the_body, read_for
 
 from capture.drivers import k4a_binding as k4a
 from capture.drivers.azure import AzureKinectDriver
@@ -39,15 +40,6 @@ def fake(fake_k4a_library: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[ct
 
 def calls(lib: ctypes.CDLL) -> list[str]:
     return bytes(lib.fake_calls()).decode().split()
-
-
-def read_for(driver: AzureKinectDriver, seconds: float, wanted: Wanted) -> list[object]:
-    frames: list[object] = []
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        frames += driver.read(time.monotonic_ns(), wanted)
-        time.sleep(0.005)
-    return frames
 
 
 def test_open_reads_the_factory_calibration_and_starts_the_tracker(fake: ctypes.CDLL) -> None:
@@ -319,23 +311,6 @@ def test_a_real_azure_kinect_joints_land_on_the_body_in_depth(
     except DriverError as exc:
         pytest.skip(f"no Azure Kinect with body tracking here: {exc}")
     try:
-        deadline = time.monotonic() + 15
-        body: SkeletonFrame | None = None
-        image: DepthFrame | None = None
-        while time.monotonic() < deadline and (
-            body is None or image is None or image.is_background
-        ):
-            for f in driver.read(time.monotonic_ns(), Wanted(depth=True, depth_fps=30)):
-                if isinstance(f, SkeletonFrame) and f.body_tracked:
-                    body = f
-                elif isinstance(f, DepthFrame):
-                    image = f
-            time.sleep(0.005)
-        if body is None or image is None:
-            pytest.skip("nobody stood in front of the Azure Kinect")
-        x, y, z = body.joints_in_sensor[J.SpineMid]
-        k = info.intrinsics
-        u, v = round(k.cx - k.fx * x / z), round(k.cy - k.fy * y / z)
-        assert abs(image.depth_mm[v, u] / 1000 - z) < 0.15  # our projection hits the body
+        joints_land_on_the_body(driver, info)
     finally:
         driver.close()

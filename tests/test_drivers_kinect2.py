@@ -6,13 +6,13 @@ conversions on SDK structures built here."""
 from __future__ import annotations
 
 import ctypes
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from device_helpers import joints_land_on_the_body, read_for
 
 from capture.drivers import kinect20_binding as k20
 from capture.drivers.base import DriverError, Wanted
@@ -41,15 +41,6 @@ def fake(fake_kinect20_library: Path, monkeypatch: pytest.MonkeyPatch) -> Iterat
     lib.fake_calls.restype = ctypes.c_char_p
     lib.fake_reset()
     yield lib
-
-
-def read_for(driver: Kinect2Driver, seconds: float, wanted: Wanted) -> list[object]:
-    frames: list[object] = []
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        frames += driver.read(time.monotonic_ns(), wanted)
-        time.sleep(0.005)
-    return frames
 
 
 def sdk_joints(
@@ -204,25 +195,6 @@ def test_a_real_kinect_joints_land_on_the_body_in_depth() -> None:
     except DriverError as exc:
         pytest.skip(f"no Kinect v2: {exc}")
     try:
-        import time
-
-        deadline = time.monotonic() + 10
-        body: SkeletonFrame | None = None
-        image: DepthFrame | None = None
-        while time.monotonic() < deadline and (
-            body is None or image is None or image.is_background
-        ):
-            for f in driver.read(time.monotonic_ns(), Wanted(depth=True, depth_fps=30)):
-                if isinstance(f, SkeletonFrame) and f.body_tracked:
-                    body = f
-                elif isinstance(f, DepthFrame):
-                    image = f
-            time.sleep(0.01)
-        if body is None or image is None:
-            pytest.skip("nobody stood in front of the Kinect")
-        x, y, z = body.joints_in_sensor[J.SpineMid]
-        k = info.intrinsics
-        u, v = round(k.cx - k.fx * x / z), round(k.cy - k.fy * y / z)
-        assert abs(image.depth_mm[v, u] / 1000 - z) < 0.15  # our projection hits the body
+        joints_land_on_the_body(driver, info)
     finally:
         driver.close()

@@ -32,7 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from capture.drivers import k4a_binding as k4a
-from capture.drivers.base import Capture, DriverError, Wanted, depth_due
+from capture.drivers.base import Capture, DriverError, FreeRunning, Wanted, depth_due
 from capture.drivers.shared import choose_body, no_body, to_frame_size
 from capture.frames import AZURE_NFOV_CROPPED, DepthFrame, Intrinsics, SensorInfo, SkeletonFrame
 from capture.k4abt_joints import K4ABT_OF_JOINT, k4abt_to_ours
@@ -103,7 +103,7 @@ def _xyz(point: npt.NDArray[np.float32]) -> tuple[float, float, float]:
     return float(point[0]), float(point[1]), float(point[2])
 
 
-class AzureKinectDriver:
+class AzureKinectDriver(FreeRunning):
     """An Azure Kinect (or K4A-compatible Femto) on this PC, ``device_index`` among those
     attached, its body tracker in ``processing_mode`` (k4abt's: gpu, cpu, cuda, tensorrt,
     directml)."""
@@ -243,16 +243,6 @@ class AzureKinectDriver:
                 "needs an NVIDIA GPU with CUDA; try --processing cpu, or directml on Windows)"
             )
         self._tracker = tracker
-
-    def start(self, studio_zero_ns: int, now_ns: int) -> None:
-        pass  # the device free-runs
-
-    def next_due_ns(self) -> int | None:
-        return None
-
-    @property
-    def finished(self) -> bool:
-        return False
 
     def read(self, now_ns: int, wanted: Wanted) -> list[Capture]:
         out: list[Capture] = []

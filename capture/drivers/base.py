@@ -57,6 +57,21 @@ class Driver(Protocol):
     def close(self) -> None: ...
 
 
+class FreeRunning:
+    """What a device's driver says of time: it free-runs (no session zero to keep, no frame
+    due it can tell in advance) and never finishes."""
+
+    def start(self, studio_zero_ns: int, now_ns: int) -> None:
+        pass
+
+    def next_due_ns(self) -> int | None:
+        return None
+
+    @property
+    def finished(self) -> bool:
+        return False
+
+
 def missing_sdk(module: str, install: str) -> DriverError:
     return DriverError(f"the '{module}' package is not installed; {install}")
 

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from capture.drivers.base import Capture, DriverError, Wanted, depth_due
+from capture.drivers.base import Capture, DriverError, FreeRunning, Wanted, depth_due
 from capture.drivers.kinect20_binding import KinectSession
 from capture.drivers.shared import choose_body, no_body
 from capture.frames import (
@@ -123,7 +123,7 @@ def intrinsics_from_sdk(ci: Any, mirrored: bool) -> Intrinsics:
     return Intrinsics(fx, fy, DEPTH_WIDTH - 1 - cx if mirrored else cx, cy)
 
 
-class Kinect2Driver:
+class Kinect2Driver(FreeRunning):
     """A Kinect v2 on this PC (the SDK supports one per PC)."""
 
     def __init__(self, sensor_id: str) -> None:
@@ -154,16 +154,6 @@ class Kinect2Driver:
             raise
         self.info = SensorInfo(self.sensor_id, intrinsics_from_sdk(intrinsics, self._mirrored))
         return self.info
-
-    def start(self, studio_zero_ns: int, now_ns: int) -> None:
-        pass  # the device free-runs
-
-    def next_due_ns(self) -> int | None:
-        return None
-
-    @property
-    def finished(self) -> bool:
-        return False
 
     def read(self, now_ns: int, wanted: Wanted) -> list[Capture]:
         session = self._session

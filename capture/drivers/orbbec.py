@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from capture.drivers.base import Capture, DriverError, Wanted, depth_due, missing_sdk
+from capture.drivers.base import Capture, DriverError, FreeRunning, Wanted, depth_due, missing_sdk
 from capture.drivers.shared import no_body, to_frame_size
 from capture.frames import (
     DepthFrame,
@@ -86,7 +86,7 @@ def sdk_status() -> tuple[str, int | None]:
         return f"pyorbbecsdk {version} ({exc})", None
 
 
-class OrbbecDriver:
+class OrbbecDriver(FreeRunning):
     """An Orbbec Femto on this PC (``device_index`` among those attached)."""
 
     def __init__(self, sensor_id: str, device_index: int = 0) -> None:
@@ -130,16 +130,6 @@ class OrbbecDriver:
             self.sensor_id, to_frame_size(blank, sdk_k)[1], float(FPS), tracks_bodies=False
         )
         return self.info
-
-    def start(self, studio_zero_ns: int, now_ns: int) -> None:
-        pass
-
-    def next_due_ns(self) -> int | None:
-        return None
-
-    @property
-    def finished(self) -> bool:
-        return False
 
     def read(self, now_ns: int, wanted: Wanted) -> list[Capture]:
         out: list[Capture] = []
