@@ -356,8 +356,8 @@ def centred_fit(source: FloatArray, target: FloatArray) -> CentredFit:
         d = np.sign(np.linalg.det(vt.T @ u.T))
         rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
         residual = np.where(valid, np.linalg.norm(p @ rotation.T - q, axis=2), np.nan)
-        median = np.nanmedian(np.where(enough[None, :], residual, np.nan), axis=0)
-        spread = np.where(enough, median, np.inf)
+        spread = np.full(JOINT_COUNT, np.inf)
+        spread[enough] = np.nanmedian(residual[:, enough], axis=0)  # each has samples
         weight = np.where(enough, 1.0 / (spread / MEDIAN_PER_SIGMA) ** 2, 0.0)
         keep = valid & (residual <= TRIM_FACTOR * spread[None, :])
     if not np.isfinite(rotation).all() or weight.sum() <= 0:
