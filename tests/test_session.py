@@ -87,6 +87,24 @@ def test_timeline_repeats_slows_and_joins_without_jumps() -> None:
     assert slower.duration_s > 1.9 * (tl.duration_s - 2 * TRANSITION_S)
 
 
+def test_the_timeline_says_what_is_practised_at_every_moment() -> None:
+    clip = _two_pose_clip(2.0)
+    segments = (
+        Segment("c", 0.0, 1.0, repetitions=2, tempo=0.5, move="front kick, right leg"),
+        Segment("c", 0.0, 2.0, mirror=True),
+    )
+    tl = build_timeline(Routine("r", "R", "tkd", "beginner", segments), {"c": clip})
+    _, second, third = tl.parts
+    assert tl.context_at(0.1) == "Part 1 of 2: front kick, right leg - rep 1 of 2 - half speed"
+    assert tl.context_at(second.start_s + 0.1).endswith("rep 2 of 2 - half speed")
+    # Between two parts, the one coming; past the end, the routine is finished.
+    between = (second.end_s + third.start_s) / 2
+    assert tl.context_at(between) == "Next: Part 2 of 2: c - other side - full speed"
+    assert tl.context_at(tl.duration_s + 0.5) == "Finished"
+    slow = build_timeline(Routine("r", "R", "tkd", "beginner", segments[1:]), {"c": clip}, 0.75)
+    assert slow.context_at(0.0).endswith("3/4 speed")
+
+
 def test_timeline_rejects_bad_input() -> None:
     clip = _two_pose_clip(1.0)
     long = Routine("r", "R", "dance", "beginner", (Segment("c", 0.0, 5.0),))

@@ -240,9 +240,11 @@ def test_banner_only_when_sensors_are_missing() -> None:
     screens.draw(lost, _practice(missing_sensors=("left-2", "back-1")))
     quiet_px = _region(quiet, banner).reshape(-1, 3)
     lost_px = _region(lost, banner).reshape(-1, 3)
-    assert (quiet_px == np.array(theme.BACKGROUND)).all()
+    assert not (quiet_px == np.array(theme.BANNER)).all(axis=1).any()
     banner_share = (lost_px == np.array(theme.BANNER)).all(axis=1).mean()
-    assert 0.5 < banner_share < 0.99  # the banner colour, with its text on it
+    # The warning's colour on the banner's right half, with its text on it; the context
+    # line keeps the left half.
+    assert 0.3 < banner_share < 0.5
 
 
 def test_help_bar_is_drawn_at_the_bottom() -> None:
@@ -394,3 +396,30 @@ def test_long_title_is_cut_to_fit() -> None:
     header = frame_rects(SIZE).header
     clock = _region(surface, pygame.Rect(header.right - 200, 0, 200, header.height))
     assert (clock == np.array(theme.TEXT)).all(axis=2).any()
+
+
+@pytest.mark.parametrize("size", [(1280, 720), (1920, 1080)])
+def test_the_practice_screen_shows_the_context_and_stops_its_clock_at_the_end(
+    size: tuple[int, int], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    drawn: list[str] = []
+    real = theme.Theme.render
+
+    def render(self: theme.Theme, text: str, *args: object, **kw: object) -> pygame.Surface:
+        drawn.append(text)
+        return real(self, text, *args, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(theme.Theme, "render", render)
+    context = "Part 2 of 3: front kick, left leg - other side - rep 2 of 3 - half speed"
+    running = _practice(context=context, time_s=20.0, duration_s=34.6)
+    screens.draw(_surface(size), running)
+    assert context in drawn and "20.0 / 34.6 s" in drawn and "FINISHED" not in drawn
+    drawn.clear()
+    ended = _practice(context="Finished", time_s=35.6, duration_s=34.6, finished=True)
+    screens.draw(_surface(size), ended)
+    assert "34.6 / 34.6 s" in drawn and "FINISHED" in drawn  # no clock past the end
+    assert not any(t.startswith("35.6") for t in drawn)
+    drawn.clear()
+    lost = _practice(context=context, missing_sensors=("left-2",))
+    screens.draw(_surface(size), lost)
+    assert context in drawn and any(t.startswith("Sensor lost: left-2") for t in drawn)

@@ -381,6 +381,8 @@ class SessionEngine:
             tempo=self.plan.timeline.practice_tempo,
             missing_sensors=self.capture.missing_sensors(),
             last_move=self._move_on_screen(pt),
+            context=self.plan.timeline.context_at(pt),
+            finished=pt >= self.plan.timeline.duration_s,
         )
 
     def _move_on_screen(self, pt: float) -> MoveResult | None:

@@ -47,6 +47,8 @@ class TimelinePart:
     end_s: float
     tempo: float
     mirror: bool
+    repetitions: int = 1  # of its segment
+    move: str = ""  # the segment's move, where the routine names it
 
 
 @dataclass(frozen=True)
@@ -63,6 +65,39 @@ class Timeline:
     @property
     def duration_s(self) -> float:
         return self.clip.duration_s
+
+    def context_at(self, time_s: float) -> str:
+        """What the student is practising at ``time_s``, in words for the screen: the part,
+        its move (or clip), the side, the repetition and the speed; between two parts, the
+        one coming; past the end, that the routine is finished."""
+        if time_s >= self.duration_s:
+            return "Finished"
+        if not self.parts:
+            return ""  # a recorded session played again: its routine's parts are not known
+        segments = max(p.segment_index for p in self.parts) + 1
+        for part in self.parts:
+            if time_s < part.start_s or time_s <= part.end_s:
+                head = "" if time_s >= part.start_s else "Next: "
+                return head + part_words(part, segments)
+        return "Finished"
+
+
+def speed_words(tempo: float) -> str:
+    """``tempo`` as a student says it: full, half or three-quarter speed, else a factor."""
+    named = {1.0: "full speed", 0.5: "half speed", 0.75: "3/4 speed", 0.25: "1/4 speed"}
+    return named.get(round(tempo, 3), f"x{tempo:.2f} speed".replace(".00 ", " "))
+
+
+def part_words(part: TimelinePart, segments: int) -> str:
+    """One part of the routine in words: "Part 2 of 3: front kick, left leg - other side -
+    rep 1 of 3 - half speed"."""
+    words = [f"Part {part.segment_index + 1} of {segments}: {part.move or part.clip}"]
+    if part.mirror:
+        words.append("other side")
+    if part.repetitions > 1:
+        words.append(f"rep {part.repetition + 1} of {part.repetitions}")
+    words.append(speed_words(part.tempo))
+    return " - ".join(words)
 
 
 def stretch(clip: MotionClip, start_s: float, end_s: float, tempo: float, fps: float) -> FloatArray:
@@ -147,6 +182,8 @@ def build_timeline(
                     (frames + one.shape[0] - 1) / fps,
                     tempo,
                     segment.mirror,
+                    segment.repetitions,
+                    segment.move,
                 )
             )
             moves += segment_moves(segment, clip, frames / fps, tempo)

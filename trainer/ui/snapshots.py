@@ -145,6 +145,9 @@ class PracticeSnapshot(_FreezesJoints):
     missing_sensors: tuple[str, ...] = ()
     layout: str = "beside"  # or "overlay"
     last_move: MoveResult | None = None  # the verdict of the move that just ended
+    # What is being practised now, in words ("Part 2 of 3: ... - rep 1 of 3 - half speed").
+    context: str = ""
+    finished: bool = False  # the routine's motion has ended (the clock stops at its end)
 
 
 @dataclass(frozen=True)

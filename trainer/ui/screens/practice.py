@@ -120,24 +120,41 @@ def warning_limbs(limb_pct: dict[str, float]) -> frozenset[str]:
 def banner_text(missing: tuple[str, ...]) -> str:
     names = ", ".join(missing)
     noun = "Sensor" if len(missing) == 1 else "Sensors"
-    return f"{noun} lost: {names}. Keep going; tracking may be less accurate."
+    return f"{noun} lost: {names}. Keep going."
 
 
 def draw(surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme) -> None:
     lay = practice_layout(surface.get_size(), snap.layout)
     m = theme.px(0.02)
     _draw_header(surface, snap, theme, lay, m)
-    frac = snap.time_s / snap.duration_s if snap.duration_s > 0 else math.nan
+    frac = min(1.0, snap.time_s / snap.duration_s) if snap.duration_s > 0 else math.nan
     bar(surface, lay.time_bar, frac, DIM_TEXT)
+    # The banner row: what is being practised, always; a lost sensor's warning beside it.
+    context = lay.banner
     if snap.missing_sensors:
-        pygame.draw.rect(surface, BANNER, lay.banner, border_radius=theme.px(0.01))
+        warn = pygame.Rect(
+            lay.banner.centerx, lay.banner.top, lay.banner.width // 2, lay.banner.height
+        )
+        context = pygame.Rect(
+            lay.banner.left, lay.banner.top, lay.banner.width // 2 - m, lay.banner.height
+        )
+        pygame.draw.rect(surface, BANNER, warn, border_radius=theme.px(0.01))
         theme.text(
             surface,
             banner_text(snap.missing_sensors),
             "body",
             BACKGROUND,
-            max_width=lay.banner.width - 2 * m,
-            center=lay.banner.center,
+            max_width=warn.width - 2 * m,
+            center=warn.center,
+        )
+    if snap.context:
+        theme.text(
+            surface,
+            snap.context,
+            "large",
+            TEXT,
+            max_width=context.width,
+            midleft=(context.left, context.centery),
         )
 
     # Skeletons.
@@ -198,7 +215,8 @@ def _draw_header(
     surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme, lay: PracticeLayout, m: int
 ) -> None:
     r = lay.header
-    time_text = f"{max(0.0, snap.time_s):.1f} / {snap.duration_s:.1f} s"
+    # The clock stops at the routine's end (the session runs a moment longer for the record).
+    time_text = f"{min(max(0.0, snap.time_s), snap.duration_s):.1f} / {snap.duration_s:.1f} s"
     rect = theme.text(surface, time_text, "large", TEXT, midright=(r.right - m, r.centery))
     x = rect.left - m
     flags = []
@@ -208,6 +226,8 @@ def _draw_header(
         flags.append(("MIRROR", False))
     if snap.paused:
         flags.append(("PAUSED", True))
+    if snap.finished:
+        flags.append(("FINISHED", True))
     for text, filled in flags:
         box = badge(surface, theme, text, "small", filled, midright=(x, r.centery))
         x = box.left - m
