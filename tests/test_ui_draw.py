@@ -423,3 +423,29 @@ def test_the_practice_screen_shows_the_context_and_stops_its_clock_at_the_end(
     lost = _practice(context=context, missing_sensors=("left-2",))
     screens.draw(_surface(size), lost)
     assert context in drawn and any(t.startswith("Sensor lost: left-2") for t in drawn)
+
+
+def test_the_history_chart_with_one_session_is_one_bar_and_promises_no_line(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from trainer.ui.screens.results import results_layout
+    from trainer.ui.snapshots import ResultsSnapshot
+
+    drawn: list[str] = []
+    real = theme.Theme.render
+
+    def render(self: theme.Theme, text: str, *args: object, **kw: object) -> pygame.Surface:
+        drawn.append(text)
+        return real(self, text, *args, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(theme.Theme, "render", render)
+    first = ResultsSnapshot(
+        "Kicks", True, 86.2, dict.fromkeys(LIMBS, 86.0), 0.0, 90.0, (), (), None
+    )
+    surface = _surface()
+    screens.draw(surface, first)
+    assert "Your first session" in drawn and not any("dashed" in t for t in drawn)
+    history = _region(surface, results_layout(SIZE).history)
+    bar = (history == np.array(theme.level_colour(86.2))).all(axis=2)  # (x, y)
+    columns = np.flatnonzero(bar.any(axis=1))
+    assert 0 < columns.size < history.shape[0] / 5  # one bar of six at least, not a wall

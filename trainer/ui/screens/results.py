@@ -36,6 +36,7 @@ from trainer.ui.widgets import (
 
 MAX_MOMENTS = 3
 MAX_HISTORY_BARS = 20  # the latest sessions shown in the history chart
+MIN_HISTORY_SLOTS = 6  # room for this many bars at least
 STUDENT_PLAIN: Colour = TEXT  # the student in a moment render where no level is known
 
 
@@ -222,9 +223,11 @@ def _draw_history(
     """Bars of the earlier sessions (grey) and this one (its level colour), best as a line."""
     pygame.draw.rect(surface, PANEL, rect)
     pad = theme.px(0.01)
+    best = snap.previous_best_pct
+    has_best = best is not None and math.isfinite(best)
     theme.text(
         surface,
-        "Your sessions (dashed: best before)",
+        "Your sessions (dashed: best before)" if has_best else "Your first session",
         "small",
         DIM_TEXT,
         topleft=(rect.left + pad, rect.top + pad),
@@ -238,7 +241,8 @@ def _draw_history(
     y_min = max(0.0, math.floor((min(finite, default=50.0) - 10.0) / 10.0) * 10.0)
     y_min = min(y_min, 50.0)
     plot = chart_axes(surface, theme, area, y_min, 100.0, (y_min, (y_min + 100.0) / 2, 100.0))
-    slot = plot.width / len(values)
+    # At least MIN_HISTORY_SLOTS bars' room: one session is one bar, not a wall.
+    slot = plot.width / max(len(values), MIN_HISTORY_SLOTS)
     bar_w = max(2, round(slot * 0.7))
     for i, value in enumerate(values):
         if not math.isfinite(value):
@@ -248,8 +252,8 @@ def _draw_history(
         top = value_y(plot, value, y_min, 100.0)
         colour = level_colour(value) if last else EXPERT
         pygame.draw.rect(surface, colour, (x, top, bar_w, plot.bottom - top))
-    if snap.previous_best_pct is not None and math.isfinite(snap.previous_best_pct):
-        v = value_y(plot, snap.previous_best_pct, y_min, 100.0)
+    if best is not None and has_best:
+        v = value_y(plot, best, y_min, 100.0)
         _dashed(surface, TEXT, (plot.left, v), plot.right, max(2, pad // 4))
 
 
