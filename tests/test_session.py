@@ -212,6 +212,10 @@ def test_engine_runs_every_phase_and_scores_the_other_performer(
     outcome, stats = run_session(engine, capture.frames(), screen, RunOptions(fast=True))
     phases = {type(s).__name__ for s in screen.snapshots}
     assert {"TPoseSnapshot", "CountdownSnapshot", "PracticeSnapshot"} <= phases
+    tposes = [s for s in screen.snapshots if type(s).__name__ == "TPoseSnapshot"]
+    assert tposes[0].accepted is False and tposes[-1].accepted is True  # type: ignore[attr-defined]
+    countdowns = [s for s in screen.snapshots if type(s).__name__ == "CountdownSnapshot"]
+    assert countdowns[-1].student_joints is not None  # type: ignore[attr-defined]
     assert outcome.complete and outcome.reason == "completed"
     assert engine.bone_lengths is not None
     # The thigh of a real adult, measured in the T-pose.
@@ -527,6 +531,11 @@ def test_calibration_screen_headline_follows_the_sensor_verdicts(four_calibratio
         return shot.verdict, shot.ok, [s.detail.split(":")[0] for s in shot.sensors]
 
     assert headline(good) == ("calibration good", True, ["good"] * len(good))
+    shown = StudioCalibration(replace(cal, sensors=tuple(good)), four_calibration, False)
+    details = {s.sensor_id: s.detail for s in shown.snapshot().sensors}
+    assert (
+        "reference" in details[cal.reference_sensor] and "mm" not in details[cal.reference_sensor]
+    )
     few = [replace(good[0], samples=150), *good[1:]]  # 100-199 samples: "check"
     text, ok, verdicts = headline(few)
     assert ok and text == f"calibration usable: check 1 of {len(good)} sensors"

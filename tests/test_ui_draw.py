@@ -449,3 +449,58 @@ def test_the_history_chart_with_one_session_is_one_bar_and_promises_no_line(
     bar = (history == np.array(theme.level_colour(86.2))).all(axis=2)  # (x, y)
     columns = np.flatnonzero(bar.any(axis=1))
     assert 0 < columns.size < history.shape[0] / 5  # one bar of six at least, not a wall
+
+
+def _texts_drawn(monkeypatch: pytest.MonkeyPatch) -> list[str]:
+    drawn: list[str] = []
+    real = theme.Theme.render
+
+    def render(self: theme.Theme, text: str, *args: object, **kw: object) -> pygame.Surface:
+        drawn.append(text)
+        return real(self, text, *args, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(theme.Theme, "render", render)
+    return drawn
+
+
+def test_the_tpose_screen_says_its_instruction_once_and_whether_the_pose_is_accepted(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from trainer.ui.snapshots import TPoseSnapshot
+
+    drawn = _texts_drawn(monkeypatch)
+    message = "Stand facing the screen, arms out to the sides"
+    screens.draw(_surface(), TPoseSnapshot(t_pose_joints(1.7), 0.5, 1.0, message, None, False))
+    assert "T-pose" in drawn and drawn.count(message) == 1
+    assert "Hold it: not all of you is seen yet" in drawn and "Pose accepted" not in drawn
+    drawn.clear()
+    screens.draw(_surface(), TPoseSnapshot(t_pose_joints(1.7), 1.0, 0.0, message, None, True))
+    assert "Pose accepted" in drawn
+
+
+def test_the_countdown_shows_the_student_beside_the_start_pose(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from trainer.ui.snapshots import CountdownSnapshot
+
+    drawn = _texts_drawn(monkeypatch)
+    surface = _surface()
+    snap = CountdownSnapshot("Kicks", 2, standing_pose(1.8), t_pose_joints(1.65))
+    screens.draw(surface, snap)
+    assert "You" in drawn and "Start pose" in drawn
+    pixels = pygame.surfarray.array3d(surface).reshape(-1, 3)
+    assert (pixels == np.array(theme.GOOD)).all(axis=1).sum() > 500  # the student drawn
+
+
+def test_the_calibration_screen_names_sensors_as_people_read_them(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from trainer.ui.snapshots import CalibrationSnapshot, SensorStatus
+
+    drawn = _texts_drawn(monkeypatch)
+    sensors = (
+        SensorStatus("front", True, "good: reference"),
+        SensorStatus("front_left", True, "x"),
+    )
+    screens.draw(_surface(), CalibrationSnapshot("calibration good", True, sensors, ""))
+    assert "Front left" in drawn and "front_left" not in drawn

@@ -32,9 +32,9 @@ from capture.calibration.file import Calibration
 from capture.clip import MotionClip, clip_from_positions
 from capture.frames import SkeletonFrame
 from capture.live import LiveCapture, WorldInstant
-from capture.reconstruct import ReconstructionError
+from capture.reconstruct import MIN_TPOSE_FRAMES, ReconstructionError
 from capture.recording.format import RecordingError
-from capture.skeleton import BONES, JOINT_COUNT, Joint
+from capture.skeleton import BONES, JOINT_COUNT, RECONSTRUCTION_JOINTS, TRACKED, Joint
 from scoring.errors import ScoringError
 from scoring.features import FEATURE_NAMES, SCORING_FPS
 from scoring.scorers import DEFAULT_SCORER, scorer_named
@@ -331,6 +331,13 @@ class SessionEngine:
         i = int(np.clip(round(time_s * clip.fps), 0, clip.frame_count - 1))
         return np.asarray(clip.positions_m[i], dtype=np.float64)
 
+    def _tpose_accepted(self) -> bool:
+        """Has the front sensor tracked the whole body in enough T-pose frames for the
+        measurement (as :meth:`capture.live.LiveCapture.reference_from` needs)?"""
+        body = list(RECONSTRUCTION_JOINTS)
+        whole = sum(bool((i.tracking[0, body] == TRACKED).all()) for i in self._tpose)
+        return whole >= MIN_TPOSE_FRAMES
+
     def _sensors_without_body(self) -> list[str]:
         """The sensors that have seen no body in the T-pose so far (a driver without a body
         tracker, a sensor facing away, a person out of its range)."""
@@ -355,12 +362,14 @@ class SessionEngine:
                 seconds_left=left,
                 message=message,
                 bone_lengths_m=self.bone_lengths,
+                accepted=self._tpose_accepted(),
             )
         if self.phase == "countdown":
             return CountdownSnapshot(
                 routine_title=self.plan.timeline.title,
                 seconds_left=int(np.ceil(max(0.0, self.practice_start_s - t))),
                 expert_joints=self.expert_at(0.0),
+                student_joints=self._last_joints,
             )
         pt = max(0.0, t - self.practice_start_s)
         live = self._live

@@ -61,11 +61,14 @@ class StudioCalibration:
 
     def snapshot(self, message: str = "") -> CalibrationSnapshot:
         verdicts = [verdict(s.residual_rms_mm, s.samples) for s in self.calibration.sensors]
+        reference = self.calibration.reference_sensor
         sensors = tuple(
             SensorStatus(
                 s.sensor_id,
                 v != "redo",
-                f"{v}: {s.residual_rms_mm:.1f} mm, {s.samples} samples",
+                f"{v}: reference (the others are placed against it), {s.samples} samples"
+                if s.sensor_id == reference
+                else f"{v}: {s.residual_rms_mm:.1f} mm, {s.samples} samples",
             )
             for s, v in zip(self.calibration.sensors, verdicts, strict=True)
         )

@@ -116,6 +116,9 @@ class TPoseSnapshot(_FreezesJoints):
     seconds_left: float
     message: str
     bone_lengths_m: dict[str, float] | None = None
+    # Whether the front sensor has seen the whole body long enough for the measurement
+    # (None: not known, as in a preview).
+    accepted: bool | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,6 +126,7 @@ class CountdownSnapshot(_FreezesJoints):
     routine_title: str
     seconds_left: int
     expert_joints: Joints | None = None  # the expert's start pose
+    student_joints: Joints | None = None  # the student now, to match it against
 
 
 @dataclass(frozen=True, eq=False)

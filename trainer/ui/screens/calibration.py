@@ -12,6 +12,12 @@ from trainer.ui.widgets import bar, frame_rects, header
 SENSOR_ROW_FRAC = 0.07
 
 
+def sensor_name(sensor_id: str) -> str:
+    """A sensor id as a student reads it: ``front_left`` -> "Front left"."""
+    words = sensor_id.replace("_", " ").replace("-", " ").split()
+    return " ".join(words).capitalize() if words else sensor_id
+
+
 def draw(surface: pygame.Surface, snap: CalibrationSnapshot, theme: Theme) -> None:
     frame = frame_rects(surface.get_size())
     header(surface, theme, frame, "Calibration")
@@ -58,7 +64,7 @@ def draw(surface: pygame.Surface, snap: CalibrationSnapshot, theme: Theme) -> No
         pygame.draw.rect(surface, colour, (x, cy - square // 2, square, square))
         name = theme.text(
             surface,
-            sensor.sensor_id,
+            sensor_name(sensor.sensor_id),
             "body",
             TEXT,
             max_width=round(col_w * 0.3),

@@ -1,11 +1,11 @@
-"""The countdown: a giant number, and the expert's start pose to get into."""
+"""The countdown: a giant number, the student now, and the expert's start pose to get into."""
 
 from __future__ import annotations
 
 from trainer.ui._pygame import pygame
 from trainer.ui.skeleton_view import draw_skeleton
 from trainer.ui.snapshots import CountdownSnapshot
-from trainer.ui.theme import EXPERT, TEXT, Theme
+from trainer.ui.theme import EXPERT, GOOD, TEXT, Theme
 from trainer.ui.widgets import frame_rects, header, panel
 
 
@@ -14,14 +14,19 @@ def draw(surface: pygame.Surface, snap: CountdownSnapshot, theme: Theme) -> None
     header(surface, theme, frame, snap.routine_title)
     body = frame.body
     m = frame.margin
+    centre = body
     if snap.expert_joints is not None:
-        side = pygame.Rect(0, 0, round(body.width * 0.35), body.height)
+        side = pygame.Rect(0, 0, round(body.width * 0.3), body.height)
         side.topright = body.topright
         inner = panel(surface, theme, side, "Start pose")
         draw_skeleton(surface, snap.expert_joints, inner, EXPERT)
         centre = pygame.Rect(body.left, body.top, side.left - m - body.left, body.height)
-    else:
-        centre = body
+        if snap.student_joints is not None:
+            # The student beside it, to check their start pose against the expert's.
+            you = pygame.Rect(0, 0, side.width, body.height)
+            you.topright = (side.left - m, body.top)
+            draw_skeleton(surface, snap.student_joints, panel(surface, theme, you, "You"), GOOD)
+            centre = pygame.Rect(body.left, body.top, you.left - m - body.left, body.height)
     ready = theme.text(surface, "Get ready", "title", TEXT, midtop=centre.midtop)
     number = str(max(0, int(snap.seconds_left)))
     theme.text(

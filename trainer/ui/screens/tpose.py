@@ -15,7 +15,7 @@ MAX_BONES_SHOWN = 12
 
 def draw(surface: pygame.Surface, snap: TPoseSnapshot, theme: Theme) -> None:
     frame = frame_rects(surface.get_size())
-    header(surface, theme, frame, "T-pose: arms out, feet together, hold still")
+    header(surface, theme, frame, "T-pose")
     body = frame.body
     m = frame.margin
     left = pygame.Rect(body.left, body.top, round(body.width * 0.45), body.height)
@@ -35,7 +35,13 @@ def draw(surface: pygame.Surface, snap: TPoseSnapshot, theme: Theme) -> None:
     big = theme.text(surface, f"{seconds} s", "huge", TEXT, topleft=(right.left, y + m))
     track = pygame.Rect(right.left, big.bottom + m, right.width, theme.px(0.05))
     bar(surface, track, snap.progress, GOOD)
-    y = track.bottom + 2 * m
+    y = track.bottom + m
+    if snap.accepted is not None:
+        status = "Pose accepted" if snap.accepted else "Hold it: not all of you is seen yet"
+        colour = GOOD if snap.accepted else DIM_TEXT
+        theme.text(surface, status, "large", colour, topleft=(right.left, y))
+        y += theme.font("large").get_linesize()
+    y += m
     if snap.bone_lengths_m:
         theme.text(surface, "Measured bones", "body", TEXT, topleft=(right.left, y))
         y += line_h
