@@ -172,6 +172,28 @@ def _blind(frames: Iterator[SkeletonFrame], sensors: set[str]) -> Iterator[Skele
         yield f
 
 
+def test_the_coming_move_shows_before_it_starts(data_dir: Path, four_calibration: Path) -> None:
+    from dataclasses import replace
+
+    from trainer.session.moves import Move
+    from trainer.ui.snapshots import PracticeSnapshot
+
+    timeline, capture, cal = _session_parts(data_dir, four_calibration)
+    timeline = replace(timeline, moves=(Move("front kick", 1.2, 1.5),))
+    engine = SessionEngine(SessionPlan("Kim", timeline), live_capture(cal))
+    screen = ScriptedScreen()
+    run_session(engine, capture.frames(), screen, RunOptions(fast=True))
+    practice = [s for s in screen.snapshots if isinstance(s, PracticeSnapshot)]
+    named = [s for s in practice if s.next_name == "front kick"]
+    # From the practice's start (3 s ahead covers it) until the move starts.
+    assert named and named[0].time_s < 0.7 and all(0 < s.next_in_s <= 3.0 for s in named)
+    assert all(s.time_s < 1.2 for s in named)
+    after = [s for s in practice if 1.3 < s.time_s < timeline.duration_s]
+    assert after and all(s.next_name == "" and s.next_joints is not None for s in after)
+    ended = [s for s in practice if s.time_s >= timeline.duration_s]
+    assert ended and all(s.next_joints is None and s.finished for s in ended)
+
+
 def test_the_tpose_screen_names_a_sensor_that_sees_no_body(
     data_dir: Path, four_calibration: Path
 ) -> None:

@@ -504,3 +504,18 @@ def test_the_calibration_screen_names_sensors_as_people_read_them(
     )
     screens.draw(_surface(), CalibrationSnapshot("calibration good", True, sensors, ""))
     assert "Front left" in drawn and "front_left" not in drawn
+
+
+def test_the_coming_move_is_shown_with_its_name_and_not_once_finished(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    drawn = _texts_drawn(monkeypatch)
+    coming = dict(next_joints=t_pose_joints(1.8), next_name="front kick, left leg", next_in_s=2.4)
+    screens.draw(_surface(), _practice(**coming))
+    assert "Next in 2.4 s" in drawn and "front kick, left leg" in " ".join(drawn)
+    drawn.clear()
+    screens.draw(_surface(), _practice(**coming, finished=True))
+    assert not any(t.startswith("Next") for t in drawn)
+    drawn.clear()
+    screens.draw(_surface(), _practice(next_joints=t_pose_joints(1.8), next_in_s=1.0))
+    assert "Coming up" in drawn

@@ -52,6 +52,10 @@ from trainer.ui.snapshots import (
 )
 
 TPOSE_S = 2.0
+# What comes next is shown this far ahead: a labelled move from 3 s before it starts (at
+# least a beat before it, at any tempo a routine uses), else the expert's pose 1 s ahead.
+NEXT_MOVE_AHEAD_S = 3.0
+NEXT_POSE_AHEAD_S = 1.0
 # Synced instants of the T-pose after which a sensor that saw no body is named on screen
 # (half a second at 30 fps: a tracker takes a few frames to find a body).
 TPOSE_UNSEEN_AFTER = 15
@@ -392,7 +396,26 @@ class SessionEngine:
             last_move=self._move_on_screen(pt),
             context=self.plan.timeline.context_at(pt),
             finished=pt >= self.plan.timeline.duration_s,
+            **self._coming(pt),
         )
+
+    def _coming(self, pt: float) -> dict[str, Any]:
+        """What comes next at practice time ``pt``: the next labelled move starting within
+        NEXT_MOVE_AHEAD_S (its key pose, the expert at its middle, and its name), else the
+        expert NEXT_POSE_AHEAD_S ahead; nothing past the end."""
+        timeline = self.plan.timeline
+        if pt >= timeline.duration_s:
+            return {}
+        for move in timeline.moves:
+            if pt < move.start_s <= pt + NEXT_MOVE_AHEAD_S:
+                middle = 0.5 * (move.start_s + move.end_s)
+                return {
+                    "next_joints": self.expert_at(middle),
+                    "next_name": move.name,
+                    "next_in_s": move.start_s - pt,
+                }
+        ahead = min(pt + NEXT_POSE_AHEAD_S, timeline.duration_s)
+        return {"next_joints": self.expert_at(ahead), "next_in_s": ahead - pt}
 
     def _move_on_screen(self, pt: float) -> MoveResult | None:
         if self._shown_move is None or pt > self._shown_move[1]:

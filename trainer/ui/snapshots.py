@@ -11,6 +11,7 @@ change under the screen that draws it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 from enum import Enum
 
@@ -152,6 +153,11 @@ class PracticeSnapshot(_FreezesJoints):
     # What is being practised now, in words ("Part 2 of 3: ... - rep 1 of 3 - half speed").
     context: str = ""
     finished: bool = False  # the routine's motion has ended (the clock stops at its end)
+    # What comes next: the expert's key pose of the coming move (or of the motion a little
+    # ahead), its name where the routine has moves, and how soon it starts (s).
+    next_joints: Joints | None = None
+    next_name: str = ""
+    next_in_s: float = math.nan
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,7 @@ from trainer.ui.widgets import (
 # The left part of the body holds the skeletons, the right part the numbers.
 SKELETON_SHARE = 0.64
 OVERLAY_EXPERT_WIDTH = 1.8  # the expert is a wide grey band behind the student in overlay
+NEXT_INSET_SHARE = 0.36  # the coming move's inset, of the expert panel's width and height
 
 
 @dataclass(frozen=True)
@@ -176,6 +177,7 @@ def draw(surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme) -> None:
         panel(surface, theme, lay.student_frame, "You")
         draw_skeleton(surface, snap.expert_joints, lay.expert_panel, EXPERT, reflect=snap.mirror)
     draw_skeleton(surface, snap.student_joints, lay.student_panel, colours, thick=thick)
+    _draw_coming(surface, snap, theme, lay.expert_frame, m)
     if snap.student_joints is None or not _any_finite(snap.student_joints):
         theme.text(surface, "Looking for you...", "body", DIM_TEXT, center=lay.student_panel.center)
     if snap.paused:
@@ -205,6 +207,36 @@ def draw(surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme) -> None:
         max_width=lay.lag.width,
         midleft=(lay.lag.left, lay.lag.top + lay.lag.height // 2),
     )
+
+
+def coming_lines(snap: PracticeSnapshot) -> tuple[str, str]:
+    """The inset's caption: ("Next in 2.4 s", "front kick, left leg"), or ("Coming up", "")."""
+    if not snap.next_name:
+        return "Coming up", ""
+    soon = f" in {snap.next_in_s:.1f} s" if math.isfinite(snap.next_in_s) else ""
+    return f"Next{soon}", snap.next_name
+
+
+def _draw_coming(
+    surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme, frame: pygame.Rect, m: int
+) -> None:
+    """An inset in the expert panel's top corner: the coming move's key pose, its name."""
+    if snap.next_joints is None or snap.finished:
+        return
+    w, h = round(frame.width * NEXT_INSET_SHARE), round(frame.height * NEXT_INSET_SHARE)
+    inset = pygame.Rect(frame.right - w - m // 2, frame.top + m // 2, w, h)
+    pygame.draw.rect(surface, BACKGROUND, inset, border_radius=theme.px(0.008))
+    when, name = coming_lines(snap)
+    y = inset.top + m // 4
+    line_h = theme.font("small").get_linesize()
+    for k, line in enumerate([when, *theme.wrap(name, "small", inset.width - m)][:3]):
+        colour = TEXT if k == 0 else DIM_TEXT
+        theme.text(
+            surface, line, "small", colour, max_width=inset.width - m, midtop=(inset.centerx, y)
+        )
+        y += line_h
+    body = pygame.Rect(inset.left, y, inset.width, inset.bottom - y)
+    draw_skeleton(surface, snap.next_joints, body.inflate(-m, -m // 2), EXPERT, reflect=snap.mirror)
 
 
 def _any_finite(joints: object) -> bool:
