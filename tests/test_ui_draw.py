@@ -402,14 +402,7 @@ def test_long_title_is_cut_to_fit() -> None:
 def test_the_practice_screen_shows_the_context_and_stops_its_clock_at_the_end(
     size: tuple[int, int], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    drawn: list[str] = []
-    real = theme.Theme.render
-
-    def render(self: theme.Theme, text: str, *args: object, **kw: object) -> pygame.Surface:
-        drawn.append(text)
-        return real(self, text, *args, **kw)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(theme.Theme, "render", render)
+    drawn = _texts_drawn(monkeypatch)
     context = "Part 2 of 3: front kick, left leg - other side - rep 2 of 3 - half speed"
     running = _practice(context=context, time_s=20.0, duration_s=34.6)
     screens.draw(_surface(size), running)
@@ -431,14 +424,7 @@ def test_the_history_chart_with_one_session_is_one_bar_and_promises_no_line(
     from trainer.ui.screens.results import results_layout
     from trainer.ui.snapshots import ResultsSnapshot
 
-    drawn: list[str] = []
-    real = theme.Theme.render
-
-    def render(self: theme.Theme, text: str, *args: object, **kw: object) -> pygame.Surface:
-        drawn.append(text)
-        return real(self, text, *args, **kw)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(theme.Theme, "render", render)
+    drawn = _texts_drawn(monkeypatch)
     first = ResultsSnapshot(
         "Kicks", True, 86.2, dict.fromkeys(LIMBS, 86.0), 0.0, 90.0, (), (), None
     )
