@@ -142,3 +142,23 @@ def test_too_small_a_window_is_refused() -> None:
 def test_bench_returns_one_time_per_frame() -> None:
     times = time_practice_draw(2, size=(640, 360))
     assert len(times) == 2 and all(t > 0.0 for t in times)
+
+
+def test_a_resized_window_draws_at_its_new_size_and_f11_toggles_fullscreen() -> None:
+    w = Window((960, 540), headless=True)
+    try:
+        w.commands()
+        pygame.event.post(pygame.event.Event(pygame.VIDEORESIZE, w=1920, h=1080, size=(1920, 1080)))
+        assert w.commands() == []  # the window's own business, not a screen's command
+        assert w.size == (1920, 1080)
+        w.draw(sample_practice(0))
+        pixels = pygame.surfarray.array3d(w.surface)
+        assert pixels.shape[:2] == (1920, 1080) and pixels[1800:, 1000:].any()  # drawn to the edge
+        pygame.event.post(_key(pygame.K_F11))
+        w.commands()
+        assert w.fullscreen
+        pygame.event.post(_key(pygame.K_f))
+        w.commands()
+        assert not w.fullscreen
+    finally:
+        w.close()

@@ -119,6 +119,11 @@ def add_train_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         "--headless", action="store_true", help="no window (frames can be saved with --frames-dir)"
     )
     train.add_argument(
+        "--fullscreen",
+        action="store_true",
+        help="fill the screen (F11 or F switches; the window can also be resized)",
+    )
+    train.add_argument(
         "--frames-dir", help="save the screen as PNG at each phase and every few seconds here"
     )
     train.add_argument(
@@ -163,6 +168,7 @@ def add_train_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     )
     replay.add_argument("session", help="a session recording (.mcap) written by 'dojo train'")
     replay.add_argument("--headless", action="store_true", help="no window")
+    replay.add_argument("--fullscreen", action="store_true", help="fill the screen (F11 or F)")
     replay.add_argument("--fast", action="store_true", help="as fast as possible")
     replay.add_argument("--frames-dir", help="save the screen as PNG here")
     replay.add_argument("--json", action="store_true", help="print the comparison as JSON")
@@ -202,7 +208,7 @@ def run_train(args: argparse.Namespace) -> int:
         return run_train_networked(args, data_dir)
     tempo = args.tempo
     mirror = args.mirror
-    window = open_window(args.headless)
+    window = open_window(args.headless, getattr(args, "fullscreen", False))
     try:
         routine_id = args.routine or _choose_routine(window, args.student, data_dir)
         if routine_id is None:
@@ -278,7 +284,7 @@ def run_train_networked(args: argparse.Namespace, data_dir: Path) -> int:
     except (StudioFileError, OSError) as exc:
         text = str(exc).removeprefix(f"{args.studio}: ").removeprefix(f"{Path(args.studio)}: ")
         raise UserError(f"--studio {args.studio}: {text}") from exc
-    window = open_window(args.headless)
+    window = open_window(args.headless, getattr(args, "fullscreen", False))
     try:
         routine_id = args.routine or _choose_routine(window, args.student, data_dir)
         if routine_id is None:
@@ -296,7 +302,7 @@ def run_replay(args: argparse.Namespace) -> int:
     frames_dir = Path(args.frames_dir) if args.frames_dir else None
     check_output_folder(frames_dir, "--frames-dir")
     session = read_session(args.session)
-    screen = open_window(args.headless)
+    screen = open_window(args.headless, getattr(args, "fullscreen", False))
     try:
         plan, outcome, stats = replay_session(
             session, screen, RunOptions(fast=args.fast, frames_dir=frames_dir), args.method

@@ -73,10 +73,10 @@ def log_line(text: str) -> None:
     print(text, file=sys.stderr)
 
 
-def open_window(headless: bool) -> Any:
+def open_window(headless: bool, fullscreen: bool = False) -> Any:
     from trainer.ui.window import Window
 
-    return Window(headless=headless)
+    return Window(headless=headless, fullscreen=fullscreen)
 
 
 def results_snapshot(

@@ -20,6 +20,9 @@ from trainer.ui.snapshots import Command, Snapshot
 from trainer.ui.theme import Theme
 
 CAPTION = "Dojo studio"
+# Keys that switch fullscreen on and off (the window's own: not a command of the screens).
+FULLSCREEN_KEYS = frozenset({pygame.K_F11, pygame.K_f})
+WINDOWED_SIZE = (1280, 720)  # the window's size when fullscreen is switched off
 
 # Physical keys -> commands (the labels shown for them are in trainer.ui.keys).
 KEY_BINDINGS: dict[int, Command] = {
@@ -54,8 +57,11 @@ class Window:
     the same note is written once to stderr.
     """
 
-    def __init__(self, size: tuple[int, int] = (1280, 720), headless: bool = False) -> None:
+    def __init__(
+        self, size: tuple[int, int] = (1280, 720), headless: bool = False, fullscreen: bool = False
+    ) -> None:
         width, height = (int(size[0]), int(size[1]))
+        self._fullscreen = fullscreen
         if width < 160 or height < 120:
             raise ValueError(f"window size must be at least 160x120, got {width}x{height}")
         self.note: str | None = None
@@ -95,7 +101,12 @@ class Window:
             pygame.display.init()
         if not pygame.font.get_init():
             pygame.font.init()
-        self._surface = pygame.display.set_mode(size)
+        # A real window can be resized (the screens scale with it) and made fullscreen
+        # (F11 or F, or fullscreen=True: the whole display).
+        flags = 0 if dummy else pygame.RESIZABLE | (pygame.FULLSCREEN if self._fullscreen else 0)
+        self._surface = pygame.display.set_mode(
+            (0, 0) if flags & pygame.FULLSCREEN else size, flags
+        )
         pygame.display.set_caption(CAPTION)
 
     @property
@@ -123,11 +134,40 @@ class Window:
         for event in pygame.event.get():
             if event.type == pygame.QUIT:
                 out.append(Command.QUIT)
+            elif event.type == pygame.VIDEORESIZE:
+                self._resized((int(event.w), int(event.h)))
+            elif event.type == pygame.KEYDOWN and event.key in FULLSCREEN_KEYS:
+                self.toggle_fullscreen()
             elif event.type == pygame.KEYDOWN:
                 command = KEY_BINDINGS.get(event.key)
                 if command is not None:
                     out.append(command)
         return out
+
+    @property
+    def fullscreen(self) -> bool:
+        return self._fullscreen
+
+    def toggle_fullscreen(self) -> None:
+        """Fullscreen on or off (a headless window only notes it: it has no screen)."""
+        self._fullscreen = not self._fullscreen
+        if self._headless:
+            return
+        flags = pygame.RESIZABLE | (pygame.FULLSCREEN if self._fullscreen else 0)
+        size = (0, 0) if self._fullscreen else WINDOWED_SIZE
+        self._surface = pygame.display.set_mode(size, flags)
+        self._theme = Theme(self._surface.get_height())
+
+    def _resized(self, size: tuple[int, int]) -> None:
+        """The window was resized: draw at the new size, type scaled to its height."""
+        width, height = max(160, size[0]), max(120, size[1])
+        surface = pygame.display.get_surface()
+        if surface is None or surface.get_size() != (width, height):
+            surface = pygame.display.set_mode(
+                (width, height), 0 if self._headless else pygame.RESIZABLE
+            )
+        self._surface = surface
+        self._theme = Theme(height)
 
     def save_png(self, path: str | Path) -> Path:
         """Write what is on screen to ``path`` (a ``.png``). A screen shows a student's name
