@@ -101,6 +101,13 @@ def test_the_timeline_says_what_is_practised_at_every_moment() -> None:
     between = (second.end_s + third.start_s) / 2
     assert tl.context_at(between) == "Next: Part 2 of 2: c - other side - full speed"
     assert tl.context_at(tl.duration_s + 0.5) == "Finished"
+    # A part the routine does not name takes the name of a labelled move inside it.
+    from dataclasses import replace
+
+    from trainer.session.moves import Move
+
+    labelled = replace(tl, moves=(Move("spin", third.start_s + 0.1, third.start_s + 0.5),))
+    assert labelled.context_at(third.start_s + 0.2).startswith("Part 2 of 2: spin - other side")
     slow = build_timeline(Routine("r", "R", "tkd", "beginner", segments[1:]), {"c": clip}, 0.75)
     assert slow.context_at(0.0).endswith("3/4 speed")
 

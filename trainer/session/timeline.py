@@ -78,8 +78,18 @@ class Timeline:
         for part in self.parts:
             if time_s < part.start_s or time_s <= part.end_s:
                 head = "" if time_s >= part.start_s else "Next: "
-                return head + part_words(part, segments)
+                return head + part_words(part, segments, self._move_in(part))
         return "Finished"
+
+    def _move_in(self, part: TimelinePart) -> str:
+        """The part's name: the routine's for its segment, else the first labelled move
+        inside it (a clip's own labels), else its clip."""
+        if part.move:
+            return part.move
+        for move in self.moves:
+            if part.start_s <= move.start_s <= part.end_s:
+                return move.name
+        return part.clip
 
 
 def speed_words(tempo: float) -> str:
@@ -88,10 +98,10 @@ def speed_words(tempo: float) -> str:
     return named.get(round(tempo, 3), f"x{tempo:.2f} speed".replace(".00 ", " "))
 
 
-def part_words(part: TimelinePart, segments: int) -> str:
+def part_words(part: TimelinePart, segments: int, name: str) -> str:
     """One part of the routine in words: "Part 2 of 3: front kick, left leg - other side -
     rep 1 of 3 - half speed"."""
-    words = [f"Part {part.segment_index + 1} of {segments}: {part.move or part.clip}"]
+    words = [f"Part {part.segment_index + 1} of {segments}: {name}"]
     if part.mirror:
         words.append("other side")
     if part.repetitions > 1:
