@@ -608,3 +608,19 @@ def test_sessions_started_at_once_share_one_calibration(
     assert results[0].calibration.sensor_ids == results[1].calibration.sensor_ids
     assert any("another session is calibrating this studio" in line for line in logs)
     assert [p.name for p in results[0].path.parent.glob("*.toml")] == ["sim-four-0.toml"]
+
+
+def test_saved_screens_show_the_tpose_at_its_end_too(
+    data_dir: Path, four_calibration: Path, tmp_path: Path
+) -> None:
+    from trainer.ui.window import Window
+
+    timeline, capture, cal = _session_parts(data_dir, four_calibration)
+    engine = SessionEngine(SessionPlan("Kim", timeline), live_capture(cal))
+    with Window(headless=True) as window:
+        _, stats = run_session(
+            engine, capture.frames(), window, RunOptions(fast=True, frames_dir=tmp_path)
+        )
+    tposes = sorted(p.name for p in stats.saved if "-tpose-" in p.name)
+    assert len(tposes) == 2 and tposes[0].endswith("-0000.0s.png")
+    assert float(tposes[1].split("-")[-1][:-5]) >= 1.8  # 90 % of the 2 s hold

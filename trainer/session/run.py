@@ -28,6 +28,9 @@ DRAW_HZ = 30.0
 FAST_DRAW_HZ = 3.0
 # The session ends when no sensor frame has come for this long (wall time, real pace).
 SENSORS_LOST_S = 3.0
+# The T-pose screen is saved when it starts and once more at this share of the hold (the
+# measurement then shows).
+TPOSE_SAVED_AT = 0.9
 # Practice frames are saved as PNG this often (session time) with ``frames_dir``.
 PNG_EVERY_S = 5.0
 
@@ -102,13 +105,16 @@ def run_session(
     next_draw = [0.0]
     next_png = [0.0]
     last_phase = [""]
+    held_saved = [False]  # the T-pose saved once more near its end, the measurement shown
 
     def draw(force: bool = False) -> None:
         if screen is None:
             return
         t = engine.time_s
         phase = engine.phase
-        if not force and t < next_draw[0] and phase == last_phase[0]:
+        held = phase == "tpose" and not held_saved[0] and t >= TPOSE_SAVED_AT * engine.plan.tpose_s
+        held = held and options.frames_dir is not None
+        if not force and t < next_draw[0] and phase == last_phase[0] and not held:
             return
         next_draw[0] = t + 1.0 / draw_hz
         start = time.perf_counter()
@@ -119,10 +125,11 @@ def run_session(
         if engine.phase == "practice" and engine.last_instant_ns is not None:
             stats.draw_delay_s.append(end - pacer.released)
             stats.instant_age_s.append(end - pacer.wall_of(engine.last_instant_ns))
-        if options.frames_dir is not None and (phase != last_phase[0] or t >= next_png[0]):
+        if options.frames_dir is not None and (phase != last_phase[0] or t >= next_png[0] or held):
             name = f"{len(stats.saved):03d}-{phase}-{t:06.1f}s.png"
             stats.saved.append(screen.save_png(options.frames_dir / name))
             next_png[0] = t + PNG_EVERY_S
+            held_saved[0] = held_saved[0] or held
         last_phase[0] = phase
 
     def handle(commands: list[Command]) -> str | None:
