@@ -36,16 +36,23 @@ def kabsch(
     q_mean = w @ q
     pc, qc = p - p_mean, q - q_mean
     cov = (pc * w[:, None]).T @ qc
-    u, s, vt = np.linalg.svd(cov)
+    rot, s = rotation_of_covariance(cov)
     if s[1] < 1e-12 * max(s[0], 1e-300):
         raise DegenerateGeometryError("the points lie on a line: the rotation about it is free")
-    d = np.sign(np.linalg.det(vt.T @ u.T))
-    d = 1.0 if d == 0 else d
-    rot = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
     out = np.eye(4)
     out[:3, :3] = rot
     out[:3, 3] = q_mean - rot @ p_mean
     return out
+
+
+def rotation_of_covariance(cov: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """The rotation best taking centred points onto theirs, from their (weighted) 3x3
+    covariance ``sum w p q^T``: the SVD solution corrected to a rotation (det +1), never a
+    reflection; and the covariance's singular values (the second near 0: points on a line)."""
+    u, s, vt = np.linalg.svd(np.asarray(cov, dtype=np.float64))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    d = 1.0 if d == 0 else d
+    return vt.T @ np.diag([1.0, 1.0, d]) @ u.T, s
 
 
 def rotation_angle_deg(rotation: npt.ArrayLike) -> float:

@@ -22,7 +22,6 @@ import numpy.typing as npt
 from capture.drivers.shared import choose_body
 from capture.k4abt_joints import K4ABT_JOINT_COUNT, K4ABT_JOINT_NAMES, k4abt_to_ours
 from capture.skeleton import JOINT_COUNT, NOT_TRACKED, TRACKED
-from capture.skeleton import Joint as J
 from expert_db.errors import ClipReadError, MalformedFileError
 
 _OLD_SPELLINGS = {"SPINE_NAVAL": "SPINE_NAVEL"}
@@ -85,14 +84,6 @@ def _check_names(source: str, data: dict[str, Any]) -> None:
         )
 
 
-def _pick(bodies: list[tuple[int, npt.NDArray[np.float64]]], previous: int | None) -> int | None:
-    def spine_base(p: npt.NDArray[np.float64]) -> tuple[float, float, float]:
-        x, y, z = (float(v) for v in p[J.SpineBase])
-        return x, y, z
-
-    return choose_body([(bid, spine_base(p)) for bid, p in bodies], previous)
-
-
 def parse_k4abt_json_text(text: str, source: str = "<text>") -> BodyTrack:
     """The offline processor's JSON text as a :class:`BodyTrack`; errors name the field."""
     try:
@@ -128,7 +119,7 @@ def parse_k4abt_json_text(text: str, source: str = "<text>") -> BodyTrack:
             ours = k4abt_to_ours(_body_positions(source, k, b, body))
             body_id = body.get("body_id", b)
             seen.append((int(body_id) if isinstance(body_id, int) else b, ours))
-        chosen = _pick(seen, followed)
+        chosen = choose_body(seen, followed)
         if chosen is None:
             followed = None
             continue

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -89,26 +89,18 @@ def read_body_file(path: str | Path, sensor_id: str | None = None) -> BodyFile:
     return BodyFile(source, kind, SensorInfo(sid, intrinsics, round(fps, 3)), frames)
 
 
-def on_host_clock(files: Sequence[BodyFile], shared_clock: bool) -> list[SkeletonFrame]:
-    """Every file's frames with host times from :data:`HOST_START_NS`, in host-time order:
-    the device times as they are (less the earliest) on a shared clock, else each file's
-    from its own start."""
+def on_host_clock(
+    files: Sequence[BodyFile], shared_clock: bool, start_ns: int = HOST_START_NS
+) -> list[SkeletonFrame]:
+    """Every file's frames with host times from ``start_ns``, in host-time order: the device
+    times as they are (less the earliest) on a shared clock, else each file's from its own
+    start."""
     starts = [f.frames[0].device_time_ns for f in files]
     frames = []
     for body, start in zip(files, starts, strict=True):
         origin = min(starts) if shared_clock else start
         for fr in body.frames:
-            frames.append(
-                SkeletonFrame(
-                    fr.sensor_id,
-                    fr.frame_index,
-                    fr.device_time_ns,
-                    fr.device_time_ns - origin + HOST_START_NS,
-                    fr.body_tracked,
-                    fr.joints_in_sensor,
-                    fr.tracking,
-                )
-            )
+            frames.append(replace(fr, host_time_ns=fr.device_time_ns - origin + start_ns))
     frames.sort(key=lambda f: (f.host_time_ns, f.sensor_id))
     return frames
 

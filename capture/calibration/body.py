@@ -15,9 +15,10 @@ reference sensor see of one person at once (a T-pose, then free movement).
      reports them swapped; two sensors that both see it swapped agree, which is all a rigid
      fit needs);
    - the pose again from every joint both track, labels resolved, trimmed against outliers.
-3. The floor from the reference sensor's feet: the plane through, per frame, the lower
-   foot (RANSAC), its normal up; the world frame then follows the wand calibration's
-   conventions (:func:`capture.calibration.solve.world_from_floor`).
+3. The floor from the feet: every sensor's lower foot of each frame, in the reference's
+   space, a plane by trimmed total least squares, its normal up, lowered by the foot
+   joint's height; the world frame then follows the wand calibration's conventions
+   (:func:`capture.calibration.solve.world_from_floor`).
 
 Everything here is pure: the frames come in as arrays.
 """
@@ -33,12 +34,13 @@ import numpy.typing as npt
 from scipy.optimize import minimize_scalar
 
 from capture.arrays import BoolArray, FloatArray, IntArray
-from capture.calibration.extrinsics import chain_parents, trimmed_kabsch
+from capture.calibration.extrinsics import chain_parents, parents_first, trimmed_kabsch
 from capture.calibration.solve import CalibrationOutcome, SensorOutcome, world_from_floor
 from capture.calibration.wand_sync import SensorTrack, build_track
 from capture.errors import CalibrationError
 from capture.frames import SkeletonFrame
-from capture.rigid import DegenerateGeometryError
+from capture.geometry import transform_points
+from capture.rigid import DegenerateGeometryError, rotation_of_covariance
 from capture.skeleton import JOINT_COUNT, MIRROR, TRACKED
 from capture.skeleton import Joint as J
 
@@ -230,6 +232,31 @@ def _smoothed(x: FloatArray) -> FloatArray:
         return np.where(known & (count > 0), total / count, np.nan)
 
 
+@dataclass(frozen=True)
+class _AboutJointMeans:
+    """Two sensors' joints ``(T, J, 3)`` where both know them (0 elsewhere), each joint
+    taken about its own mean over those samples (``p`` the source's, ``q`` the target's)."""
+
+    p: FloatArray
+    q: FloatArray
+    mean_source: FloatArray  # (J, 3)
+    mean_target: FloatArray
+
+
+def _about_joint_means(
+    source: FloatArray, target: FloatArray, valid: BoolArray
+) -> _AboutJointMeans:
+    count = np.maximum(valid.sum(axis=0), 1)[:, None]
+    src, tgt = np.where(valid[..., None], source, 0.0), np.where(valid[..., None], target, 0.0)
+    mean_s, mean_t = src.sum(axis=0) / count, tgt.sum(axis=0) / count
+    return _AboutJointMeans(src - mean_s, tgt - mean_t, mean_s, mean_t)
+
+
+def _uncrossed(joints: FloatArray, swapped: BoolArray) -> FloatArray:
+    """``(T, 25, 3)`` joints with left and right exchanged in the samples ``swapped``."""
+    return np.where(swapped[:, None, None], joints[:, list(MIRROR)], joints)
+
+
 def _centred_cost(a: FloatArray, b: FloatArray) -> float:
     """The robust cost of fitting ``b`` onto ``a`` (``(T, J, 3)``, NaN where unknown), each
     joint about its own mean (a tracker's constant joint offsets do not count); ``inf``
@@ -237,12 +264,9 @@ def _centred_cost(a: FloatArray, b: FloatArray) -> float:
     valid = np.isfinite(a[..., 0]) & np.isfinite(b[..., 0])
     if np.count_nonzero(valid) < MIN_COMMON_SAMPLES:
         return float("inf")
-    count = np.maximum(valid.sum(axis=0), 1)[:, None]
-    a0, b0 = np.where(valid[..., None], a, 0.0), np.where(valid[..., None], b, 0.0)
-    p, q = b0 - b0.sum(axis=0) / count, a0 - a0.sum(axis=0) / count
-    p, q = p[valid], q[valid]
-    u, _, vt = np.linalg.svd(p.T @ q)
-    rotation = vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T))]) @ u.T
+    c = _about_joint_means(b, a, valid)
+    p, q = c.p[valid], c.q[valid]
+    rotation, _ = rotation_of_covariance(p.T @ q)
     r = np.linalg.norm(p @ rotation.T - q, axis=1)
     scale = OFFSET_COST_SCALE_M
     return float(scale**2 * np.mean(np.log1p((r / scale) ** 2)))
@@ -260,7 +284,7 @@ def _cost_at(
     crossed where ``swapped``; ``joints`` then every joint, in order)."""
     b = _positions(source, joints, t + delta)
     if swapped is not None:
-        b = np.where(swapped[:, None, None], b[:, list(MIRROR)], b)
+        b = _uncrossed(b, swapped)
     return _centred_cost(_positions(target, joints, t), b)
 
 
@@ -341,20 +365,15 @@ def centred_fit(source: FloatArray, target: FloatArray) -> CentredFit:
     valid &= enough[None, :]
     if np.count_nonzero(enough) < 3:
         raise DegenerateGeometryError("fewer than three joints seen by both often enough")
-    src0, tgt0 = np.where(valid[..., None], source, 0.0), np.where(valid[..., None], target, 0.0)
-    count = np.maximum(valid.sum(axis=0), 1)[:, None]
-    mean_s, mean_t = src0.sum(axis=0) / count, tgt0.sum(axis=0) / count
-    p, q = src0 - mean_s, tgt0 - mean_t
+    c = _about_joint_means(source, target, valid)
+    p, q = c.p, c.q
     weight = enough.astype(np.float64)
     keep = valid
     rotation = np.eye(3)
     residual = np.zeros(valid.shape)
     for _ in range(CENTRED_ROUNDS):
         w = np.where(keep, weight[None, :], 0.0)[..., None]
-        h = (p * w).reshape(-1, 3).T @ q.reshape(-1, 3)
-        u, _, vt = np.linalg.svd(h)
-        d = np.sign(np.linalg.det(vt.T @ u.T))
-        rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+        rotation, _ = rotation_of_covariance((p * w).reshape(-1, 3).T @ q.reshape(-1, 3))
         residual = np.where(valid, np.linalg.norm(p @ rotation.T - q, axis=2), np.nan)
         spread = np.full(JOINT_COUNT, np.inf)
         spread[enough] = np.nanmedian(residual[:, enough], axis=0)  # each has samples
@@ -362,7 +381,7 @@ def centred_fit(source: FloatArray, target: FloatArray) -> CentredFit:
         keep = valid & (residual <= TRIM_FACTOR * spread[None, :])
     if not np.isfinite(rotation).all() or weight.sum() <= 0:
         raise DegenerateGeometryError("the joints' motion fixes no rotation")
-    shifts = mean_t - mean_s @ rotation.T
+    shifts = c.mean_target - c.mean_source @ rotation.T
     out = np.eye(4)
     out[:3, :3] = rotation
     out[:3, 3] = (shifts * weight[:, None]).sum(axis=0) / weight.sum()
@@ -403,10 +422,8 @@ def solve_body_pair(
     source: Mapping[int, SensorTrack],
     period_s: float = SAMPLE_PERIOD_S,
 ) -> BodyPairSolution:
-    """``target_from_source`` and the time offset of one pair of sensors (steps 2 above)."""
-    for sid, tracks in ((target_id, target), (source_id, source)):
-        if not any(j in tracks for j in LABEL_FREE):
-            raise CalibrationError(f"sensor {sid} never tracks the body's torso")
+    """``target_from_source`` and the time offset of one pair of sensors (steps 2 above;
+    both track the torso: :func:`solve_from_body` checks)."""
     period = round(period_s * 1e9)
     coarse = _best_coarse(target_id, target, source_id, source, period)
     t0, t1 = _span(target)
@@ -435,17 +452,14 @@ def solve_body_pair(
         b_all = _positions(source, every, t + offset)
         swapped = np.zeros(t.size, dtype=bool)
         for _ in range(LABEL_ROUNDS):
-            moved = b_all @ transform[:3, :3].T + transform[:3, 3]
-            swapped = _swapped(moved, a_all)
-            b_fixed = np.where(swapped[:, None, None], b_all[:, list(MIRROR)], b_all)
-            fit = centred_fit(b_fixed, a_all)
+            swapped = _swapped(transform_points(transform, b_all), a_all)
+            fit = centred_fit(_uncrossed(b_all, swapped), a_all)
             transform = fit.target_from_source
         # The offset once more, on every joint now that the labels are known; then the pose.
         step = round(FINE_STEP_S * 1e9)
         offset = _refine(lambda d: _cost_at(target, source, every, t, d, swapped), offset, step)
         b_all = _positions(source, every, t + offset)
-        b_fixed = np.where(swapped[:, None, None], b_all[:, list(MIRROR)], b_all)
-        fit = centred_fit(b_fixed, a_all)
+        fit = centred_fit(_uncrossed(b_all, swapped), a_all)
         transform = fit.target_from_source
     except DegenerateGeometryError as exc:
         raise CalibrationError(
@@ -515,11 +529,7 @@ def solve_from_body(
         )
     }
     offsets = {reference: 0}
-
-    def depth(s: str) -> int:
-        return 0 if s == reference else 1 + depth(parents[s])
-
-    for sid in sorted(parents, key=depth):
+    for sid in parents_first(parents, reference):
         p = parents[sid]
         pair = solve_body_pair(p, tracks[p], sid, tracks[sid], period_s)
         offsets[sid] = offsets[p] + pair.offset_ns
@@ -574,8 +584,7 @@ def calibrate_from_body(frames: Mapping[str, BodyFrames], reference: str) -> Cal
     start = time.perf_counter()
     solved = solve_from_body(frames, reference)
     feet = [
-        lower_feet(f) @ solved[sid].ref_from_sensor[:3, :3].T + solved[sid].ref_from_sensor[:3, 3]
-        for sid, f in frames.items()
+        transform_points(solved[sid].ref_from_sensor, lower_feet(f)) for sid, f in frames.items()
     ]
     normal, offset = floor_from_feet(np.concatenate(feet), np.array([0.0, 1.0, 0.0]))
     positions = {sid: s.ref_from_sensor[:3, 3] for sid, s in solved.items()}

@@ -305,6 +305,16 @@ def chain_parents(
     return parent
 
 
+def parents_first(parents: Mapping[str, str], reference: str) -> list[str]:
+    """The sensors of a chain (:func:`chain_parents`) in an order that solves each after
+    its parent: by depth in the tree."""
+
+    def depth(s: str) -> int:
+        return 0 if s == reference else 1 + depth(parents[s])
+
+    return sorted(parents, key=depth)
+
+
 def solve_extrinsics(
     tracks: Mapping[str, SensorTrack],
     reference: str,
@@ -370,11 +380,7 @@ def solve_extrinsics(
     }
     offsets_ns: dict[str, int] = {reference: 0}
 
-    # Solve parents before children: order by depth in the tree.
-    def depth(s: str) -> int:
-        return 0 if s == reference else 1 + depth(parents[s])
-
-    for sensor_id in sorted(parents, key=depth):
+    for sensor_id in parents_first(parents, reference):
         p = parents[sensor_id]
         pair = solve_pair(
             tracks[p],

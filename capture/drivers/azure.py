@@ -33,11 +33,10 @@ import numpy.typing as npt
 
 from capture.drivers import k4a_binding as k4a
 from capture.drivers.base import Capture, DriverError, FreeRunning, Wanted, depth_due
-from capture.drivers.shared import choose_body, no_body, to_frame_size
+from capture.drivers.shared import followed_frame, to_frame_size
 from capture.frames import AZURE_NFOV_CROPPED, DepthFrame, Intrinsics, SensorInfo, SkeletonFrame
 from capture.k4abt_joints import K4ABT_OF_JOINT, k4abt_to_ours
 from capture.skeleton import INFERRED, NOT_TRACKED, TRACKED
-from capture.skeleton import Joint as J
 
 FPS = 30
 NFOV_UNBINNED_RANGE_M = (0.5, 3.86)
@@ -97,10 +96,6 @@ def depth_mm(lib: Any, image: Any) -> npt.NDArray[np.uint16]:
     buffer = ctypes.string_at(lib.k4a_image_get_buffer(image), stride * height)
     rows = np.frombuffer(buffer, dtype="<u2").reshape(height, stride // 2)
     return np.ascontiguousarray(rows[:, :width])
-
-
-def _xyz(point: npt.NDArray[np.float32]) -> tuple[float, float, float]:
-    return float(point[0]), float(point[1]), float(point[2])
 
 
 class AzureKinectDriver(FreeRunning):
@@ -308,14 +303,10 @@ class AzureKinectDriver(FreeRunning):
                 raise DriverError(f"the body tracker could not give body {k} of a frame")
             joints, states = skeleton_arrays(skeleton)
             bodies.append((int(bt.k4abt_frame_get_body_id(result, k)), joints, states))
-        spine_bases = [(body_id, _xyz(joints[J.SpineBase])) for body_id, joints, _ in bodies]
-        chosen = choose_body(spine_bases, self._body_id)
-        if chosen is None:
-            self._body_id = None
-            return no_body(self.sensor_id, index, device_ns, now_ns)
-        self._body_id, joints, states = bodies[chosen]
-        tracked = bool((states != NOT_TRACKED).any())
-        return SkeletonFrame(self.sensor_id, index, device_ns, now_ns, tracked, joints, states)
+        frame, self._body_id = followed_frame(
+            self.sensor_id, index, device_ns, now_ns, bodies, self._body_id
+        )
+        return frame
 
     def _depth_frame(self, capture: Any, now_ns: int) -> DepthFrame | None:
         sdk = self._k4a

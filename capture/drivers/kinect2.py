@@ -33,7 +33,7 @@ import numpy.typing as npt
 
 from capture.drivers.base import Capture, DriverError, FreeRunning, Wanted, depth_due
 from capture.drivers.kinect20_binding import KinectSession
-from capture.drivers.shared import choose_body, no_body
+from capture.drivers.shared import followed_frame
 from capture.frames import (
     DEPTH_HEIGHT,
     DEPTH_WIDTH,
@@ -43,8 +43,7 @@ from capture.frames import (
     SensorInfo,
     SkeletonFrame,
 )
-from capture.skeleton import JOINT_COUNT, NOT_TRACKED
-from capture.skeleton import Joint as J
+from capture.skeleton import JOINT_COUNT
 
 TIMESPAN_NS = 100  # the SDK's RelativeTime unit
 # A probe point 0.5 m to the sensor's left, 2 m ahead: where it lands tells the mirroring.
@@ -81,19 +80,9 @@ def skeleton_from_bodies(
 ) -> tuple[SkeletonFrame, int | None]:
     """A body frame (its RelativeTime ticks and tracked ``(TrackingId, joints)``) as our
     frame, and the tracking id followed."""
-    device_ns = ticks * TIMESPAN_NS
     arrays = [(body_id, *body_arrays(joints)) for body_id, joints in bodies]
-    spine_bases = [
-        (body_id, (float(p[J.SpineBase, 0]), float(p[J.SpineBase, 1]), float(p[J.SpineBase, 2])))
-        for body_id, p, _ in arrays
-    ]
-    k = choose_body(spine_bases, previous_id)
-    if k is None:
-        return no_body(sensor_id, frame_index, device_ns, host_time_ns), None
-    body_id, joints, states = arrays[k]
-    tracked = bool((states != NOT_TRACKED).any())
-    frame = SkeletonFrame(sensor_id, frame_index, device_ns, host_time_ns, tracked, joints, states)
-    return frame, body_id
+    device_ns = ticks * TIMESPAN_NS
+    return followed_frame(sensor_id, frame_index, device_ns, host_time_ns, arrays, previous_id)
 
 
 def depth_image(flat: npt.ArrayLike, mirrored: bool) -> npt.NDArray[np.uint16]:

@@ -1,16 +1,18 @@
 """What every device driver needs alike: a frame without a body, the body to follow among
-several, and a depth image brought to the frame size every source yields."""
+several and its frame, and a depth image brought to the frame size every source yields."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from capture.frames import DEPTH_HEIGHT, DEPTH_WIDTH, Intrinsics, SkeletonFrame
-from capture.skeleton import JOINT_COUNT
+from capture.skeleton import JOINT_COUNT, NOT_TRACKED
+from capture.skeleton import Joint as J
 
 
 def no_body(sensor_id: str, index: int, device_ns: int, host_ns: int) -> SkeletonFrame:
@@ -27,11 +29,12 @@ def no_body(sensor_id: str, index: int, device_ns: int, host_ns: int) -> Skeleto
 
 
 def choose_body(
-    bodies: Sequence[tuple[int, tuple[float, float, float]]], previous_id: int | None
+    bodies: Sequence[tuple[int, npt.NDArray[np.floating[Any]]]], previous_id: int | None
 ) -> int | None:
-    """Which of ``bodies`` (each its tracker id and its SpineBase in the sensor's camera
-    space, metres) to follow: the one followed so far, else the one nearest the optical
-    axis (the student stands at the studio's centre); None when there are none."""
+    """Which of ``bodies`` (each its tracker id and its ``(25, 3)`` joints in the sensor's
+    camera space, metres) to follow: the one followed so far, else the one whose SpineBase
+    lies nearest the optical axis (the student stands at the studio's centre); None when
+    there are none."""
     if not bodies:
         return None
     for k, (body_id, _) in enumerate(bodies):
@@ -39,10 +42,29 @@ def choose_body(
             return k
 
     def off_axis(k: int) -> float:
-        x, y, z = bodies[k][1]
+        x, y, z = (float(v) for v in bodies[k][1][J.SpineBase])
         return math.hypot(x, y) if z > 0 and math.isfinite(x + y + z) else math.inf
 
     return min(range(len(bodies)), key=off_axis)
+
+
+def followed_frame(
+    sensor_id: str,
+    index: int,
+    device_ns: int,
+    host_ns: int,
+    bodies: Sequence[tuple[int, npt.NDArray[np.float32], npt.NDArray[np.uint8]]],
+    previous_id: int | None,
+) -> tuple[SkeletonFrame, int | None]:
+    """One instant of a sensor's tracker, its ``bodies`` as ``(id, joints, states)``: the
+    frame of the body to follow (:func:`choose_body`; none: a frame without a body) and the
+    id followed."""
+    k = choose_body([(body_id, joints) for body_id, joints, _ in bodies], previous_id)
+    if k is None:
+        return no_body(sensor_id, index, device_ns, host_ns), None
+    body_id, joints, states = bodies[k]
+    tracked = bool((states != NOT_TRACKED).any())
+    return SkeletonFrame(sensor_id, index, device_ns, host_ns, tracked, joints, states), body_id
 
 
 def to_frame_size(

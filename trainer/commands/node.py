@@ -150,14 +150,11 @@ def open_driver(args: argparse.Namespace) -> Any:
 
 def _body_file_driver(path: str, args: argparse.Namespace) -> Any:
     """A body-tracking file (k4abt JSON, Kinect v2 CSV) played as its sensor."""
-    from dataclasses import replace
-
     from capture.drivers.replay import FramesDriver
     from trainer.body_files import on_host_clock, read_body_file
 
     body = read_body_file(path, args.id)
-    first = on_host_clock([body], shared_clock=False)
-    frames = [replace(f, host_time_ns=f.host_time_ns - first[0].host_time_ns) for f in first]
+    frames = on_host_clock([body], shared_clock=False, start_ns=0)  # due from the start
     return FramesDriver(body.info, frames, f"replay:{path}", loop=args.loop)
 
 
