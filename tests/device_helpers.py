@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from capture.drivers.base import Wanted
+from capture.drivers.base import DriverError, Wanted
 from capture.frames import DepthFrame, SensorInfo, SkeletonFrame
 from capture.skeleton import Joint as J
 
@@ -23,9 +23,21 @@ def read_for(driver: Any, seconds: float, wanted: Wanted) -> list[object]:
     return frames
 
 
-def joints_land_on_the_body(driver: Any, info: SensorInfo, seconds: float = 15.0) -> None:
+def joints_land_on_the_body(driver: Any, sensor: str, seconds: float = 15.0) -> None:
     """A real sensor: a tracked body's SpineMid, projected with the driver's intrinsics,
-    lands on a depth pixel at its own distance (skips when nobody stood in front)."""
+    lands on a depth pixel at its own distance (skips without the ``sensor`` or when
+    nobody stood in front of it). The driver is opened and closed here."""
+    try:
+        info = driver.open()
+    except DriverError as exc:
+        pytest.skip(f"no {sensor} here: {exc}")
+    try:
+        _lands(driver, info, seconds)
+    finally:
+        driver.close()
+
+
+def _lands(driver: Any, info: SensorInfo, seconds: float) -> None:
     deadline = time.monotonic() + seconds
     body: SkeletonFrame | None = None
     image: DepthFrame | None = None

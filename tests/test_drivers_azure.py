@@ -21,8 +21,6 @@ from capture.frames import DepthFrame, SkeletonFrame
 from capture.skeleton import INFERRED, NOT_TRACKED, TRACKED
 from capture.skeleton import Joint as J
 
-FAKE_SOURCE = Path(__file__).parent / "fake_sdk" / "fake_k4a.c"
-
 
 @pytest.fixture
 def fake(fake_k4a_library: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[ctypes.CDLL]:
@@ -305,12 +303,4 @@ def test_a_real_azure_kinect_joints_land_on_the_body_in_depth(
 ) -> None:
     for env in (k4a.K4A_LIBRARY_ENV, k4a.K4ABT_LIBRARY_ENV):
         monkeypatch.delenv(env, raising=False)  # the installed SDKs, not a fake
-    driver = AzureKinectDriver("front")
-    try:
-        info = driver.open()
-    except DriverError as exc:
-        pytest.skip(f"no Azure Kinect with body tracking here: {exc}")
-    try:
-        joints_land_on_the_body(driver, info)
-    finally:
-        driver.close()
+    joints_land_on_the_body(AzureKinectDriver("front"), "Azure Kinect with body tracking")

@@ -29,8 +29,6 @@ from capture.skeleton import INFERRED, NOT_TRACKED, TRACKED
 from capture.skeleton import Joint as J
 from trainer.cli import main
 
-FAKE_SOURCE = Path(__file__).parent / "fake_sdk" / "fake_kinect20.c"
-
 
 @pytest.fixture
 def fake(fake_kinect20_library: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[ctypes.CDLL]:
@@ -189,12 +187,4 @@ def test_no_sensor_available_or_no_runtime_says_what_is_wrong(
 
 @pytest.mark.hardware
 def test_a_real_kinect_joints_land_on_the_body_in_depth() -> None:
-    driver = Kinect2Driver("front")
-    try:
-        info = driver.open()
-    except DriverError as exc:
-        pytest.skip(f"no Kinect v2: {exc}")
-    try:
-        joints_land_on_the_body(driver, info)
-    finally:
-        driver.close()
+    joints_land_on_the_body(Kinect2Driver("front"), "Kinect v2")
