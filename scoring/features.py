@@ -55,8 +55,8 @@ def feature_vectors(positions: npt.ArrayLike) -> FloatArray:
     return np.asarray(out)
 
 
-_LEFT_SIDE = [J.ShoulderLeft, J.HipLeft]
-_RIGHT_SIDE = [J.ShoulderRight, J.HipRight]
+# The joints a frame's facing is read from: each left joint and its right twin.
+SIDE_JOINTS = np.array([J.ShoulderLeft, J.HipLeft, J.ShoulderRight, J.HipRight])
 
 
 def frame_facing(joints: FloatArray) -> tuple[float, float] | None:
@@ -64,8 +64,15 @@ def frame_facing(joints: FloatArray) -> tuple[float, float] | None:
     scalar arithmetic (the live scorers' per-frame path; ``capture.geometry.facing_direction``
     is the batch form): left minus right, shoulders plus hips, crossed with up. None where
     neither pair is seen or they coincide."""
+    return facing_of_sides(joints[SIDE_JOINTS])
+
+
+def facing_of_sides(sides: FloatArray) -> tuple[float, float] | None:
+    """:func:`frame_facing` of the ``(4, 3)`` ``SIDE_JOINTS`` of a frame."""
+    (sl, hl, sr, hr) = sides.tolist()
     lx = lz = 0.0
-    for dx, _, dz in (joints[_LEFT_SIDE] - joints[_RIGHT_SIDE]).tolist():
+    for left, right in ((sl, sr), (hl, hr)):
+        dx, dz = left[0] - right[0], left[2] - right[2]
         if math.isfinite(dx) and math.isfinite(dz):
             lx += dx
             lz += dz

@@ -83,29 +83,28 @@ class LiveWindow:
     def _reset(self) -> None:
         cands = self._lags.size
         cap = max(4, math.ceil(self._window_s * INITIAL_UPDATES_PER_S) + 1)
-        self._values = np.zeros((cap, cands, FEATURE_COUNT))
-        self._known = np.zeros((cap, cands, FEATURE_COUNT))
-        self._times = np.zeros(cap)
+        # Each entry's values and known flags side by side, ``(cap, cands, 2 * FEATURES)``,
+        # so that adding or dropping an entry is one operation on both.
+        self._ring = np.zeros((cap, cands, 2 * FEATURE_COUNT))
+        self._times = [0.0] * cap
         self._head = 0  # slot of the oldest entry
         self._size = 0
-        self._sum = np.zeros((cands, FEATURE_COUNT))
-        self._count = np.zeros((cands, FEATURE_COUNT))
+        self._acc = np.zeros((cands, 2 * FEATURE_COUNT))
+        # Views of the window's sums and counts per candidate and feature.
+        self._sum = self._acc[:, :FEATURE_COUNT]
+        self._count = self._acc[:, FEATURE_COUNT:]
         self._last_time = -math.inf
         self._start_time: float | None = None
         self._facing = [0.0, 0.0]  # summed (x, z) of the student's start facing
         self._student_yaw: float | None = None
 
     def _grow(self) -> None:
-        order = (self._head + np.arange(self._size)) % self._times.size
-        cap = 2 * self._times.size
-        for name in ("_values", "_known"):
-            old = getattr(self, name)
-            new = np.zeros((cap, *old.shape[1:]))
-            new[: self._size] = old[order]
-            setattr(self, name, new)
-        times = np.zeros(cap)
-        times[: self._size] = self._times[order]
-        self._times = times
+        cap = len(self._times)
+        order = [(self._head + k) % cap for k in range(self._size)]
+        ring = np.zeros((2 * cap, *self._ring.shape[1:]))
+        ring[: self._size] = self._ring[order]
+        self._ring = ring
+        self._times = [self._times[k] for k in order] + [0.0] * (2 * cap - self._size)
         self._head = 0
 
     def _update_facing(self, pos: FloatArray, time_s: float) -> None:
@@ -139,31 +138,38 @@ class LiveWindow:
         return pos, t
 
     def _push(self, values: FloatArray, known: FloatArray, t: float) -> None:
-        """Drop what fell out of the window, then add this frame's ``(candidates, 5)``."""
-        cap = self._times.size
-        while self._size and self._times[self._head] < t - self._window_s:
-            self._sum -= self._values[self._head]
-            self._count -= self._known[self._head]
+        """Add this frame's ``(candidates, 5)`` values and known flags at ``t``."""
+        entry = self._entry(t)
+        entry[:, :FEATURE_COUNT] = values
+        entry[:, FEATURE_COUNT:] = known
+        self._acc += entry
+
+    def _entry(self, t: float) -> FloatArray:
+        """Drop what fell out of the window before ``t`` and take the slot for a frame at
+        ``t``: a ``(candidates, 2 * 5)`` view to fill with its values and known flags, then
+        to add to ``self._acc`` (as :meth:`_push` does)."""
+        cap = len(self._times)
+        oldest = t - self._window_s
+        while self._size and self._times[self._head] < oldest:
+            self._acc -= self._ring[self._head]
             self._head = (self._head + 1) % cap
             self._size -= 1
         if self._size == cap:
             self._grow()
-            cap = self._times.size
+            cap = len(self._times)
         slot = (self._head + self._size) % cap
-        self._values[slot] = values
-        self._known[slot] = known
         self._times[slot] = t
         self._size += 1
-        self._sum += values
-        self._count += known
+        entry: FloatArray = self._ring[slot]
+        return entry
 
     def _best(self, mean: FloatArray) -> tuple[int, float]:
         """The best candidate of ``mean`` (higher is better; -inf excluded) and its lag in
         frames, refined below a frame by a parabola."""
-        best = int(np.argmax(mean))
+        best = int(mean.argmax())
         lag = float(self._lags[best])
         if 0 < best < mean.size - 1:
-            y0, y1, y2 = float(mean[best - 1]), float(mean[best]), float(mean[best + 1])
+            y0, y1, y2 = mean[best - 1 : best + 2].tolist()
             curvature = y0 - 2.0 * y1 + y2
             if math.isfinite(curvature) and curvature < 0.0:
                 lag += min(0.5, max(-0.5, 0.5 * (y0 - y2) / curvature))

@@ -29,7 +29,7 @@ import numpy.typing as npt
 from capture.arrays import FloatArray, IntArray
 from capture.geometry import facing_direction
 from capture.skeleton import Joint as J
-from scoring.features import FEATURE_NAMES, MIN_SEGMENT_M, frame_facing
+from scoring.features import FEATURE_NAMES, MIN_SEGMENT_M, SIDE_JOINTS, facing_of_sides
 
 # (limb, the joint it hangs from, its joints), in FEATURE_NAMES order. Hands and feet are
 # left out: they are the trackers' noisiest joints and add no shape their wrist or ankle
@@ -46,6 +46,9 @@ assert tuple(name for name, _, _ in POSE_LIMBS) == FEATURE_NAMES
 
 _ROOTS = np.array([root for _, root, joints in POSE_LIMBS for _ in joints], dtype=np.int64)
 _JOINTS = np.array([j for _, _, joints in POSE_LIMBS for j in joints], dtype=np.int64)
+# One frame's joints as one gather: the points' joints, their roots, then the facing's.
+_FRAME_GATHER = np.concatenate([_JOINTS, _ROOTS, SIDE_JOINTS])
+_N_REL = _JOINTS.size
 # Which limb each point belongs to; the facing point is the torso's.
 LIMB_OF_POINT: IntArray = np.array(
     [k for k, (_, _, joints) in enumerate(POSE_LIMBS) for _ in joints]
@@ -54,7 +57,7 @@ LIMB_OF_POINT: IntArray = np.array(
 )
 POINT_COUNT = LIMB_OF_POINT.size
 POINTS_PER_LIMB: FloatArray = np.bincount(LIMB_OF_POINT).astype(np.float64)
-_LIMB_STARTS = np.searchsorted(LIMB_OF_POINT, np.arange(len(FEATURE_NAMES)))
+LIMB_STARTS = np.searchsorted(LIMB_OF_POINT, np.arange(len(FEATURE_NAMES)))
 assert np.all(np.diff(LIMB_OF_POINT) >= 0)  # each limb's points side by side
 
 # The facing point's radius, in body sizes: about the distance from the spine base to the
@@ -115,14 +118,15 @@ def pose_points(positions: npt.ArrayLike, size_m: float, start_yaw: float | None
 def per_limb_mean(per_point: FloatArray) -> FloatArray:
     """``(..., P)`` values of the points -> ``(..., 5)`` each limb's mean (a limb's points
     are contiguous; NaN where one of its points is NaN)."""
-    return np.asarray(np.add.reduceat(per_point, _LIMB_STARTS, axis=-1) / POINTS_PER_LIMB)
+    return np.asarray(np.add.reduceat(per_point, LIMB_STARTS, axis=-1) / POINTS_PER_LIMB)
 
 
 def frame_pose_points(joints: FloatArray, size_m: float, start_yaw: float | None) -> FloatArray:
     """:func:`pose_points` of one ``(25, 3)`` frame -> ``(POINT_COUNT, 3)``, the same
     numbers with scalar arithmetic for the facing (the live scorer's per-frame path: a
     tenth of the batch form's cost on a single frame)."""
-    forward = frame_facing(joints)
+    g = joints[_FRAME_GATHER]
+    forward = facing_of_sides(g[2 * _N_REL :])
     yaw = math.nan if forward is None else math.atan2(forward[0], forward[1])
     turn = 0.0 if forward is None else -yaw
     c, s = math.cos(turn) / size_m, math.sin(turn) / size_m
@@ -130,7 +134,7 @@ def frame_pose_points(joints: FloatArray, size_m: float, start_yaw: float | None
     turn_t = np.array([[c, 0.0, -s], [0.0, 1.0 / size_m, 0.0], [s, 0.0, c]])
     relative = yaw - (0.0 if start_yaw is None else start_yaw)
     out = np.empty((POINT_COUNT, 3))
-    np.matmul(joints[_JOINTS] - joints[_ROOTS], turn_t, out=out[:-1])
+    np.matmul(g[:_N_REL] - g[_N_REL : 2 * _N_REL], turn_t, out=out[:-1])
     out[-1] = (FACING_RADIUS * math.sin(relative), 0.0, FACING_RADIUS * math.cos(relative))
     return out
 

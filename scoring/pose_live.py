@@ -18,15 +18,27 @@ import numpy.typing as npt
 
 from capture.arrays import FloatArray
 from capture.clip import MotionClip
-from scoring.features import FEATURE_NAMES
+from scoring.features import FEATURE_COUNT, FEATURE_NAMES
 from scoring.live import MIN_CANDIDATE_COVERAGE, LiveScore, LiveWindow, unknown_live_score
-from scoring.pose import POINT_COUNT, body_size_m, frame_pose_points, per_limb_mean
+from scoring.pose import (
+    LIMB_OF_POINT,
+    LIMB_STARTS,
+    POINT_COUNT,
+    POINTS_PER_LIMB,
+    body_size_m,
+    frame_pose_points,
+)
 from scoring.pose_session import PoseReference
 from scoring.scale import score_of_value
 
 # Frames over which a live student's body size is measured: one second at 30 fps (the
 # T-pose and countdown come first, so the routine starts with the size known).
 SIZE_FRAMES = 30
+
+
+def _limbs_known(point_known: npt.NDArray[np.bool_]) -> npt.NDArray[np.bool_]:
+    """``(..., P)`` which points are known -> ``(..., 5)`` which limbs have all theirs."""
+    return np.asarray(np.logical_and.reduceat(point_known, LIMB_STARTS, axis=-1))
 
 
 class PoseLiveScorer(LiveWindow):
@@ -40,9 +52,20 @@ class PoseLiveScorer(LiveWindow):
         super().__init__(expert, window_s, mirror)
         self._reference = PoseReference.of(self._ref, self._expert_yaw)
         points = self._reference.points
-        # One extra all-unknown row stands for "no expert frame at this lag".
-        self._expert_points = np.full((self._frames + 1, POINT_COUNT, 3), np.nan)
-        self._expert_points[: self._frames] = points
+        # The expert's points with unknown ones at 0 (so that one product gives every
+        # limb's mean, no NaN spilling into the others) and which limbs each frame shows;
+        # one extra all-unknown row stands for "no expert frame at this lag".
+        finite = np.asarray(np.isfinite(points).all(axis=-1))
+        self._expert_points = np.zeros((self._frames + 1, POINT_COUNT, 3))
+        self._expert_points[: self._frames] = np.where(finite[..., None], points, 0.0)
+        self._expert_limbs = np.zeros((self._frames + 1, len(FEATURE_NAMES)), dtype=bool)
+        self._expert_limbs[: self._frames] = _limbs_known(finite)
+        # Point distances -> each limb's mean relative distance, as one product.
+        self._to_relative = (
+            (LIMB_OF_POINT[:, None] == np.arange(len(FEATURE_NAMES)))
+            / POINTS_PER_LIMB
+            / self._reference.denominator
+        )
         self._expert_size_m = body_size_m(self._ref.positions_m)
 
     def _reset(self) -> None:
@@ -63,21 +86,31 @@ class PoseLiveScorer(LiveWindow):
         pos, t = self._begin(student_joints, time_s)
         size_m = self._student_size_m(pos)
         points = frame_pose_points(pos, size_m, self._student_yaw)
-        diff = self._candidate_rows(t) - points
-        d = per_limb_mean(np.sqrt(np.einsum("cpk,cpk->cp", diff, diff)))
-        known = np.isfinite(d)
-        self._push(np.where(known, d, 0.0) / self._reference.denominator, known, t)
+        rows = self._candidate_rows(t)
+        entry = self._entry(t)
+        values, known = entry[:, :FEATURE_COUNT], entry[:, FEATURE_COUNT:]
+        known[...] = self._expert_limbs[rows]
+        if not math.isfinite(float(points.sum())):
+            # A joint unseen: its limb is unknown for every candidate.
+            finite: npt.NDArray[np.bool_] = np.isfinite(points.sum(axis=1))
+            known *= _limbs_known(finite)
+            points = np.where(finite[:, None], points, 0.0)
+        diff = self._expert_points[rows] - points
+        # Unknown points are 0 on both sides, so every distance is finite; the products
+        # with the known flags zero the limbs not compared.
+        np.matmul(np.sqrt(np.einsum("cpk,cpk->cp", diff, diff)), self._to_relative, out=values)
+        values *= known
+        self._acc += entry
         return self._score()
 
-    def _candidate_rows(self, time_s: float) -> FloatArray:
-        """The expert's points at every candidate lag, ``(candidates, P, 3)``: a reversed
-        view of consecutive frames inside the clip, a gather only near its ends."""
+    def _candidate_rows(self, time_s: float) -> slice | npt.NDArray[np.int64]:
+        """The expert frame of every candidate lag: inside the clip a reversed slice of
+        consecutive frames (a view), an index array only near its ends."""
         base = round(time_s * self._fps)
         lo, hi = int(self._lags[0]), int(self._lags[-1])
         if hi <= base and base - lo < self._frames:
-            rows: FloatArray = self._expert_points[base - hi : base - lo + 1][::-1]
-            return rows
-        return np.asarray(self._expert_points[self._expert_rows(time_s)])
+            return slice(base - lo, None if base - hi == 0 else base - hi - 1, -1)
+        return self._expert_rows(time_s)
 
     def _score(self) -> LiveScore:
         counts = self._count
@@ -94,10 +127,9 @@ class PoseLiveScorer(LiveWindow):
         overall = (limb @ weights) / np.maximum(total, 1e-12)
         ok = (pairs >= MIN_CANDIDATE_COVERAGE * most) & (total > 0.0)
         best, lag = self._best(np.where(ok, -overall, -np.inf))
-        seen = known[best].tolist()
         per_limb = [
-            score_of_value(r) if k else math.nan
-            for r, k in zip(limb[best].tolist(), seen, strict=True)
+            score_of_value(r) if c > 0.5 else math.nan
+            for r, c in zip(limb[best].tolist(), counts[best].tolist(), strict=True)
         ]
         return LiveScore(
             similarity_pct=score_of_value(float(overall[best])),

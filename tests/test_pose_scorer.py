@@ -10,7 +10,7 @@ from capture.geometry import yaw_rotation
 from capture.skeleton import Joint as J
 from scoring.errors import ScoringError
 from scoring.features import FEATURE_NAMES
-from scoring.pose import POINT_COUNT, frame_pose_points, pose_points
+from scoring.pose import POINT_COUNT, frame_pose_points, limb_distances, pose_points
 from scoring.pose_live import PoseLiveScorer
 from scoring.pose_session import compare_poses, move_scores, move_windows, score_pose_session
 from scoring.scale import SCALE_R50, distance_of, fit_scale, score_of
@@ -121,6 +121,36 @@ def test_the_live_pose_scorer_follows_a_late_student(precog_kicks: MotionClip) -
     # Nothing seen yet: no score.
     unseen = PoseLiveScorer(expert, window_s=1.0).update(np.full((25, 3), np.nan), 0.0)
     assert np.isnan(unseen.similarity_pct)
+
+
+def test_the_live_window_holds_the_batch_distances_of_every_lag(precog_kicks: MotionClip) -> None:
+    """The live scorer's running sums per lag and limb are the batch form's limb distances
+    over the window's frames, unseen joints included (they leave their limb out)."""
+    expert = precog_kicks
+    rng = np.random.default_rng(3)
+    student = expert.positions_m.astype(np.float64)[::-1].copy()
+    student += rng.normal(0.0, 0.02, student.shape)
+    student[rng.random(student.shape[:2]) < 0.03] = np.nan
+    live = PoseLiveScorer(expert, window_s=1.0)
+    n = student.shape[0]
+    for k in range(n):
+        live.update(student[k], k / expert.fps)
+    ref = live._reference
+    assert live._size_m is not None  # measured and frozen long before the window
+    points = pose_points(student, live._size_m, live._student_yaw)
+    window = [k for k in range(n) if k / expert.fps >= (n - 1) / expert.fps - 1.0]
+    sums = np.zeros((live._lags.size, 5))
+    counts = np.zeros((live._lags.size, 5))
+    for k in window:
+        for c, lag in enumerate(live._lags):
+            row = k - int(lag)
+            if 0 <= row < expert.frame_count:
+                d = limb_distances(ref.points[row], points[k]) / ref.denominator
+                sums[c] += np.where(np.isfinite(d), d, 0.0)
+                counts[c] += np.isfinite(d)
+    assert counts.min() < counts.max()  # some limbs and lags were left out
+    np.testing.assert_array_equal(live._count, counts)
+    np.testing.assert_allclose(live._sum, sums, rtol=1e-12, atol=1e-12)
 
 
 def test_the_live_pose_scorer_tells_a_wrong_arm(precog_kicks: MotionClip) -> None:
