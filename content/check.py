@@ -29,7 +29,8 @@ class Problem:
 
 
 def routine_problems(routine: Routine, resolve: ClipResolver) -> list[Problem]:
-    """Segments naming clips the resolver does not know, or reaching past a clip's end."""
+    """Segments naming clips the resolver does not know, or reaching past a clip's end;
+    music that is not there."""
     problems: list[Problem] = []
     durations: dict[str, float | None] = {}
     for i, seg in enumerate(routine.segments):
@@ -51,6 +52,9 @@ def routine_problems(routine: Routine, resolve: ClipResolver) -> list[Problem]:
                     )
                 )
                 break  # an end past the clip is implied by a start past it
+    music = routine.music_path()
+    if music is not None and not music.is_file():
+        problems.append(Problem(routine.source, "music", f"no audio file at {music}"))
     return problems
 
 

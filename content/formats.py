@@ -7,6 +7,11 @@ A routine file::
     style = "taekwondo"          # dance | taekwondo
     level = "beginner"           # beginner | intermediate | advanced
     description = "..."
+    bpm = 96                     # optional: the beat of the clips at full speed (30..300);
+                                 # default: found from the motion
+    music = "music/basic.ogg"    # optional: played in time (relative to this file; .ogg,
+                                 # .wav, .mp3 or .flac)
+    music_offset_s = 1.5         # optional: the second of the music at the routine's start
 
     [[segment]]                  # one per segment, in practice order
     clip = "precog-front-kick-p3"
@@ -31,11 +36,14 @@ from typing import Any
 from content.errors import ContentError
 from content.fields import NAME_RULE, Table, check_name, parse_toml, read_toml, shown
 from content.model import (
+    BPM_MAX,
+    BPM_MIN,
     DAYS_PER_WEEK,
     LEVELS,
     MAX_MOVE_NAME_LENGTH,
     MAX_REPETITIONS,
     MAX_SESSIONS_PER_DAY,
+    MUSIC_SUFFIXES,
     STYLES,
     TEMPO_MAX,
     TEMPO_MIN,
@@ -47,6 +55,7 @@ from content.model import (
 from content.toml_text import Value, toml_document
 
 _HEADER_FIELDS = ("id", "title", "style", "level", "description")
+_ROUTINE_FIELDS = ("bpm", "music", "music_offset_s")
 _SEGMENT_FIELDS = ("clip", "start_s", "end_s", "repetitions", "tempo", "mirror", "move")
 _DAY_FIELDS = ("day", "sessions", "routines")
 
@@ -63,11 +72,24 @@ def _header(t: Table, what: str) -> dict[str, str]:
 
 def routine_from_data(data: dict[str, Any], source: str) -> Routine:
     """Validate parsed TOML as a routine; a ContentError names ``source`` and the field."""
-    top = Table(source, "", data, (*_HEADER_FIELDS, "segment"), "a routine")
+    top = Table(source, "", data, (*_HEADER_FIELDS, *_ROUTINE_FIELDS, "segment"), "a routine")
     header = _header(top, "routine")
     raw = top.tables("segment", "the clip segments, in practice order")
     segments = tuple(_segment(source, i, entry) for i, entry in enumerate(raw))
-    return Routine(segments=segments, source=source, **header)
+    bpm = top.number("bpm", low=BPM_MIN, high=BPM_MAX) if "bpm" in data else None
+    music = top.string("music", default="", nonempty=False).strip()
+    if music and not music.lower().endswith(MUSIC_SUFFIXES):
+        raise top.fail(
+            "music", f"expected an audio file ({', '.join(MUSIC_SUFFIXES)}), got {shown(music)}"
+        )
+    return Routine(
+        segments=segments,
+        source=source,
+        bpm=bpm,
+        music=music,
+        music_offset_s=top.number("music_offset_s", default=0.0),
+        **header,
+    )
 
 
 def _segment(source: str, index: int, data: object) -> Segment:
@@ -178,7 +200,12 @@ def routine_to_toml(routine: Routine) -> str:
         }
         for s in routine.segments
     ]
-    return toml_document(_header_data(routine), [("segment", segments)])
+    extra: dict[str, Value] = {
+        **({"bpm": routine.bpm} if routine.bpm is not None else {}),
+        **({"music": routine.music} if routine.music else {}),
+        **({"music_offset_s": routine.music_offset_s} if routine.music_offset_s else {}),
+    }
+    return toml_document({**_header_data(routine), **extra}, [("segment", segments)])
 
 
 def program_to_toml(program: Program) -> str:

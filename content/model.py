@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+from pathlib import Path
 
 STYLES = ("dance", "taekwondo")
 LEVELS = ("beginner", "intermediate", "advanced")
@@ -32,6 +33,13 @@ NAME_PATTERN = re.compile(r"^[a-z0-9]+(?:-[a-z0-9]+)*$")
 MAX_NAME_LENGTH = 64
 # A move's name is shown on screen as the move ends: a few words.
 MAX_MOVE_NAME_LENGTH = 48
+
+# The beat a routine may state (beats per minute of its clips at full speed): slow
+# poomsae counts to brisk dance.
+BPM_MIN = 30.0
+BPM_MAX = 300.0
+# Music an instructor attaches to a routine: what the sound output plays.
+MUSIC_SUFFIXES = (".ogg", ".wav", ".mp3", ".flac")
 
 # Segment times are written to the millisecond; a segment ending within half a millisecond
 # past a clip's end is taken to end at the clip's end.
@@ -72,6 +80,21 @@ class Routine:
     segments: tuple[Segment, ...]
     description: str = ""
     source: str = field(default="", compare=False)  # the file it was read from, if any
+    # The beat of the clips at full speed (beats per minute); None: found from the motion.
+    bpm: float | None = None
+    # A local audio file played in time with the routine (relative to the routine file's
+    # folder), and the second of it that plays as the routine starts.
+    music: str = ""
+    music_offset_s: float = 0.0
+
+    def music_path(self) -> Path | None:
+        """The music file, relative paths taken from the routine file's folder."""
+        if not self.music:
+            return None
+        path = Path(self.music).expanduser()
+        if not path.is_absolute() and self.source:
+            path = Path(self.source).parent / path
+        return path
 
     @property
     def duration_s(self) -> float:

@@ -18,6 +18,7 @@ from capture.clip import clip_from_positions
 from capture.frames import SkeletonFrame
 from capture.layout import load_layout
 from capture.poses import standing_pose, t_pose_joints
+from capture.skeleton import Joint as J
 from content.model import Routine, Segment
 from trainer.cli import main
 from trainer.progress.store import ProgressStore
@@ -36,7 +37,7 @@ from trainer.session.setup import (
     studio_layout,
 )
 from trainer.session.timeline import TRANSITION_S, TimelineError, build_timeline
-from trainer.ui.snapshots import Command, PracticeSnapshot
+from trainer.ui.snapshots import Command, CountdownSnapshot, Cue, PracticeSnapshot
 
 # A one-kick routine keeps a whole session (2 s T-pose, 3 s countdown, 1.6 s kick, 1 s
 # tail) under 8 s of simulated time.
@@ -131,12 +132,14 @@ def data_dir(tmp_path: Path) -> Path:
     return folder
 
 
-def _session_parts(data_dir: Path, calibration: Path):
+def _session_parts(data_dir: Path, calibration: Path, repetitions: int = 1):
     import argparse
+    from dataclasses import replace
 
     from trainer.library import open_store
 
     routine = load_routine("test-one-kick", data_dir)
+    routine = replace(routine, segments=(replace(routine.segments[0], repetitions=repetitions),))
     layout = studio_layout("four")
     with open_store(argparse.Namespace(data_dir=str(data_dir))) as store:
         get = routine_clips(store)
@@ -151,6 +154,7 @@ class ScriptedScreen:
 
     def __init__(self, commands: dict[int, Command] | None = None) -> None:
         self.snapshots: list[object] = []
+        self.cues: list[tuple[int, Cue, bool]] = []  # (snapshots drawn before it, cue, muted)
         self.calls = 0
         self.script = commands or {}
 
@@ -164,6 +168,9 @@ class ScriptedScreen:
 
     def save_png(self, path: str | Path) -> Path:
         return Path(path)
+
+    def play(self, cues: list[Cue], muted: bool) -> None:
+        self.cues += [(len(self.snapshots), cue, muted) for cue in cues]
 
 
 def _blind(frames: Iterator[SkeletonFrame], sensors: set[str]) -> Iterator[SkeletonFrame]:
@@ -624,3 +631,90 @@ def test_saved_screens_show_the_tpose_at_its_end_too(
     tposes = sorted(p.name for p in stats.saved if "-tpose-" in p.name)
     assert len(tposes) == 2 and tposes[0].endswith("-0000.0s.png")
     assert float(tposes[1].split("-")[-1][:-5]) >= 1.8  # 90 % of the 2 s hold
+
+
+def _raising_a_hand(
+    frames: Iterator[SkeletonFrame], cal, spans: list[tuple[float, float]]
+) -> Iterator[SkeletonFrame]:
+    """The frames with the student's right arm held straight up during ``spans`` of host
+    time from the first: in each sensor's own frame (the world's up seen from it), on
+    the arm that sensor labels as the one on the student's right (a sensor behind the
+    student labels it as the left, as a tracker that takes a body to face it does)."""
+    from dataclasses import replace
+
+    poses = {s.sensor_id: np.asarray(s.world_from_sensor) for s in cal.sensors}
+    right = (J.ShoulderRight, J.ElbowRight, J.WristRight, J.HandRight, J.HandTipRight)
+    left = (J.ShoulderLeft, J.ElbowLeft, J.WristLeft, J.HandLeft, J.HandTipLeft)
+    first: int | None = None
+    for f in frames:
+        first = f.host_time_ns if first is None else first
+        t = (f.host_time_ns - first) / 1e9
+        if f.body_tracked and any(a <= t < b for a, b in spans):
+            pose = poses[f.sensor_id]
+            up = pose[1, :3]
+            world_x = f.joints_in_sensor.astype(np.float64) @ pose[0, :3] + pose[0, 3]
+            # The student's right is world -x (docs/conventions.md).
+            chain = right if world_x[J.ShoulderRight] < world_x[J.ShoulderLeft] else left
+            # The whole arm straight up, its bones their own lengths (the fusion keeps them).
+            joints = f.joints_in_sensor.copy()
+            for parent, child in itertools.pairwise(chain):
+                length = np.linalg.norm(f.joints_in_sensor[child] - f.joints_in_sensor[parent])
+                joints[child] = joints[parent] + length * up
+            f = replace(f, joints_in_sensor=joints)
+        yield f
+
+
+def test_a_raised_hand_pauses_and_resumes_the_routine_clock(
+    data_dir: Path, four_calibration: Path
+) -> None:
+    timeline, capture, cal = _session_parts(data_dir, four_calibration, repetitions=4)
+    plan = SessionPlan("Kim", timeline)
+    engine = SessionEngine(plan, live_capture(cal))
+    screen = ScriptedScreen()
+    start = plan.tpose_s + plan.countdown_s
+    spans = [(start + 0.5, start + 3.0), (start + 3.4, start + 6.0)]
+    run_session(
+        engine, _raising_a_hand(capture.frames(), cal, spans), screen, RunOptions(fast=True)
+    )
+    practice = [s for s in screen.snapshots if isinstance(s, PracticeSnapshot)]
+    held = [s for s in practice if s.paused]
+    assert held and all(s.paused_by == "gesture" for s in held)
+    # The routine's clock stood still while paused, about 2 s in (the hold), and the
+    # student was still shown; the second raise resumed it.
+    assert max(s.time_s for s in held) - min(s.time_s for s in held) < 1e-9
+    assert 1.9 < held[0].time_s < 2.8
+    assert all(s.student_joints is not None for s in held)
+    resumed = [s for s in practice[practice.index(held[-1]) :] if not s.paused]
+    assert resumed and resumed[-1].time_s > held[0].time_s + 0.5
+    rising = [s.gesture_progress for s in practice if 0 < s.gesture_progress < 1]
+    assert rising and max(rising) > 0.5
+    # The session stood still for the pause: the practice is not cut short by it.
+    assert engine.routine_s > held[0].time_s + 0.5
+
+
+def test_a_session_counts_in_and_clicks_the_beat(data_dir: Path, four_calibration: Path) -> None:
+    timeline, capture, cal = _session_parts(data_dir, four_calibration)
+    plan = SessionPlan("Kim", timeline)
+    engine = SessionEngine(plan, live_capture(cal))
+    # The loop turns once a sensor frame (four sensors at 30 fps): N mutes after the
+    # count-in (about 4.5 s in); Space pauses early in the practice and resumes.
+    screen = ScriptedScreen({540: Command.MUTE, 700: Command.PAUSE, 760: Command.PAUSE})
+    outcome, _ = run_session(engine, capture.frames(), screen, RunOptions(fast=True))
+    assert outcome.complete
+    clicks = [(i, cue, muted) for i, cue, muted in screen.cues if cue.kind == "click"]
+    count_in = engine.sound.count_in
+    # 60 bpm (the default: one kick has no beat of its own) fits three beats in 3 s.
+    assert timeline.bpm_source == "default" and [b.number for b in count_in] == [2, 3, 4]
+    # Every beat of the count-in and the routine clicked once, in order.
+    assert len(clicks) == len(count_in) + len(timeline.beats)
+    assert [c.accent for _, c, _ in clicks[:4]] == [False, False, False, True]
+    assert any(muted for *_, muted in clicks) and not clicks[0][2]
+    countdowns = [s for s in screen.snapshots if isinstance(s, CountdownSnapshot)]
+    assert {s.count for s in countdowns} >= {2, 3, 4}
+    practice = [s for s in screen.snapshots if isinstance(s, PracticeSnapshot)]
+    assert {s.beat for s in practice} >= {1, 2}
+    playing = [s for s in practice if not s.finished]
+    assert playing and all(s.bpm == pytest.approx(timeline.bpm) for s in playing)
+    assert any(s.muted for s in practice)
+    paused = [s for s in practice if s.paused]
+    assert paused and all(s.paused_by == "key" for s in paused)

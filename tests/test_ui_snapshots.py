@@ -98,19 +98,25 @@ def test_snapshots_are_frozen() -> None:
         snap.selected = 1  # type: ignore[misc]
 
 
-def test_practice_help_names_the_five_keys_and_tells_the_state() -> None:
+def test_practice_help_names_the_seven_keys_and_tells_the_state() -> None:
     keys = dict(key_help(_practice()))
     assert keys == {
         "Space": "pause",
         "M": "mirror",
         "S": "slow practice",
+        "N": "sound off",
+        "V": "side view",
         "R": "restart",
         "Q": "quit",
     }
-    toggled = dict(key_help(_practice(paused=True, mirror=True, tempo=0.75)))
+    toggled = dict(
+        key_help(_practice(paused=True, mirror=True, tempo=0.75, muted=True, view="side"))
+    )
     assert toggled["Space"] == "resume"
     assert toggled["S"] == "full speed"
     assert toggled["M"] == "mirror off"
+    assert toggled["N"] == "sound on"
+    assert toggled["V"] == "front view"
     assert help_line(_practice()).startswith("Space pause")
 
 
@@ -137,6 +143,8 @@ def test_commands_are_the_issue_list() -> None:
         "UP",
         "DOWN",
         "CONFIRM",
+        "MUTE",
+        "VIEW",
     }
 
 

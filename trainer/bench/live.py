@@ -29,7 +29,12 @@ import numpy as np
 from capture.live import LiveCapture
 from capture.sync import LIVE_MAX_WAIT_S
 from trainer.bench.writer import write_bench_section
-from trainer.session.engine import SYNC_WAIT_S, SessionEngine, SessionPlan, live_capture
+from trainer.session.engine import (
+    SYNC_WAIT_S,
+    SessionEngine,
+    SessionPlan,
+    live_capture,
+)
 from trainer.session.file import SessionWriter
 from trainer.session.run import RunOptions, run_session
 from trainer.session.setup import prepare_simulated_session, studio_layout

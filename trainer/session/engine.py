@@ -4,7 +4,8 @@ Phases, by the session's own clock (the first synced instant is 0):
 
 1. ``tpose``: for ``tpose_s`` the student holds a T-pose; the reference model (bone
    lengths) is measured from it at the end;
-2. ``countdown``: ``countdown_s`` in the ready stance, the fused skeleton already shown;
+2. ``countdown``: ``countdown_s`` in the ready stance, the fused skeleton already shown,
+   the count-in heard (``trainer.session.beat.count_in``);
 3. ``practice``: the expert's motion plays for the routine's length plus ``TAIL_S``; each
    fused frame is scored live by the plan's scorer (``scoring.scorers``) and kept;
 4. ``done``: the kept frames become the student's clip, scored against the expert by the
@@ -41,10 +42,14 @@ from scoring.scorers import DEFAULT_SCORER, scorer_named
 from scoring.session import SessionScore
 from trainer.errors import TrainerError
 from trainer.session.file import SessionWriter
+from trainer.session.gesture import HandRaise
 from trainer.session.moves import MOVE_MARGIN_S, MoveVerdict, live_verdict, session_verdicts
+from trainer.session.sound_cues import SessionSound
 from trainer.session.timeline import Timeline
+from trainer.session.views import FRONT, SIDE
 from trainer.ui.snapshots import (
     CountdownSnapshot,
+    Cue,
     MomentView,
     MoveResult,
     PracticeSnapshot,
@@ -158,6 +163,12 @@ class SessionEngine:
         self.phase = "tpose"
         self.mirror = plan.mirror
         self.paused = False
+        self.paused_by = ""  # "key" or "gesture"
+        self.muted = False
+        self.view_chosen: str | None = None  # the student's (key V); None: each part's own
+        self._held_s = 0.0  # session time spent paused (the routine's clock stood still)
+        self._gesture = HandRaise()
+        self.sound = SessionSound(plan.timeline, plan.countdown_s)
         self._t0_ns: int | None = None
         self._tpose: list[WorldInstant] = []
         self._last_joints: FloatArray | None = None
@@ -199,6 +210,39 @@ class SessionEngine:
         """The session clock: seconds since the first synced instant."""
         return self._last_time_s
 
+    @property
+    def routine_s(self) -> float:
+        """The routine's clock: the session clock less the time spent paused (negative
+        in the T-pose and the countdown, 0 as the practice starts)."""
+        return self._last_time_s - self._held_s - self.practice_start_s
+
+    def set_paused(self, paused: bool, by: str = "key") -> None:
+        """Pause or resume: the routine's clock and the music stand still while paused;
+        frames still come in and the student is still shown (a gesture can resume)."""
+        if paused == self.paused or self.phase not in ("countdown", "practice"):
+            return
+        self.paused, self.paused_by = paused, by if paused else ""
+        if paused:
+            self.sound.pause()
+        else:
+            self.sound.resume()
+
+    def cues(self) -> list[Cue]:
+        """The sounds due since the last call (clicks, music), for the window to play."""
+        return self.sound.cues()
+
+    def view_at(self, practice_s: float) -> str:
+        """The view shown: the student's choice, else the part's (a side view for moves
+        toward or away from the screen)."""
+        if self.view_chosen is not None:
+            return self.view_chosen
+        part = self.plan.timeline.part_at(max(0.0, practice_s))
+        return part.view if part is not None else FRONT
+
+    def toggle_view(self) -> None:
+        """The other view, kept for the rest of the session."""
+        self.view_chosen = SIDE if self.view_at(self.routine_s) == FRONT else FRONT
+
     # ----- input -----
     def feed(self, frame: SkeletonFrame) -> int:
         """One sensor frame; returns how many synced instants it completed (each one a
@@ -209,12 +253,15 @@ class SessionEngine:
             self.last_instant_ns = instant.time_ns
             if self._t0_ns is None:
                 self._t0_ns = instant.time_ns
-            self._last_time_s = (instant.time_ns - self._t0_ns) / 1e9
+            now_s = (instant.time_ns - self._t0_ns) / 1e9
+            if self.paused:
+                self._held_s += max(0.0, now_s - self._last_time_s)
+            self._last_time_s = now_s
             self.fused_count += self._step(instant)
         return len(instants)
 
     def _step(self, instant: WorldInstant) -> int:
-        t = self._last_time_s
+        t = self._last_time_s - self._held_s
         if self.phase == "tpose":
             if t < self.plan.tpose_s:
                 self._tpose.append(instant)
@@ -237,10 +284,17 @@ class SessionEngine:
         self._last_joints = frame.joints
         self._to_imus(instant, frame.joints)
         self._record(lambda w: w.write_fused(instant.time_ns, frame.joints, frame.tracking))
+        pt = t - self.practice_start_s
+        if self._gesture.update(self._last_time_s, frame.joints, self.expert_at(max(0.0, pt))):
+            self.set_paused(not self.paused, "gesture")
+        if self.paused:
+            return 1
+        self.sound.advance(pt)
         if self.phase == "countdown" and t >= self.practice_start_s:
             self.phase = "practice"
         if self.phase == "practice":
-            pt = t - self.practice_start_s
+            if pt >= self.plan.timeline.duration_s:
+                self.sound.stop()
             if pt > self.plan.practice_s:
                 self.phase = "done"
                 return 1
@@ -353,7 +407,7 @@ class SessionEngine:
         return [sid for sid, ok in zip(self.capture.sensor_ids, seen, strict=True) if not ok]
 
     def snapshot(self) -> TPoseSnapshot | CountdownSnapshot | PracticeSnapshot:
-        t = self._last_time_s
+        t = self._last_time_s - self._held_s
         if self.phase == "tpose":
             left = max(0.0, self.plan.tpose_s - t)
             unseen = self._sensors_without_body()
@@ -368,15 +422,22 @@ class SessionEngine:
                 bone_lengths_m=self.bone_lengths,
                 accepted=self._tpose_accepted(),
             )
+        timeline = self.plan.timeline
         if self.phase == "countdown":
+            heard = self.sound.last_beat(t - self.practice_start_s)
             return CountdownSnapshot(
-                routine_title=self.plan.timeline.title,
+                routine_title=timeline.title,
                 seconds_left=int(np.ceil(max(0.0, self.practice_start_s - t))),
                 expert_joints=self.expert_at(0.0),
                 student_joints=self._last_joints,
+                count=heard.number if heard is not None and heard.count_in else 0,
+                bpm=self.sound.count_in_bpm,
+                paused=self.paused,
             )
         pt = max(0.0, t - self.practice_start_s)
         live = self._live
+        beat = self.sound.last_beat(pt)
+        part = timeline.part_at(pt)
         return PracticeSnapshot(
             routine_title=self.plan.timeline.title,
             time_s=pt,
@@ -396,6 +457,12 @@ class SessionEngine:
             last_move=self._move_on_screen(pt),
             context=self.plan.timeline.context_at(pt),
             finished=pt >= self.plan.timeline.duration_s,
+            beat=beat.number if beat is not None and not beat.count_in else 0,
+            bpm=timeline.bpm * part.tempo if part is not None else math.nan,
+            muted=self.muted,
+            view=self.view_at(pt),
+            paused_by=self.paused_by,
+            gesture_progress=self._gesture.progress(self._last_time_s),
             **self._coming(pt),
         )
 
@@ -437,6 +504,7 @@ class SessionEngine:
     def finish(self, reason: str = "completed") -> SessionOutcome:
         """Score what was captured. ``reason`` other than "completed" marks it incomplete."""
         complete = reason == "completed" and self.phase == "done"
+        self.sound.stop()
         self._correct_feet()
         clip = self.student_clip()
         score: SessionScore | None = None

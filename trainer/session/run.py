@@ -19,7 +19,7 @@ from typing import Protocol
 
 from capture.frames import SkeletonFrame
 from trainer.session.engine import SessionEngine, SessionOutcome
-from trainer.ui.snapshots import Command, Snapshot
+from trainer.ui.snapshots import Command, Cue, Snapshot
 
 # The screen is redrawn this often (session time): the sensors' own rate.
 DRAW_HZ = 30.0
@@ -41,6 +41,7 @@ class Screen(Protocol):
     def draw(self, snapshot: Snapshot) -> None: ...
     def commands(self) -> list[Command]: ...
     def save_png(self, path: str | Path) -> Path: ...
+    def play(self, cues: list[Cue], muted: bool) -> None: ...
 
 
 @dataclass
@@ -65,12 +66,12 @@ class RunStats:
 
 
 class Pacer:
-    """Releases frames no sooner than their host time says (after the first), less the
-    time spent paused; remembers when each was released (wall clock, ``perf_counter``)."""
+    """Releases frames no sooner than their host time says (after the first); remembers
+    when each was released (wall clock, ``perf_counter``). A pause does not stop the
+    frames: the engine keeps showing the student, its routine clock standing still."""
 
     def __init__(self, fast: bool) -> None:
         self.fast = fast
-        self.paused_s = 0.0
         self.first_ns: int | None = None
         self.wall0 = 0.0
         self.released = 0.0
@@ -78,7 +79,7 @@ class Pacer:
     def wall_of(self, host_ns: int) -> float:
         """When a frame of this host time is (or was) due."""
         first = host_ns if self.first_ns is None else self.first_ns
-        return self.wall0 + (host_ns - first) / 1e9 + self.paused_s
+        return self.wall0 + (host_ns - first) / 1e9
 
     def frames(self, frames: Iterable[SkeletonFrame]) -> Iterator[SkeletonFrame]:
         for frame in frames:
@@ -137,23 +138,16 @@ def run_session(
             if command is Command.QUIT:
                 return "window closed"
             if command is Command.PAUSE:
-                engine.paused = not engine.paused
+                engine.set_paused(not engine.paused, "key")
+            elif command is Command.MUTE:
+                engine.muted = not engine.muted
+            elif command is Command.VIEW:
+                engine.toggle_view()
             elif command is Command.MIRROR:
                 engine.set_mirror(not engine.mirror)
             elif command in (Command.RESTART, Command.SLOW):
                 stats.restart = command.value
                 return "restarted" if command is Command.RESTART else "restarted slower"
-        return None
-
-    def wait_while_paused() -> str | None:
-        start = time.perf_counter()
-        while engine.paused:
-            draw(force=True)
-            time.sleep(0.05)
-            reason = handle(screen.commands() if screen is not None else [])
-            if reason is not None:
-                return reason
-        pacer.paused_s += time.perf_counter() - start
         return None
 
     reason = "sensors stopped sending"
@@ -171,13 +165,13 @@ def run_session(
             if engine.feed(frame):
                 draw()
             if screen is not None:
+                # Sound never waits: each cue is handed to the mixer, which plays it on
+                # its own thread.
+                screen.play(engine.cues(), engine.muted)
                 got = handle(screen.commands())
-                if got is None and engine.paused:
-                    got = wait_while_paused()
                 if got is not None:
                     reason = got
                     break
-                last_arrival = time.perf_counter()  # a pause is not a silent sensor
             if engine.done:
                 reason = "completed"
                 break
@@ -186,6 +180,8 @@ def run_session(
         options.log("interrupted: saving what was captured")
     stats.fused = engine.fused_count
     outcome = engine.finish(reason)
+    if screen is not None:
+        screen.play(engine.cues(), engine.muted)  # the music stops with the session
     if reason != "completed":
         options.log(f"the session ended early: {reason}")
     return outcome, stats

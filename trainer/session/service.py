@@ -336,6 +336,8 @@ def run_and_store(
             "started_at": started.isoformat(),
             "tpose_s": plan.tpose_s,
             "countdown_s": plan.countdown_s,
+            "bpm": round(timeline.bpm, 2),
+            "bpm_source": timeline.bpm_source,
             "calibration_toml": calibration_to_toml(cal.calibration),
             **extra,
         }

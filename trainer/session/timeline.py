@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -21,7 +22,9 @@ from capture.mirror import mirror_clip
 from content.model import Routine, Segment
 from scoring.features import SCORING_FPS
 from trainer.errors import TrainerError
+from trainer.session.beat import DEFAULT_BPM, Beat, motion_bpm, part_beats
 from trainer.session.moves import Move, segment_moves
+from trainer.session.views import FRONT, view_for
 
 # The join between two repetitions: long enough that the step back to the start is a
 # movement a tracker follows (about 0.6 m in 0.3 s at worst), short enough not to add a
@@ -49,6 +52,7 @@ class TimelinePart:
     mirror: bool
     repetitions: int = 1  # of its segment
     move: str = ""  # the segment's move, where the routine names it
+    view: str = FRONT  # the view that shows it (trainer.session.views)
 
 
 @dataclass(frozen=True)
@@ -61,10 +65,34 @@ class Timeline:
     parts: tuple[TimelinePart, ...]
     practice_tempo: float
     moves: tuple[Move, ...] = ()  # each with a verdict of its own (trainer.session.moves)
+    # The beat of the clips at full speed, where it came from ("routine": the file says it;
+    # "motion": found from the clips; "default"), and the beats as played (each part at
+    # its own tempo).
+    bpm: float = DEFAULT_BPM
+    bpm_source: str = "default"
+    beats: tuple[Beat, ...] = ()
+    # The routine's music, when it plays (only at full speed: it is not stretched), and the
+    # second of it heard at the routine's start; why it does not play, where it does not.
+    music: Path | None = None
+    music_offset_s: float = 0.0
+    music_note: str = ""
 
     @property
     def duration_s(self) -> float:
         return self.clip.duration_s
+
+    @property
+    def count_in_interval_s(self) -> float:
+        """The beat of the first part: the count-in's."""
+        tempo = self.parts[0].tempo if self.parts else self.practice_tempo
+        return 60.0 / self.bpm / tempo
+
+    def part_at(self, time_s: float) -> TimelinePart | None:
+        """The part playing at ``time_s``, else the next one (None once the motion ends)."""
+        for part in self.parts:
+            if time_s <= part.end_s:
+                return part
+        return self.parts[-1] if self.parts and time_s < self.duration_s else None
 
     def context_at(self, time_s: float) -> str:
         """What the student is practising at ``time_s``, in words for the screen: the part,
@@ -178,6 +206,7 @@ def build_timeline(
         source = mirror_clip(clip) if segment.mirror else clip
         tempo = segment.tempo * practice_tempo
         one = stretch(source, segment.start_s, segment.end_s, tempo, fps)
+        view = view_for(one)
         for rep in range(segment.repetitions):
             if pieces:
                 join = transition(pieces[-1][-1], one[0], fps)
@@ -194,12 +223,18 @@ def build_timeline(
                     segment.mirror,
                     segment.repetitions,
                     segment.move,
+                    view,
                 )
             )
             moves += segment_moves(segment, clip, frames / fps, tempo)
             pieces.append(one)
             frames += one.shape[0]
     positions = np.concatenate(pieces)
+    bpm, bpm_source = routine_bpm(routine, get)
+    beats = [b for p in parts for b in part_beats(p.start_s, p.end_s, 60.0 / bpm / p.tempo)]
+    music, note = routine.music_path(), ""
+    if music is not None and any(p.tempo != 1.0 for p in parts):
+        music, note = None, "the music plays at full speed only (this practice is slower)"
     return Timeline(
         routine.id,
         routine.title,
@@ -207,7 +242,29 @@ def build_timeline(
         tuple(parts),
         practice_tempo,
         tuple(moves),
+        bpm,
+        bpm_source,
+        tuple(beats),
+        music,
+        routine.music_offset_s,
+        note,
     )
+
+
+def routine_bpm(routine: Routine, get: Callable[[str], MotionClip]) -> tuple[float, str]:
+    """The routine's beat at full speed and where it came from: the file's ``bpm``; else
+    the median of the beats found in its clips' whole motion; else ``DEFAULT_BPM``."""
+    if routine.bpm is not None:
+        return routine.bpm, "routine"
+    found = []
+    for name in dict.fromkeys(s.clip for s in routine.segments):
+        clip = get(name)
+        bpm = motion_bpm(np.asarray(clip.positions_m, dtype=np.float64), clip.fps)
+        if bpm is not None:
+            found.append(bpm)
+    if found:
+        return float(np.median(found)), "motion"
+    return DEFAULT_BPM, "default"
 
 
 def _lookup(clips: Mapping[str, MotionClip]) -> Callable[[str], MotionClip]:

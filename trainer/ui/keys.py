@@ -18,12 +18,16 @@ KEY_LABELS: dict[Command, str] = {
     Command.UP: "Up/Down",
     Command.DOWN: "Up/Down",
     Command.CONFIRM: "Enter",
+    Command.MUTE: "N",
+    Command.VIEW: "V",
 }
 
 _LIVE: tuple[tuple[Command, str], ...] = (
     (Command.PAUSE, "pause"),
     (Command.MIRROR, "mirror"),
     (Command.SLOW, "slow practice"),
+    (Command.MUTE, "sound off"),
+    (Command.VIEW, "side view"),
     (Command.RESTART, "restart"),
     (Command.QUIT, "quit"),
 )
@@ -52,7 +56,7 @@ def key_help(snapshot: Snapshot) -> tuple[tuple[str, str], ...]:
     """The ``(key, action)`` pairs the snapshot's screen shows in its help bar.
 
     On the practice screen the toggles say what pressing them would do now (resume,
-    full speed, mirror off), so the bar also tells the state.
+    full speed, mirror off, sound on, front view), so the bar also tells the state.
     """
     out: list[tuple[str, str]] = []
     for command, action in SCREEN_KEYS[screen_name(snapshot)]:
@@ -63,6 +67,10 @@ def key_help(snapshot: Snapshot) -> tuple[tuple[str, str], ...]:
                 action = "full speed"
             elif command is Command.MIRROR and snapshot.mirror:
                 action = "mirror off"
+            elif command is Command.MUTE and snapshot.muted:
+                action = "sound on"
+            elif command is Command.VIEW and snapshot.view == "side":
+                action = "front view"
         out.append((KEY_LABELS[command], action))
     return tuple(out)
 

@@ -7,6 +7,10 @@ and copying the expert's picture moves the same limbs as the expert. Each body i
 from its own standing height (its bone lengths, which do not change with the pose), so a
 kick or a crouch does not rescale the figure, and centred on its own pelvis, so where the
 student stands in the room does not move them out of the panel.
+
+The side view (``view="side"``) looks at the body from its right: depth (z, toward the
+screen) runs to the right of the picture, so a front kick or a step toward the screen is
+drawn at its full length instead of foreshortened to a point.
 """
 
 from __future__ import annotations
@@ -125,17 +129,23 @@ def body_height_m(joints: npt.ArrayLike) -> float:
     return DEFAULT_HEIGHT_M
 
 
+# The world axis drawn across the picture in each view: x (left/right) from the front,
+# z (toward the screen) from the side.
+ACROSS_AXIS = {"front": 0, "side": 2}
+
+
 def fit(
-    joints: npt.ArrayLike, rect: Rect, height_m: float | None = None
+    joints: npt.ArrayLike, rect: Rect, height_m: float | None = None, view: str = "front"
 ) -> tuple[float, float, float, float]:
-    """``(scale px/m, panel centre u, body centre x in m, floor line v)`` for a body."""
+    """``(scale px/m, panel centre u, body centre across in m, floor line v)`` for a body."""
     pos = np.asarray(joints, dtype=np.float64)
     x, y, w, h = rect
     height = body_height_m(pos) if height_m is None else float(height_m)
     scale = min(h * FIT_HEIGHT, w * FIT_WIDTH) / height
-    root_x = float(pos[J.SpineBase, 0])
+    axis = ACROSS_AXIS[view]
+    root_x = float(pos[J.SpineBase, axis])
     if not math.isfinite(root_x):
-        xs = pos[np.isfinite(pos[:, 0]), 0]
+        xs = pos[np.isfinite(pos[:, axis]), axis]
         root_x = float(xs.mean()) if xs.size else 0.0
     floor_v = y + h * (1.0 - FLOOR_MARGIN)
     ys = pos[np.isfinite(pos[:, 1]), 1]
@@ -147,24 +157,31 @@ def fit(
 
 
 def project(
-    joints: npt.ArrayLike, rect: Rect, reflect: bool = False, height_m: float | None = None
+    joints: npt.ArrayLike,
+    rect: Rect,
+    reflect: bool = False,
+    height_m: float | None = None,
+    view: str = "front",
 ) -> FloatArray:
     """Pixel positions ``(25, 2)`` (u right, v down) of the joints in the panel ``rect``.
 
     The mirror view of the module docstring; ``reflect`` draws the body's mirror image
-    instead (its left at the right of the picture). NaN where a joint is missing.
+    instead (its left at the right of the picture); ``view="side"`` the view from its
+    right. NaN where a joint is missing.
     """
     pos = np.asarray(joints, dtype=np.float64)
-    return _project_fitted(pos, fit(pos, rect, height_m), reflect)
+    return _project_fitted(pos, fit(pos, rect, height_m, view), reflect, view)
 
 
 def _project_fitted(
-    pos: FloatArray, fitted: tuple[float, float, float, float], reflect: bool
+    pos: FloatArray, fitted: tuple[float, float, float, float], reflect: bool, view: str
 ) -> FloatArray:
     scale, cu, root_x, floor_v = fitted
-    side = picture_x_sign(reflect)
+    # From the side, forward is to the right whatever the mirror (a mirror swaps left and
+    # right, which the side view does not show).
+    side = picture_x_sign(reflect) if view == "front" else 1.0
     out = np.empty((JOINT_COUNT, 2))
-    out[:, 0] = cu + side * (pos[:, 0] - root_x) * scale
+    out[:, 0] = cu + side * (pos[:, ACROSS_AXIS[view]] - root_x) * scale
     out[:, 1] = floor_v - pos[:, 1] * scale
     return out
 
@@ -182,6 +199,7 @@ def draw_skeleton(
     width: int | None = None,
     reflect: bool = False,
     thick: frozenset[str] = frozenset(),
+    view: str = "front",
 ) -> None:
     """Draw a skeleton in ``rect``: one colour, or one colour per limb (``LIMBS`` keys).
 
@@ -191,8 +209,8 @@ def draw_skeleton(
     if joints is None:
         return
     pos = np.asarray(joints, dtype=np.float64)
-    fitted = fit(pos, rect)
-    pts = _project_fitted(pos, fitted, reflect).tolist()
+    fitted = fit(pos, rect, view=view)
+    pts = _project_fitted(pos, fitted, reflect, view).tolist()
     w = line_width(rect) if width is None else width
     colour_of = dict.fromkeys(LIMBS, colours) if isinstance(colours, tuple) else dict(colours)
     old_clip = surface.get_clip()

@@ -55,6 +55,20 @@ class Command(Enum):
     UP = "up"
     DOWN = "down"
     CONFIRM = "confirm"
+    MUTE = "mute"
+    VIEW = "view"
+
+
+@dataclass(frozen=True)
+class Cue:
+    """A sound the session asks for (``trainer.ui.sound`` plays it): a click of the beat
+    (``accent`` on the first of a bar), or the music started at ``position_s`` of its
+    file, paused, resumed or stopped."""
+
+    kind: str  # "click" | "music_start" | "music_pause" | "music_resume" | "music_stop"
+    accent: bool = False
+    position_s: float = 0.0
+    path: str = ""  # music_start: the audio file
 
 
 def _frozen_joints(owner: object, name: str, value: object) -> Joints | None:
@@ -128,6 +142,9 @@ class CountdownSnapshot(_FreezesJoints):
     seconds_left: int
     expert_joints: Joints | None = None  # the expert's start pose
     student_joints: Joints | None = None  # the student now, to match it against
+    count: int = 0  # the count-in's number just heard (1..4; 0 before the first)
+    bpm: float = math.nan  # the first part's beat, as the count-in plays it
+    paused: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -158,6 +175,15 @@ class PracticeSnapshot(_FreezesJoints):
     next_joints: Joints | None = None
     next_name: str = ""
     next_in_s: float = math.nan
+    beat: int = 0  # the beat within its bar now (1..4; 0 before the first)
+    bpm: float = math.nan  # the beat as played now (the part's tempo and slow practice in)
+    muted: bool = False
+    # The view of the skeletons: "front", or "side" for moves toward or away from the screen.
+    view: str = "front"
+    # What paused the session ("key" or "gesture"), and how far a raised hand has got
+    # toward pausing or resuming (0..1; 0 when no hand is up).
+    paused_by: str = ""
+    gesture_progress: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -258,3 +258,33 @@ def value_y(plot: pygame.Rect, value: float, y_min: float, y_max: float) -> int:
     """The pixel row of ``value`` on a plot spanning ``y_min`` (bottom) to ``y_max`` (top)."""
     frac = (value - y_min) / (y_max - y_min) if y_max > y_min else 0.5
     return round(plot.bottom - min(1.0, max(0.0, frac)) * plot.height)
+
+
+BEAT_DOTS = 4  # a bar of four
+
+
+def beat_dots(
+    surface: pygame.Surface, theme: Theme, beat: int, **anchor: tuple[int, int] | int
+) -> pygame.Rect:
+    """The bar's four beats as dots, the one now (1..4; 0: none yet) lit and larger, the
+    first of the bar ringed: the beat seen as well as heard (and seen when muted)."""
+    r = theme.px(0.014)
+    gap = r
+    box = pygame.Rect(0, 0, BEAT_DOTS * 2 * r + (BEAT_DOTS - 1) * gap + 2 * r, 4 * r)
+    _place(box, anchor)
+    for k in range(1, BEAT_DOTS + 1):
+        centre = (box.left + r + (k - 1) * (2 * r + gap) + r, box.centery)
+        if k == beat:
+            pygame.draw.circle(surface, TEXT, centre, round(r * 1.5))
+        else:
+            pygame.draw.circle(surface, TRACK, centre, r)
+        if k == 1:
+            pygame.draw.circle(surface, TEXT, centre, round(r * 1.5) + 2, width=2)
+    return box
+
+
+def tempo_text(bpm: float, muted: bool) -> str:
+    """``"96 bpm"``, with ``"sound off"`` when muted; empty when the beat is not known."""
+    if not math.isfinite(bpm):
+        return "sound off" if muted else ""
+    return f"{bpm:.0f} bpm" + (" - sound off" if muted else "")

@@ -16,7 +16,8 @@ from expert_db.private_paths import make_private_folder
 from trainer.errors import UserError
 from trainer.ui import screens
 from trainer.ui._pygame import pygame
-from trainer.ui.snapshots import Command, Snapshot
+from trainer.ui.snapshots import Command, Cue, Snapshot
+from trainer.ui.sound import SoundOut
 from trainer.ui.theme import Theme
 
 CAPTION = "Dojo studio"
@@ -32,6 +33,8 @@ KEY_BINDINGS: dict[int, Command] = {
     pygame.K_r: Command.RESTART,
     pygame.K_q: Command.QUIT,
     pygame.K_ESCAPE: Command.QUIT,
+    pygame.K_n: Command.MUTE,
+    pygame.K_v: Command.VIEW,
     pygame.K_UP: Command.UP,
     pygame.K_DOWN: Command.DOWN,
     pygame.K_RETURN: Command.CONFIRM,
@@ -81,6 +84,7 @@ class Window:
         self._headless = headless
         self._theme = Theme(height)
         self._closed = False
+        self.sound = SoundOut(headless)
 
     def _open(self, size: tuple[int, int], dummy: bool) -> None:
         if dummy:
@@ -127,6 +131,10 @@ class Window:
         screens.draw(self._surface, snapshot, self._theme)
         if not self._headless:
             pygame.display.flip()
+
+    def play(self, cues: list[Cue], muted: bool) -> None:
+        """Play the session's sounds (never waits: the mixer has its own thread)."""
+        self.sound.play(cues, muted)
 
     def commands(self) -> list[Command]:
         """The commands given since the last call, in order (closing the window is QUIT)."""
@@ -186,6 +194,7 @@ class Window:
     def close(self) -> None:
         """Close the window (the display stops; fonts stay for the next window)."""
         if not self._closed:
+            self.sound.close()
             pygame.display.quit()
             self._closed = True
 

@@ -6,7 +6,7 @@ from trainer.ui._pygame import pygame
 from trainer.ui.skeleton_view import draw_skeleton
 from trainer.ui.snapshots import CountdownSnapshot
 from trainer.ui.theme import EXPERT, GOOD, TEXT, Theme
-from trainer.ui.widgets import frame_rects, header, panel
+from trainer.ui.widgets import badge, beat_dots, frame_rects, header, panel, tempo_text
 
 
 def draw(surface: pygame.Surface, snap: CountdownSnapshot, theme: Theme) -> None:
@@ -29,10 +29,19 @@ def draw(surface: pygame.Surface, snap: CountdownSnapshot, theme: Theme) -> None
             centre = pygame.Rect(body.left, body.top, you.left - m - body.left, body.height)
     ready = theme.text(surface, "Get ready", "title", TEXT, midtop=centre.midtop)
     number = str(max(0, int(snap.seconds_left)))
-    theme.text(
+    shown = theme.text(
         surface,
         number,
         "giant",
         TEXT,
         center=(centre.centerx, (ready.bottom + centre.bottom) // 2),
     )
+    # The count-in: heard as clicks, seen as the bar's dots filling up to the start.
+    dots = beat_dots(surface, theme, snap.count, midtop=(centre.centerx, shown.bottom))
+    tempo = tempo_text(snap.bpm, False)
+    if tempo:
+        theme.text(
+            surface, f"Count-in, {tempo}", "small", TEXT, midtop=(centre.centerx, dots.bottom)
+        )
+    if snap.paused:
+        badge(surface, theme, "PAUSED", "title", True, center=centre.center)

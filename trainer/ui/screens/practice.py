@@ -23,6 +23,7 @@ from trainer.ui.widgets import (
     LimbRow,
     badge,
     bar,
+    beat_dots,
     draw_limb_rows,
     fmt_lag,
     fmt_pct,
@@ -31,6 +32,7 @@ from trainer.ui.widgets import (
     move_line,
     panel,
     panel_inner,
+    tempo_text,
 )
 
 # The left part of the body holds the skeletons, the right part the numbers.
@@ -161,8 +163,10 @@ def draw(surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme) -> None:
     # Skeletons.
     colours = student_colours(snap.limb_pct)
     thick = warning_limbs(snap.limb_pct)
+    view = snap.view
+    side = " - side view" if view == "side" else ""
     if snap.layout == "overlay":
-        panel(surface, theme, lay.expert_frame, "Expert (grey) and you")
+        panel(surface, theme, lay.expert_frame, f"Expert (grey) and you{side}")
         width = line_width(lay.student_panel)
         draw_skeleton(
             surface,
@@ -171,18 +175,20 @@ def draw(surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme) -> None:
             EXPERT,
             width=round(width * OVERLAY_EXPERT_WIDTH),
             reflect=snap.mirror,
+            view=view,
         )
     else:
-        panel(surface, theme, lay.expert_frame, "Expert (mirrored)" if snap.mirror else "Expert")
-        panel(surface, theme, lay.student_frame, "You")
-        draw_skeleton(surface, snap.expert_joints, lay.expert_panel, EXPERT, reflect=snap.mirror)
-    draw_skeleton(surface, snap.student_joints, lay.student_panel, colours, thick=thick)
+        expert = "Expert (mirrored)" if snap.mirror else "Expert"
+        panel(surface, theme, lay.expert_frame, expert + side)
+        panel(surface, theme, lay.student_frame, "You" + side)
+        draw_skeleton(
+            surface, snap.expert_joints, lay.expert_panel, EXPERT, reflect=snap.mirror, view=view
+        )
+    draw_skeleton(surface, snap.student_joints, lay.student_panel, colours, thick=thick, view=view)
     _draw_coming(surface, snap, theme, lay.expert_frame, m)
     if snap.student_joints is None or not _any_finite(snap.student_joints):
         theme.text(surface, "Looking for you...", "body", DIM_TEXT, center=lay.student_panel.center)
-    if snap.paused:
-        main = lay.expert_frame.union(lay.student_frame)
-        badge(surface, theme, "PAUSED", "title", True, center=main.center)
+    _draw_pause(surface, snap, theme, lay)
 
     # The meter and the numbers.
     colour = level_colour(snap.similarity_pct)
@@ -236,7 +242,46 @@ def _draw_coming(
         )
         y += line_h
     body = pygame.Rect(inset.left, y, inset.width, inset.bottom - y)
-    draw_skeleton(surface, snap.next_joints, body.inflate(-m, -m // 2), EXPERT, reflect=snap.mirror)
+    draw_skeleton(
+        surface,
+        snap.next_joints,
+        body.inflate(-m, -m // 2),
+        EXPERT,
+        reflect=snap.mirror,
+        view=snap.view,
+    )
+
+
+def pause_lines(snap: PracticeSnapshot) -> tuple[str, ...]:
+    """What the pause badge and the gesture say: how to go on, or how far a raised hand
+    has got toward pausing."""
+    if snap.paused:
+        return ("PAUSED", "Raise a hand above your head for 2 s to go on")
+    if snap.gesture_progress > 0.0:
+        return (f"Hand up: pausing ({snap.gesture_progress:.0%})",)
+    return ()
+
+
+def _draw_pause(
+    surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme, lay: PracticeLayout
+) -> None:
+    lines = pause_lines(snap)
+    if not lines:
+        return
+    main = lay.expert_frame.union(lay.student_frame)
+    if snap.paused:
+        box = badge(surface, theme, lines[0], "title", True, center=main.center)
+        theme.text(
+            surface, lines[1], "body", TEXT, max_width=main.width, midtop=(main.centerx, box.bottom)
+        )
+        top = box.bottom + theme.font("body").get_linesize()
+    else:
+        box = theme.text(surface, lines[0], "body", TEXT, midtop=lay.student_panel.midtop)
+        top = box.bottom
+    if snap.gesture_progress > 0.0:
+        track = pygame.Rect(0, 0, lay.student_panel.width // 2, theme.px(0.015))
+        track.midtop = (main.centerx if snap.paused else lay.student_panel.centerx, top)
+        bar(surface, track, snap.gesture_progress, TEXT)
 
 
 def _any_finite(joints: object) -> bool:
@@ -251,6 +296,12 @@ def _draw_header(
     time_text = f"{min(max(0.0, snap.time_s), snap.duration_s):.1f} / {snap.duration_s:.1f} s"
     rect = theme.text(surface, time_text, "large", TEXT, midright=(r.right - m, r.centery))
     x = rect.left - m
+    # The beat: the bar's dots and the tempo, always in view (the clicks say it too).
+    if not snap.finished:
+        tempo = tempo_text(snap.bpm, snap.muted)
+        if tempo:
+            x = theme.text(surface, tempo, "small", DIM_TEXT, midright=(x, r.centery)).left - m
+        x = beat_dots(surface, theme, snap.beat, midright=(x, r.centery)).left - m
     flags = []
     if snap.tempo < 1.0:
         flags.append((f"tempo x{snap.tempo:.2f}".rstrip("0"), False))
