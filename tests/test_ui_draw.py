@@ -505,3 +505,45 @@ def test_the_coming_move_is_shown_with_its_name_and_not_once_finished(
     drawn.clear()
     screens.draw(_surface(), _practice(next_joints=t_pose_joints(1.8), next_in_s=1.0))
     assert "Coming up" in drawn
+
+
+def _cap_height_px(size_px: int) -> int:
+    """The drawn height of a capital H in pygame's default font at ``size_px``."""
+    glyph = pygame.font.Font(None, size_px).render("H", True, (255, 255, 255))
+    rows = np.flatnonzero((pygame.surfarray.array3d(glyph)[..., 0] > 127).any(axis=0))
+    return int(rows.max() - rows.min() + 1)
+
+
+def test_every_label_has_capitals_of_24_px_at_1080p(
+    precog_kicks: MotionClip, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    used: set[int] = set()
+    real = theme.Theme.render
+
+    def render(
+        self: theme.Theme, text: str, size: str, *args: object, **kw: object
+    ) -> pygame.Surface:
+        if text.strip():
+            used.add(self.sizes[size])
+        return real(self, text, size, *args, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(theme.Theme, "render", render)
+    snaps = [*_all_snapshots(precog_kicks), _practice(paused=True, gesture_progress=0.5)]
+    for snap in snaps:
+        screens.draw(_surface((1920, 1080)), snap)
+    assert used and min(_cap_height_px(px) for px in used) >= 24, sorted(used)
+
+
+@pytest.mark.parametrize("layout", ["beside", "overlay"])
+@pytest.mark.parametrize("view", ["front", "side"])
+def test_the_student_fills_55_percent_of_the_height_at_1080p(layout: str, view: str) -> None:
+    from trainer.ui.skeleton_view import HEAD_RADIUS_M, fit
+
+    rect = practice_layout((1920, 1080), layout).student_panel
+    pose = standing_pose(1.75)
+    pts = project(pose, rect, view=view)
+    head_top = pts[J.Head, 1] - HEAD_RADIUS_M * fit(pose, rect, view=view)[0]
+    drawn = np.nanmax(pts[:, 1]) - head_top
+    assert drawn >= 0.55 * 1080
+    # and all of it inside its panel
+    assert head_top >= rect.top and np.nanmax(pts[:, 1]) <= rect.bottom

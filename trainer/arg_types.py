@@ -101,3 +101,22 @@ def motion_fps(text: str) -> float:
             f"expected a frame rate from {MIN_MOTION_FPS:g} to {MAX_MOTION_FPS:g}, got {text!r}"
         )
     return value
+
+
+# The smallest window the screens lay out in (Window refuses smaller).
+MIN_WINDOW = (160, 120)
+
+
+def window_size(text: str) -> tuple[int, int]:
+    """``WIDTHxHEIGHT`` in pixels, e.g. ``1920x1080``."""
+    width, sep, height = text.lower().partition("x")
+    if not (sep and width.strip().isdigit() and height.strip().isdigit()):
+        raise argparse.ArgumentTypeError(
+            f"expected WIDTHxHEIGHT in pixels (e.g. 1920x1080), got {text!r}"
+        )
+    size = (int(width), int(height))
+    if size[0] < MIN_WINDOW[0] or size[1] < MIN_WINDOW[1]:
+        raise argparse.ArgumentTypeError(
+            f"expected a window of at least {MIN_WINDOW[0]}x{MIN_WINDOW[1]}, got {text!r}"
+        )
+    return size

@@ -18,7 +18,7 @@ from typing import Any, cast
 
 from content.loader import BUNDLED_CONTENT, load_folders
 from scoring.scorers import SCORERS
-from trainer.arg_types import add_scorer_argument, non_negative_int
+from trainer.arg_types import add_scorer_argument, non_negative_int, window_size
 from trainer.errors import UserError
 from trainer.library import data_dir_from
 from trainer.session.file import read_session
@@ -124,6 +124,13 @@ def add_train_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         help="fill the screen (F11 or F switches; the window can also be resized)",
     )
     train.add_argument(
+        "--window",
+        type=window_size,
+        default=(1280, 720),
+        metavar="WxH",
+        help="the window's size in pixels (default 1280x720; the screens scale with it)",
+    )
+    train.add_argument(
         "--frames-dir", help="save the screen as PNG at each phase and every few seconds here"
     )
     train.add_argument(
@@ -169,6 +176,13 @@ def add_train_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     replay.add_argument("session", help="a session recording (.mcap) written by 'dojo train'")
     replay.add_argument("--headless", action="store_true", help="no window")
     replay.add_argument("--fullscreen", action="store_true", help="fill the screen (F11 or F)")
+    replay.add_argument(
+        "--window",
+        type=window_size,
+        default=(1280, 720),
+        metavar="WxH",
+        help="the window's size in pixels (default 1280x720)",
+    )
     replay.add_argument("--fast", action="store_true", help="as fast as possible")
     replay.add_argument("--frames-dir", help="save the screen as PNG here")
     replay.add_argument("--json", action="store_true", help="print the comparison as JSON")
@@ -208,7 +222,7 @@ def run_train(args: argparse.Namespace) -> int:
         return run_train_networked(args, data_dir)
     tempo = args.tempo
     mirror = args.mirror
-    window = open_window(args.headless, getattr(args, "fullscreen", False))
+    window = open_window(args.headless, args.fullscreen, args.window)
     try:
         routine_id = args.routine or _choose_routine(window, args.student, data_dir)
         if routine_id is None:
@@ -284,7 +298,7 @@ def run_train_networked(args: argparse.Namespace, data_dir: Path) -> int:
     except (StudioFileError, OSError) as exc:
         text = str(exc).removeprefix(f"{args.studio}: ").removeprefix(f"{Path(args.studio)}: ")
         raise UserError(f"--studio {args.studio}: {text}") from exc
-    window = open_window(args.headless, getattr(args, "fullscreen", False))
+    window = open_window(args.headless, args.fullscreen, args.window)
     try:
         routine_id = args.routine or _choose_routine(window, args.student, data_dir)
         if routine_id is None:
@@ -302,7 +316,7 @@ def run_replay(args: argparse.Namespace) -> int:
     frames_dir = Path(args.frames_dir) if args.frames_dir else None
     check_output_folder(frames_dir, "--frames-dir")
     session = read_session(args.session)
-    screen = open_window(args.headless, getattr(args, "fullscreen", False))
+    screen = open_window(args.headless, args.fullscreen, args.window)
     try:
         plan, outcome, stats = replay_session(
             session, screen, RunOptions(fast=args.fast, frames_dir=frames_dir), args.method

@@ -73,10 +73,12 @@ def log_line(text: str) -> None:
     print(text, file=sys.stderr)
 
 
-def open_window(headless: bool, fullscreen: bool = False) -> Any:
+def open_window(
+    headless: bool, fullscreen: bool = False, size: tuple[int, int] = (1280, 720)
+) -> Any:
     from trainer.ui.window import Window
 
-    return Window(headless=headless, fullscreen=fullscreen)
+    return Window(size, headless=headless, fullscreen=fullscreen)
 
 
 def results_snapshot(

@@ -104,10 +104,11 @@ def _measured_chain_m(joints: FloatArray) -> float:
 _CHAIN_SHARE = _measured_chain_m(t_pose_joints(1.0))
 
 # Fit: a standing body fills this share of a panel's height (room above the head for arms
-# raised overhead, about 1.25 of the height), or a T-pose span this share of its width.
-FIT_HEIGHT = 0.72
-FIT_WIDTH = 0.85
-FLOOR_MARGIN = 0.05  # the floor line sits this share of the panel's height above its bottom
+# raised overhead: the hands reach about 1.2 of the height, 0.97 of the panel with the
+# floor margin), or a T-pose span (about the height) this share of its width.
+FIT_HEIGHT = 0.78
+FIT_WIDTH = 0.92
+FLOOR_MARGIN = 0.03  # the floor line sits this share of the panel's height above its bottom
 # The lowest joint of a body on the world floor (y = 0) lies in this range, jumps included
 # (a jump kick clears well under a metre); outside it the joints are not in the world frame.
 FLOOR_RANGE_M = (-0.3, 1.2)

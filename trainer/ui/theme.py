@@ -50,15 +50,17 @@ def level_colour(pct: float | None) -> Colour:
     return LEVEL_COLOURS[limb_level(pct)]
 
 
-# Type sizes as fractions of the window height. At 720 px the body text is 33 px and the
-# help bar 26 px; the big numbers are readable from across a studio (3-4 m).
+# Type sizes as fractions of the window height. The smallest, for labels, has a cap
+# height of 24 px at 1080 px (pygame's default font: capitals are 0.49 of the size), about
+# 1.3 cm on a 55-inch screen, which reads from 3 m (the common rule: a letter 1/200 to
+# 1/250 of the distance); at 720 px the labels are 34 px and the body text 37 px.
 FONT_FRACTIONS: dict[str, float] = {
     "giant": 0.42,  # the countdown
     "huge": 0.16,  # the similarity number
     "title": 0.085,
     "large": 0.062,
-    "body": 0.046,
-    "small": 0.036,
+    "body": 0.052,
+    "small": 0.047,
 }
 MIN_FONT_PX = 12
 TEXT_CACHE_SIZE = 512  # rendered strings kept; a practice frame renders about 20

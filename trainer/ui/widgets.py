@@ -23,8 +23,8 @@ from trainer.ui.theme import (
 
 # The frame of every screen, as shares of the window height.
 HEADER_FRAC = 0.10
-HELP_FRAC = 0.075
-MARGIN_FRAC = 0.02
+HELP_FRAC = 0.065
+MARGIN_FRAC = 0.015
 CAPTION_FRAC = 0.055  # the caption strip at the top of a panel
 
 
@@ -198,14 +198,15 @@ def panel_inner(rect: pygame.Rect, height: int) -> pygame.Rect:
 def panel(surface: pygame.Surface, theme: Theme, rect: pygame.Rect, caption: str) -> pygame.Rect:
     """A dark panel with a caption at its top; returns the drawing area under the caption."""
     pygame.draw.rect(surface, PANEL, rect)
-    theme.text(
-        surface,
-        caption,
-        "small",
-        DIM_TEXT,
-        max_width=rect.width - 2 * theme.px(0.01),
-        midtop=(rect.centerx, rect.top + theme.px(0.01)),
-    )
+    if caption:
+        theme.text(
+            surface,
+            caption,
+            "small",
+            DIM_TEXT,
+            max_width=rect.width - 2 * theme.px(0.01),
+            midtop=(rect.centerx, rect.top + theme.px(0.01)),
+        )
     return panel_inner(rect, theme.height)
 
 

@@ -31,14 +31,18 @@ from trainer.ui.widgets import (
     limb_rows,
     move_line,
     panel,
-    panel_inner,
     tempo_text,
 )
 
-# The left part of the body holds the skeletons, the right part the numbers.
-SKELETON_SHARE = 0.64
+# The left part of the body holds the skeletons, the right part the numbers: at 1920x1080
+# a standing student is drawn 56 % of the window's height (55 % is the goal for a student
+# 2-3 m away), the numbers' column is wide enough for "Right arm" and "100 %" in labels
+# of 24 px capitals.
+SKELETON_SHARE = 0.72
+CONTEXT_FRAC = 0.055  # the row under the header: what is being practised
+TIME_BAR_FRAC = 0.012
 OVERLAY_EXPERT_WIDTH = 1.8  # the expert is a wide grey band behind the student in overlay
-NEXT_INSET_SHARE = 0.36  # the coming move's inset, of the expert panel's width and height
+NEXT_INSET_SHARE = (0.36, 0.46)  # the coming move's inset, of the expert panel's width, height
 
 
 @dataclass(frozen=True)
@@ -46,8 +50,10 @@ class PracticeLayout:
     """Where everything on the practice screen goes, for one window size and layout.
 
     ``expert_panel`` and ``student_panel`` are the areas the skeletons are fitted to (the
-    same area in the overlay layout); pass them to ``skeleton_view.project`` to know
-    where a joint is drawn.
+    same area in the overlay layout; the whole panel, its caption drawn over the room
+    left above the head); pass them to ``skeleton_view.project`` to know where a joint is
+    drawn. ``banner`` is the row under the header: the context, and a lost sensor's
+    warning on its right half.
     """
 
     header: pygame.Rect
@@ -70,9 +76,9 @@ def practice_layout(size: tuple[int, int], layout: str = "beside") -> PracticeLa
     w, h = size
     frame = frame_rects(size)
     m = frame.margin
-    time_bar = pygame.Rect(m, frame.header.bottom, w - 2 * m, max(3, round(0.018 * h)))
-    banner = pygame.Rect(m, time_bar.bottom + m, w - 2 * m, round(0.075 * h))
-    top = banner.bottom + m
+    banner = pygame.Rect(m, frame.header.bottom, w - 2 * m, round(CONTEXT_FRAC * h))
+    time_bar = pygame.Rect(m, banner.bottom, w - 2 * m, max(3, round(TIME_BAR_FRAC * h)))
+    top = time_bar.bottom + m
     bottom = frame.help.top - m
     left_w = round(w * SKELETON_SHARE) - m
     main = pygame.Rect(m, top, left_w, bottom - top)
@@ -82,9 +88,6 @@ def practice_layout(size: tuple[int, int], layout: str = "beside") -> PracticeLa
         student_frame = pygame.Rect(main.right - half, main.top, half, main.height)
     else:
         expert_frame = student_frame = main.copy()
-
-    def inner(r: pygame.Rect) -> pygame.Rect:
-        return panel_inner(r, h)
 
     right = pygame.Rect(main.right + 2 * m, top, w - main.right - 3 * m, bottom - top)
     meter_label = pygame.Rect(right.left, right.top, right.width, round(0.20 * h))
@@ -99,8 +102,8 @@ def practice_layout(size: tuple[int, int], layout: str = "beside") -> PracticeLa
         banner=banner,
         expert_frame=expert_frame,
         student_frame=student_frame,
-        expert_panel=inner(expert_frame),
-        student_panel=inner(student_frame),
+        expert_panel=expert_frame.copy(),
+        student_panel=student_frame.copy(),
         meter_label=meter_label,
         meter=meter,
         limbs=rows,
@@ -154,7 +157,7 @@ def draw(surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme) -> None:
         theme.text(
             surface,
             snap.context,
-            "large",
+            "body",
             TEXT,
             max_width=context.width,
             midleft=(context.left, context.centery),
@@ -165,8 +168,12 @@ def draw(surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme) -> None:
     thick = warning_limbs(snap.limb_pct)
     view = snap.view
     side = " - side view" if view == "side" else ""
+    # The captions are drawn first, the skeletons over them (only arms raised overhead
+    # reach that high); the expert's leaves room for the coming move's inset.
+    caption_w = lay.expert_frame.width - _inset_rect(lay.expert_frame, m).width - 2 * m
     if snap.layout == "overlay":
-        panel(surface, theme, lay.expert_frame, f"Expert (grey) and you{side}")
+        panel(surface, theme, lay.expert_frame, "")
+        _caption(surface, theme, lay.expert_frame, f"Expert (grey) and you{side}", caption_w)
         width = line_width(lay.student_panel)
         draw_skeleton(
             surface,
@@ -179,8 +186,10 @@ def draw(surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme) -> None:
         )
     else:
         expert = "Expert (mirrored)" if snap.mirror else "Expert"
-        panel(surface, theme, lay.expert_frame, expert + side)
-        panel(surface, theme, lay.student_frame, "You" + side)
+        panel(surface, theme, lay.expert_frame, "")
+        _caption(surface, theme, lay.expert_frame, expert + side, caption_w)
+        panel(surface, theme, lay.student_frame, "")
+        _caption(surface, theme, lay.student_frame, "You" + side, lay.student_frame.width - 2 * m)
         draw_skeleton(
             surface, snap.expert_joints, lay.expert_panel, EXPERT, reflect=snap.mirror, view=view
         )
@@ -205,14 +214,37 @@ def draw(surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme) -> None:
     draw_limb_rows(surface, theme, lay.limbs, snap.limb_pct)
     # The move that just ended, in its level's colour, for a while; else the timing.
     move = snap.last_move
+    text = f"Timing: {fmt_lag(snap.lag_ms)}" if move is None else move_line(move)
+    colour = DIM_TEXT if move is None else level_colour(move.overall_pct)
+    line_h = theme.font("small").get_linesize()
+    lines = theme.wrap(text, "small", lay.lag.width)[: max(1, lay.lag.height // line_h)]
+    y = lay.lag.centery - line_h * len(lines) // 2
+    for line in lines:
+        theme.text(
+            surface, line, "small", colour, max_width=lay.lag.width, topleft=(lay.lag.left, y)
+        )
+        y += line_h
+
+
+def _caption(
+    surface: pygame.Surface, theme: Theme, frame: pygame.Rect, text: str, width: int
+) -> None:
+    """A panel's caption at its top left, in at most ``width`` pixels."""
+    pad = theme.px(0.01)
     theme.text(
         surface,
-        f"Timing: {fmt_lag(snap.lag_ms)}" if move is None else move_line(move),
+        text,
         "small",
-        DIM_TEXT if move is None else level_colour(move.overall_pct),
-        max_width=lay.lag.width,
-        midleft=(lay.lag.left, lay.lag.top + lay.lag.height // 2),
+        DIM_TEXT,
+        max_width=max(10, width),
+        topleft=(frame.left + pad, frame.top + pad),
     )
+
+
+def _inset_rect(frame: pygame.Rect, m: int) -> pygame.Rect:
+    """The coming move's inset, in the expert panel's top right corner."""
+    w, h = round(frame.width * NEXT_INSET_SHARE[0]), round(frame.height * NEXT_INSET_SHARE[1])
+    return pygame.Rect(frame.right - w - m // 2, frame.top + m // 2, w, h)
 
 
 def coming_lines(snap: PracticeSnapshot) -> tuple[str, str]:
@@ -229,8 +261,7 @@ def _draw_coming(
     """An inset in the expert panel's top corner: the coming move's key pose, its name."""
     if snap.next_joints is None or snap.finished:
         return
-    w, h = round(frame.width * NEXT_INSET_SHARE), round(frame.height * NEXT_INSET_SHARE)
-    inset = pygame.Rect(frame.right - w - m // 2, frame.top + m // 2, w, h)
+    inset = _inset_rect(frame, m)
     pygame.draw.rect(surface, BACKGROUND, inset, border_radius=theme.px(0.008))
     when, name = coming_lines(snap)
     y = inset.top + m // 4
@@ -271,10 +302,11 @@ def _draw_pause(
     main = lay.expert_frame.union(lay.student_frame)
     if snap.paused:
         box = badge(surface, theme, lines[0], "title", True, center=main.center)
-        theme.text(
-            surface, lines[1], "body", TEXT, max_width=main.width, midtop=(main.centerx, box.bottom)
-        )
-        top = box.bottom + theme.font("body").get_linesize()
+        how = theme.render(lines[1], "body", TEXT, max_width=main.width)
+        backing = how.get_rect(midtop=(main.centerx, box.bottom)).inflate(theme.px(0.02), 0)
+        pygame.draw.rect(surface, BACKGROUND, backing)
+        surface.blit(how, how.get_rect(center=backing.center))
+        top = backing.bottom
     else:
         box = theme.text(surface, lines[0], "body", TEXT, midtop=lay.student_panel.midtop)
         top = box.bottom
