@@ -388,7 +388,10 @@ def test_train_refuses_bad_input(data_dir: Path, capsys) -> None:
     with pytest.raises(SystemExit):
         main(["train", "--student", "Kim", "--routine", "x", "--tempo", "2"])
     assert "tempo must be within" in capsys.readouterr().err
-    for bad, said in (("800", "expected WIDTHxHEIGHT"), ("100x50", "at least 160x120")):
+    for bad, said in (
+        ("800", "expected WIDTHxHEIGHT"),
+        ("100x50", "expected a window of at least 160x120"),
+    ):
         with pytest.raises(SystemExit):
             main(["train", "--student", "Kim", "--window", bad])
         assert f"argument --window: {said}" in capsys.readouterr().err
