@@ -370,6 +370,7 @@ def test_results_say_how_this_session_compares() -> None:
     assert comparison_lines(85.0, None)[0] == "First session"
     assert comparison_lines(85.0, 80.0)[:2] == ("New best!", "+5.0 points")
     assert comparison_lines(78.5, 80.0) == ("Best: 80.0 %", "1.5 points below it")
+    assert comparison_lines(80.01, 80.0) == ("Best: 80.0 %", "level with your best")
 
 
 def test_progress_summary() -> None:
@@ -378,6 +379,8 @@ def test_progress_summary() -> None:
         "3 days   best 84.5 % on 2024-05-02   +10.0 points since the first day"
     )
     assert summary_line((("2024-05-01", math.nan),)) == "1 days, no score yet"
+    one = summary_line((("2024-05-01", 70.0),))
+    assert one.startswith("1 day   best 70") and "points" not in one
 
 
 def test_numbers_read_as_their_level() -> None:

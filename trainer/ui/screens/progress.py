@@ -23,10 +23,13 @@ def summary_line(days: tuple[tuple[str, float], ...]) -> str:
     change = known[-1][1] - known[0][1]
     sign = "+" if change >= 0 else "-"
     noun = "day" if len(days) == 1 else "days"
-    return (
-        f"{len(days)} {noun}   best {shown_pct(best)} on {best_day}   "
+    # One day scored has nothing to compare with yet: say so, not "+0.0 points".
+    trend = (
         f"{sign}{abs(change):.1f} points since the first day"
+        if len(known) > 1
+        else "the first day: come back to see the trend"
     )
+    return f"{len(days)} {noun}   best {shown_pct(best)} on {best_day}   {trend}"
 
 
 def draw(surface: pygame.Surface, snap: ProgressSnapshot, theme: Theme) -> None:

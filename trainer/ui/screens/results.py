@@ -90,6 +90,8 @@ def comparison_lines(overall_pct: float, previous_best_pct: float | None) -> tup
     if not math.isfinite(overall_pct):
         return (f"Best before: {shown_pct(previous_best_pct)}",)
     diff = overall_pct - previous_best_pct
+    if abs(diff) < 0.05:  # the same to the tenth shown: not "-0.0 points below it"
+        return (f"Best: {shown_pct(previous_best_pct)}", "level with your best")
     if diff > 0:
         return ("New best!", f"+{diff:.1f} points", f"(best was {shown_pct(previous_best_pct)})")
     return (f"Best: {shown_pct(previous_best_pct)}", f"{-diff:.1f} points below it")
