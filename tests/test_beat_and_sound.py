@@ -231,3 +231,13 @@ def test_the_sound_output_plays_cues_headless_without_waiting(tmp_path: Path) ->
             out.play([Cue("whistle")], muted=False)
     finally:
         out.close()
+
+
+def test_a_slow_beat_shows_the_coming_move_two_beats_ahead() -> None:
+    from trainer.session.engine import NEXT_MOVE_AHEAD_S, coming_lead_s
+
+    clips = {"steps": _clip(_stepping(10.0, 96.0))}
+    slow = build_timeline(_routine("bpm = 30", tempo=0.5), clips)  # 4 s a beat
+    assert coming_lead_s(slow, 12.0) == pytest.approx(8.0)
+    brisk = build_timeline(_routine("bpm = 120"), clips)  # 0.5 s a beat
+    assert coming_lead_s(brisk, 4.0) == NEXT_MOVE_AHEAD_S

@@ -725,3 +725,25 @@ def test_a_session_counts_in_and_clicks_the_beat(data_dir: Path, four_calibratio
     assert any(s.muted for s in practice)
     paused = [s for s in practice if s.paused]
     assert paused and all(s.paused_by == "key" for s in paused)
+
+
+def test_the_routines_music_starts_at_its_offset_and_stops_with_the_session(
+    data_dir: Path, four_calibration: Path, tmp_path: Path
+) -> None:
+    from dataclasses import replace
+
+    timeline, capture, cal = _session_parts(data_dir, four_calibration)
+    song = tmp_path / "song.wav"
+    song.write_bytes(b"RIFF")  # the engine only names it; the mixer is tested elsewhere
+    timeline = replace(timeline, music=song, music_offset_s=1.5)
+    engine = SessionEngine(SessionPlan("Kim", timeline), live_capture(cal))
+    screen = ScriptedScreen()
+    outcome, _ = run_session(engine, capture.frames(), screen, RunOptions(fast=True))
+    assert outcome.complete
+    music = [(drawn, cue) for drawn, cue, _ in screen.cues if cue.kind.startswith("music")]
+    assert [cue.kind for _, cue in music] == ["music_start", "music_stop"]
+    start = music[0][1]
+    # Started as the routine starts (within a frame), at the offset, from the file.
+    assert start.path == str(song) and 1.5 <= start.position_s < 1.5 + 0.05
+    drawn_before = screen.snapshots[: music[0][0]]
+    assert not any(isinstance(s, PracticeSnapshot) and s.time_s > 0.1 for s in drawn_before)

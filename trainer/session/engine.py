@@ -57,9 +57,11 @@ from trainer.ui.snapshots import (
 )
 
 TPOSE_S = 2.0
-# What comes next is shown this far ahead: a labelled move from 3 s before it starts (at
-# least a beat before it, at any tempo a routine uses), else the expert's pose 1 s ahead.
+# What comes next is shown this far ahead: a labelled move from 3 s before it starts, or
+# two of its part's beats where they are slower (30 bpm at half speed is 4 s a beat), so
+# always at least a beat before; else the expert's pose 1 s ahead.
 NEXT_MOVE_AHEAD_S = 3.0
+NEXT_MOVE_BEATS = 2.0
 NEXT_POSE_AHEAD_S = 1.0
 # Synced instants of the T-pose after which a sensor that saw no body is named on screen
 # (half a second at 30 fps: a tracker takes a few frames to find a body).
@@ -468,13 +470,13 @@ class SessionEngine:
 
     def _coming(self, pt: float) -> dict[str, Any]:
         """What comes next at practice time ``pt``: the next labelled move starting within
-        NEXT_MOVE_AHEAD_S (its key pose, the expert at its middle, and its name), else the
+        ``coming_lead_s`` (its key pose, the expert at its middle, and its name), else the
         expert NEXT_POSE_AHEAD_S ahead; nothing past the end."""
         timeline = self.plan.timeline
         if pt >= timeline.duration_s:
             return {}
         for move in timeline.moves:
-            if pt < move.start_s <= pt + NEXT_MOVE_AHEAD_S:
+            if pt < move.start_s <= pt + coming_lead_s(timeline, move.start_s):
                 middle = 0.5 * (move.start_s + move.end_s)
                 return {
                     "next_joints": self.expert_at(middle),
@@ -582,6 +584,14 @@ class SessionEngine:
             expert_joints=self.expert_at(mid),
             student_joints=student if np.isfinite(student).any() else None,
         )
+
+
+def coming_lead_s(timeline: Timeline, start_s: float) -> float:
+    """How long ahead a move starting at ``start_s`` is shown: ``NEXT_MOVE_AHEAD_S``, or
+    ``NEXT_MOVE_BEATS`` of its part's beats where they are slower."""
+    part = timeline.part_at(start_s)
+    beat_s = 60.0 / timeline.bpm / part.tempo if part is not None else 0.0
+    return max(NEXT_MOVE_AHEAD_S, NEXT_MOVE_BEATS * beat_s)
 
 
 def move_result(verdict: MoveVerdict) -> MoveResult:
