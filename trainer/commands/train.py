@@ -47,6 +47,22 @@ from trainer.ui.snapshots import (
 SLOW_TEMPO = 0.75
 
 
+def add_window_arguments(parser: argparse.ArgumentParser) -> None:
+    """--fullscreen and --window, as ``train`` and ``replay`` take them."""
+    parser.add_argument(
+        "--fullscreen",
+        action="store_true",
+        help="fill the screen (F11 or F switches; the window can also be resized)",
+    )
+    parser.add_argument(
+        "--window",
+        type=window_size,
+        default=(1280, 720),
+        metavar="WxH",
+        help="the window's size in pixels (default 1280x720; the screens scale with it)",
+    )
+
+
 def _tempo(text: str) -> float:
     try:
         value = float(text)
@@ -73,8 +89,10 @@ def add_train_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         help="a training session: follow a routine's expert with live feedback",
         description="Check the studio's calibration, measure the student in a T-pose, count "
         "down, play the routine's expert with live per-limb feedback and a similarity meter, "
-        "then show and store the results. Keys: space pause, m mirror, s slow practice, "
-        "r restart, q or Esc quit. With --studio sim (the default) the sensors are "
+        "then show and store the results, with a count-in and the beat heard and shown. "
+        "Keys: space pause, m mirror, s slow practice, n sound off/on, v side/front view, "
+        "r restart, q or Esc quit, F11 or f fullscreen; a hand held above the head for 2 s "
+        "pauses and resumes. With --studio sim (the default) the sensors are "
         "simulated and the student is a real recording of another performer.",
     )
     train.add_argument(
@@ -118,18 +136,7 @@ def add_train_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     train.add_argument(
         "--headless", action="store_true", help="no window (frames can be saved with --frames-dir)"
     )
-    train.add_argument(
-        "--fullscreen",
-        action="store_true",
-        help="fill the screen (F11 or F switches; the window can also be resized)",
-    )
-    train.add_argument(
-        "--window",
-        type=window_size,
-        default=(1280, 720),
-        metavar="WxH",
-        help="the window's size in pixels (default 1280x720; the screens scale with it)",
-    )
+    add_window_arguments(train)
     train.add_argument(
         "--frames-dir", help="save the screen as PNG at each phase and every few seconds here"
     )
@@ -175,14 +182,7 @@ def add_train_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     )
     replay.add_argument("session", help="a session recording (.mcap) written by 'dojo train'")
     replay.add_argument("--headless", action="store_true", help="no window")
-    replay.add_argument("--fullscreen", action="store_true", help="fill the screen (F11 or F)")
-    replay.add_argument(
-        "--window",
-        type=window_size,
-        default=(1280, 720),
-        metavar="WxH",
-        help="the window's size in pixels (default 1280x720)",
-    )
+    add_window_arguments(replay)
     replay.add_argument("--fast", action="store_true", help="as fast as possible")
     replay.add_argument("--frames-dir", help="save the screen as PNG here")
     replay.add_argument("--json", action="store_true", help="print the comparison as JSON")
