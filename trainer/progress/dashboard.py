@@ -70,11 +70,22 @@ def _student_rows(name: str, week: list[SessionEntry], routines: list[RoutineWee
     return rows
 
 
+def week_span(monday: date) -> tuple[datetime, datetime]:
+    """The ISO week starting ``monday``: from its first UTC midnight to the next week's."""
+    return utc_midnight(monday), utc_midnight(monday) + timedelta(days=7)
+
+
+def week_monday(week: str | None, today: date | None = None) -> date:
+    """The Monday of ``week`` (``YYYY-Www``), or of the week holding ``today`` (UTC)."""
+    day = today if today is not None else datetime.now(UTC).date()
+    return parse_week(week) if week else day - timedelta(days=day.weekday())
+
+
 def dashboard_page(store: ProgressStore, monday: date, folder: Path) -> str:
     """The page's HTML for the ISO week starting ``monday``; charts go into ``folder``."""
     label = week_label(monday)
     sunday = monday + timedelta(days=6)
-    start, end = utc_midnight(monday), utc_midnight(monday) + timedelta(days=7)
+    start, end = week_span(monday)
     students = store.students()
     body = [
         f"<h1>Week {esc(label)}</h1>",
@@ -154,7 +165,6 @@ def write_dashboard(
 ) -> Path:
     """Write the dashboard of ``week`` (default: the week of ``today``, UTC) into a new
     folder of ``out_dir``; its path."""
-    day = today if today is not None else datetime.now(UTC).date()
-    monday = parse_week(week) if week else day - timedelta(days=day.weekday())
+    monday = week_monday(week, today)
     with report_folder(out_dir, f"dashboard-{week_label(monday)}") as folder:
         return write_page(folder, dashboard_page(store, monday, folder))

@@ -89,14 +89,22 @@ def _routine_table(entries: list[SessionEntry], titles: dict[Trend, str]) -> lis
     return ["<h2>Routines</h2>", table(headers, rows, numeric={1, 2})]
 
 
-def progress_page(store: ProgressStore, student: str, weeks: int, folder: Path, today: date) -> str:
-    """The page's HTML for the ``weeks`` weeks ending ``today``; charts go into ``folder``."""
+def progress_sessions(
+    store: ProgressStore, student: str, weeks: int, today: date
+) -> tuple[str, list[SessionEntry], date, date]:
+    """The student's stored name and sessions of the ``weeks`` weeks ending ``today``
+    (UTC days), with that span's first and last day."""
     name = store.student_name(student)
-    last = today
     first = today - timedelta(days=7 * weeks - 1)
     entries = store.sessions(
-        name, since=utc_midnight(first), until=utc_midnight(last) + timedelta(days=1)
+        name, since=utc_midnight(first), until=utc_midnight(today) + timedelta(days=1)
     )
+    return name, entries, first, today
+
+
+def progress_page(store: ProgressStore, student: str, weeks: int, folder: Path, today: date) -> str:
+    """The page's HTML for the ``weeks`` weeks ending ``today``; charts go into ``folder``."""
+    name, entries, first, last = progress_sessions(store, student, weeks, today)
     body = _summary(name, entries, first, last)
     if not entries:
         everything = store.sessions(name)
