@@ -1,5 +1,5 @@
 """Every command that reads a motion file, on every bad file of a suite: one line on
-stderr naming the file, no traceback, exit status 2, and nothing imported (issue 19, item 7).
+stderr naming the file, no traceback, exit status 1, and nothing imported (issue 19, item 7).
 
 The suite holds files that are not motion files at all, broken ones, and well-formed ones
 that cannot be a person's motion (a root at 1e30 or 1e300, a skeleton 4 cm tall).
@@ -122,7 +122,7 @@ def test_every_command_says_one_line_for_every_bad_motion_file(
         code = main(argv)
         err = capsys.readouterr().err
         lines = [line for line in err.splitlines() if line.strip()]
-        assert code == 2, f"{name}: exit {code}, stderr {err!r}"
+        assert code == 1, f"{name}: exit {code}, stderr {err!r}"
         assert "Traceback" not in err, f"{name}: {err}"
         errors = [line for line in lines if ": error: " in line]
         assert len(errors) == 1 and lines[-1] == errors[0], f"{name}: {lines}"

@@ -37,7 +37,7 @@ def refused(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
     return capsys.readouterr().err
 
 
-def error_of(argv: list[str], capsys: pytest.CaptureFixture[str], code: int = 2) -> str:
+def error_of(argv: list[str], capsys: pytest.CaptureFixture[str], code: int = 1) -> str:
     assert main(argv) == code
     err = capsys.readouterr().err
     assert "Traceback" not in err

@@ -63,8 +63,8 @@ def _leftovers(folder: Path) -> list[str]:
 
 
 def _fails(argv: list[str], capsys: pytest.CaptureFixture[str], *expected: str) -> str:
-    """``dojo argv`` exits 2 with one ``dojo: error:`` line holding every expected text."""
-    assert main(argv) == 2
+    """``dojo argv`` exits 1 with one ``dojo: error:`` line holding every expected text."""
+    assert main(argv) == 1
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if line.startswith("dojo: error:")]
     assert len(lines) == 1, err
@@ -299,10 +299,10 @@ def test_eval_calibration_seeds(
 ) -> None:
     argv = ["eval", "calibration", "--layout", "four", f"--seeds={seeds}"]
     try:
-        code = main(argv)
+        code, expected_code = main(argv), 1  # the command ran and said why
     except SystemExit as exc:  # where the parser itself reads --seeds with seed_list
-        code = int(str(exc.code))
-    assert code == 2
+        code, expected_code = int(str(exc.code)), 2
+    assert code == expected_code
     err = capsys.readouterr().err
     assert "argument --seeds:" in err and expected in err and "Traceback" not in err
 

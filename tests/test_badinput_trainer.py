@@ -122,13 +122,13 @@ def test_demo_refuses_an_out_dir_that_holds_anything(
     out = tmp_path / "studio"
     shutil.copytree(data_dir, out / "data")  # a real studio's records
     before = _digest(out)
-    assert main(["demo", "--out-dir", str(out), "--headless"]) == 2
+    assert main(["demo", "--out-dir", str(out), "--headless"]) == 1
     line = _err_line(capsys)
     assert f"--out-dir {out}" in line and "not empty" in line
     assert _digest(out) == before
     a_file = tmp_path / "notes.txt"
     a_file.write_text("keep")
-    assert main(["demo", "--out-dir", str(a_file), "--headless"]) == 2
+    assert main(["demo", "--out-dir", str(a_file), "--headless"]) == 1
     assert "exists and is not a folder" in _err_line(capsys)
     assert a_file.read_text() == "keep"
     with pytest.raises(SystemExit):
@@ -146,10 +146,10 @@ def test_frames_dir_that_is_a_file_is_refused_before_the_session(
     a_file.write_text("keep")
     data = tmp_path / "data"
     base = ["--student", "Kim", "--routine", "my-kick", "--headless", "--fast"]
-    assert main(["train", *base, "--frames-dir", str(a_file), "--data-dir", str(data)]) == 2
+    assert main(["train", *base, "--frames-dir", str(a_file), "--data-dir", str(data)]) == 1
     assert f"--frames-dir {a_file}: exists and is not a folder" in _err_line(capsys)
     assert not data.exists()  # refused before the library or calibration were touched
-    assert main(["replay", "any.mcap", "--headless", "--frames-dir", str(a_file)]) == 2
+    assert main(["replay", "any.mcap", "--headless", "--frames-dir", str(a_file)]) == 1
     assert "--frames-dir" in _err_line(capsys)
     with pytest.raises(UserError, match=r"\(.*frames is a file\)"):
         check_output_folder(a_file / "below", "--frames-dir")
@@ -217,7 +217,7 @@ def test_imu_refused_on_the_command_line_before_the_session(
 ) -> None:
     data = tmp_path / "data"
     argv = ["train", "--student", "Kim", "--routine", "x", "--headless"]
-    assert main([*argv, "--imu", "left=/dev/nonexist", "--data-dir", str(data)]) == 2
+    assert main([*argv, "--imu", "left=/dev/nonexist", "--data-dir", str(data)]) == 1
     assert "--imu left=/dev/nonexist: no such port" in _err_line(capsys)
     assert not data.exists()
 
@@ -305,13 +305,13 @@ def test_studio_and_mcap_errors_name_the_file_once(
 ) -> None:
     studio = tmp_path / "nonexist.toml"
     argv = ["train", "--student", "Kim", "--routine", "x", "--headless"]
-    assert main([*argv, "--studio", str(studio), "--data-dir", str(tmp_path / "d")]) == 2
+    assert main([*argv, "--studio", str(studio), "--data-dir", str(tmp_path / "d")]) == 1
     line = _err_line(capsys)
     assert line.count(str(studio)) == 1 and line.startswith(f"dojo: error: --studio {studio}")
     garbage = tmp_path / "garbage.mcap"
     garbage.write_bytes(np.random.default_rng(0).bytes(3000))
     imp = ["expert", "import", str(garbage), "--title", "g", "--style", "dance", "--no-builtin"]
-    assert main([*imp, "--data-dir", str(tmp_path / "lib")]) == 2
+    assert main([*imp, "--data-dir", str(tmp_path / "lib")]) == 1
     line = _err_line(capsys)
     assert line.count(str(garbage)) == 1 and "is not an MCAP file" in line
 
@@ -378,7 +378,7 @@ def test_score_says_what_a_bad_mcap_is_not(
     cut.write_bytes(b"\x89MCAP0")
     for path, why in ((garbage, "it lacks the MCAP"), (cut, "it ends inside the MCAP")):
         argv = ["score", "precog-back-fist-p3", str(path), "--data-dir", str(data_dir)]
-        assert main(argv) == 2
+        assert main(argv) == 1
         line = _err_line(capsys)
         assert f"{path}: is not an MCAP file ({why}" in line
         assert "neither a dojo clip file nor a fused recording" in line
@@ -412,7 +412,7 @@ def test_a_read_only_library_is_read_and_refuses_changes(
         with pytest.raises(StoreError, match=rf"{data_dir}: the clip library is read-only"):
             store.remove(clip_id)
         assert store.find_name("precog-front-kick-p3") == clip_id
-    assert main(["expert", "remove", clip_id, "--yes", "--data-dir", str(data_dir)]) == 2
+    assert main(["expert", "remove", clip_id, "--yes", "--data-dir", str(data_dir)]) == 1
     assert "read-only" in _err_line(capsys)
     assert _digest(data_dir) == before
 
@@ -426,12 +426,12 @@ def test_an_exported_bvh_points_to_the_joint_map(
     with ClipStore(data_dir) as store:
         clip, _ = store.get(store.resolve_id("precog-back-fist-p3"))
     bvh = write_bvh(clip, tmp_path / "export.bvh")
-    assert main(["score", "precog-back-fist-p3", str(bvh), "--data-dir", str(data_dir)]) == 2
+    assert main(["score", "precog-back-fist-p3", str(bvh), "--data-dir", str(data_dir)]) == 1
     line = _err_line(capsys)
     assert "Kinect v2 names" in line and "IDENTITY_JOINT_MAP" in line
     assert "dojo expert import" in line and "--joint-map" in line
     imp = ["expert", "import", str(bvh), "--title", "back", "--style", "taekwondo"]
-    assert main([*imp, "--data-dir", str(data_dir)]) == 2
+    assert main([*imp, "--data-dir", str(data_dir)]) == 1
     assert "--joint-map" in _err_line(capsys)
     # The remedy the message gives works.
     joint_map = tmp_path / "map.toml"

@@ -122,7 +122,7 @@ def test_a_bad_json_is_one_line_naming_the_file_and_the_field(
     else:
         write(path, content)
     out = tmp_path / "rec.mcap"
-    assert main(["studio", "import", str(path), "--out", str(out)]) == 2
+    assert main(["studio", "import", str(path), "--out", str(out)]) == 1
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
     assert "bad.json" in err
@@ -167,8 +167,8 @@ def test_a_real_kinect_csv_and_a_json_make_one_studio_recording(
     }
     assert times == {"side": 1_000_000_000, "back": 1_500_000_000}
     # Nothing is overwritten unasked, and two files cannot be one sensor.
-    assert main(["studio", "import", str(side), "--out", str(out)]) == 2
-    assert main(["studio", "import", str(side), str(side), "--out", str(tmp_path / "x.mcap")]) == 2
+    assert main(["studio", "import", str(side), "--out", str(out)]) == 1
+    assert main(["studio", "import", str(side), str(side), "--out", str(tmp_path / "x.mcap")]) == 1
     assert "same sensor id" in capsys.readouterr().err
 
 

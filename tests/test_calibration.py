@@ -41,7 +41,7 @@ def test_existing_file_kept_without_force(
 ) -> None:
     out = tmp_path / "calibration.toml"
     out.write_text("my old calibration")
-    assert main(["calibrate", str(wand_recording), "--out", str(out)]) == 2
+    assert main(["calibrate", str(wand_recording), "--out", str(out)]) == 1
     assert "--force" in capsys.readouterr().err
     assert out.read_text() == "my old calibration"
 
@@ -68,7 +68,7 @@ def test_recording_without_depth_is_refused_and_nothing_written(
         == 0
     )
     out = tmp_path / "calibration.toml"
-    assert main(["calibrate", str(rec), "--out", str(out)]) == 2
+    assert main(["calibrate", str(rec), "--out", str(out)]) == 1
     err = capsys.readouterr().err
     assert "no depth frames" in err and "sensor front" in err
     assert not out.exists()

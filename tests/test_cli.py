@@ -64,7 +64,7 @@ def test_simulate_then_inspect(tmp_path: Path, capsys: pytest.CaptureFixture[str
         assert sensor in text
     # Never overwrites what was recorded.
     before = out.read_bytes()
-    assert main(argv) == 2
+    assert main(argv) == 1
     assert "exists" in capsys.readouterr().err
     assert out.read_bytes() == before
 
@@ -84,20 +84,20 @@ def test_bad_inputs_give_one_line_errors(
     bad = tmp_path / "bad.bvh"
     bad.write_text("HIERARCHY\nROOT hip\n{\n")
     assert (
-        main(["studio", "simulate", "--motion", str(bad), "--out", str(tmp_path / "x.mcap")]) == 2
+        main(["studio", "simulate", "--motion", str(bad), "--out", str(tmp_path / "x.mcap")]) == 1
     )
     err = capsys.readouterr().err
     assert "bad.bvh" in err and "Traceback" not in err
-    assert main(["studio", "inspect", str(tmp_path / "missing.mcap")]) == 2
+    assert main(["studio", "inspect", str(tmp_path / "missing.mcap")]) == 1
     assert "missing.mcap" in capsys.readouterr().err
-    assert main(["studio", "error-model", "--motion", CLIP, "--layout", "nine"]) == 2
+    assert main(["studio", "error-model", "--motion", CLIP, "--layout", "nine"]) == 1
     assert "unknown layout" in capsys.readouterr().err
     empty = DATA / "precog_fight" / "Seq2_10.csv"
     if not empty.exists():
         pytest.skip("real data not found")
     with pytest.warns(UserWarning):
         argv = ["studio", "simulate", "--motion", str(empty), "--out", str(tmp_path / "e.mcap")]
-        assert main(argv) == 2
+        assert main(argv) == 1
     assert "no frame with a tracked body" in capsys.readouterr().err
 
 

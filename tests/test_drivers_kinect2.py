@@ -180,7 +180,7 @@ def test_no_sensor_available_or_no_runtime_says_what_is_wrong(
     monkeypatch.setenv(k20.KINECT20_LIBRARY_ENV, str(tmp_path / "Kinect20.dll"))
     with pytest.raises(DriverError, match=r"Kinect v2 runtime .* could not be loaded.*SDK 2.0"):
         Kinect2Driver("front").open()
-    assert main(["node", "--driver", "kinect2", "--server", "tcp://127.0.0.1:9"]) == 2
+    assert main(["node", "--driver", "kinect2", "--server", "tcp://127.0.0.1:9"]) == 1
     err = capsys.readouterr().err
     assert "Kinect for Windows SDK 2.0" in err and "Traceback" not in err
 

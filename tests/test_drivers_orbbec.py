@@ -103,7 +103,7 @@ def test_without_the_sdk_the_error_says_to_install_with_no_deps(
 ) -> None:
     with pytest.raises(DriverError, match="pip install --no-deps pyorbbecsdk2"):
         OrbbecDriver("side").open()
-    assert main(["node", "--driver", "orbbec", "--server", "tcp://127.0.0.1:9"]) == 2
+    assert main(["node", "--driver", "orbbec", "--server", "tcp://127.0.0.1:9"]) == 1
     assert "pyorbbecsdk2" in capsys.readouterr().err
 
 

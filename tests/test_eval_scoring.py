@@ -145,7 +145,7 @@ def test_score_bad_inputs(
     text.write_text("hello, this is no motion\n", encoding="utf-8")
     cases.append(([str(SEQ1_1), str(text)], "unknown clip format"))
     for argv, needle in cases:
-        assert dojo_score(argv) == 2, argv
+        assert dojo_score(argv) == 1, argv
         captured = capsys.readouterr()
         errors = [
             ln for ln in (captured.err + captured.out).splitlines() if ln.startswith("dojo: error:")

@@ -117,7 +117,7 @@ def test_simulate_and_monitor_as_processes(tmp_path: Path) -> None:
 
 
 def test_monitor_names_a_bad_url(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["imu", "monitor", "nosuch://x", "--seconds", "0.1"]) == 2
+    assert main(["imu", "monitor", "nosuch://x", "--seconds", "0.1"]) == 1
     assert "nosuch://" in capsys.readouterr().err
 
 

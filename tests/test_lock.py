@@ -253,7 +253,7 @@ def test_without_the_extras_the_node_runs_and_other_commands_say_what_to_install
     assert "--driver" in help_text.stdout
     clips = ROOT / "assets" / "clips"
     scored = run_without_extras("score", str(clips / "Seq1_1.csv"), str(clips / "Seq1_2.csv"))
-    assert scored.returncode == 2
+    assert scored.returncode == 1
     assert scored.stderr.strip().splitlines() == [
         "dojo: error: scoring (its time alignment) needs dtaidistance, which is not installed "
         "here: install the 'trainer' extra (pip install 'dojo-studio[trainer]', or from a "

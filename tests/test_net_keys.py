@@ -71,7 +71,7 @@ def test_cli_prints_the_studio_lines(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert main(["studio", "keys", "--out", str(tmp_path), "--layout", "four"]) == 0
     out = capsys.readouterr().out
     assert out.count("[[node]]") == 4 and "secret_key_file" in out
-    assert main(["studio", "keys", "--out", str(tmp_path), "--nodes", "front"]) == 2
+    assert main(["studio", "keys", "--out", str(tmp_path), "--nodes", "front"]) == 1
     assert "exist" in capsys.readouterr().err
 
 
@@ -80,7 +80,7 @@ def test_serve_refuses_a_studio_it_cannot_run(
 ) -> None:
     open_net = tmp_path / "open.toml"
     open_net.write_text('layout = "four"\n[server]\nbind = "tcp://0.0.0.0:5555"\n')
-    assert main(["studio", "serve", str(open_net), "--seconds", "0"]) == 2
+    assert main(["studio", "serve", str(open_net), "--seconds", "0"]) == 1
     assert "loopback only" in capsys.readouterr().err
     no_key = tmp_path / "nokey.toml"
     key = "rq:rM>}U?@Lns47E1%kR.o@n%FcmmsL/@{H8]yf7"
@@ -88,5 +88,5 @@ def test_serve_refuses_a_studio_it_cannot_run(
         'layout = "four"\n[server]\nsecret_key_file = "missing.key_secret"\n'
         f'[[node]]\nid = "front"\npublic_key = "{key}"\n'
     )
-    assert main(["studio", "serve", str(no_key), "--seconds", "0"]) == 2
+    assert main(["studio", "serve", str(no_key), "--seconds", "0"]) == 1
     assert "missing.key_secret" in capsys.readouterr().err

@@ -482,7 +482,7 @@ def test_a_second_connection_under_a_nodes_id_is_refused_and_cuts_nobody_off(
     assert any(refusal in r for r in status.refused)
     assert any(isinstance(m, Refused) and refusal in m.reason for m in told)
     assert not any(isinstance(m, Welcome) for m in told)
-    assert second.returncode == 2
+    assert second.returncode == 1
     assert "the server refused this connection: " + refusal in second_err
     assert "never joined the studio" in second_err and "Traceback" not in second_err
 

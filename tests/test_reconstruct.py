@@ -111,7 +111,7 @@ def test_calibration_from_another_studio_is_refused(
         main(
             ["reconstruct", str(motion_recording), "--calibration", str(partial), "--out", str(out)]
         )
-        == 2
+        == 1
     )
     assert "no pose for sensors ['back']" in capsys.readouterr().err
     assert not out.exists()

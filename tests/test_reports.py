@@ -446,13 +446,13 @@ def test_cli_commands(built, tmp_path: Path, capsys: pytest.CaptureFixture[str])
     ],
 )
 def test_cli_errors(built, argv: list[str], message: str, capsys) -> None:
-    assert main([*argv, "--data-dir", str(built[0])]) == 2
+    assert main([*argv, "--data-dir", str(built[0])]) == 1
     err = capsys.readouterr().err
     assert err.startswith("dojo: error: ") and message in err and err.count("\n") == 1
 
 
 def test_cli_without_a_store_creates_nothing(tmp_path: Path, capsys) -> None:
-    assert main(["dashboard", "--data-dir", str(tmp_path / "none")]) == 2
+    assert main(["dashboard", "--data-dir", str(tmp_path / "none")]) == 1
     assert "no progress store" in capsys.readouterr().err
     assert not (tmp_path / "none").exists()
 

@@ -382,7 +382,7 @@ def test_train_refuses_bad_input(data_dir: Path, capsys) -> None:
                 str(data_dir),
             ]
         )
-        == 2
+        == 1
     )
     assert "no routine 'nope'" in capsys.readouterr().err
     with pytest.raises(SystemExit):
@@ -397,7 +397,7 @@ def test_train_refuses_bad_input(data_dir: Path, capsys) -> None:
         assert f"argument --window: {said}" in capsys.readouterr().err
     not_a_session = data_dir / "x.mcap"
     not_a_session.write_bytes(b"nope")
-    assert main(["replay", str(not_a_session), "--headless"]) == 2
+    assert main(["replay", str(not_a_session), "--headless"]) == 1
     assert "not an MCAP file" in capsys.readouterr().err
 
 
@@ -544,7 +544,7 @@ def test_report_of_a_session_by_its_recording(
     assert page.exists() and f"session-{result.session_id}" in str(page)
     stray = tmp_path / "other.mcap"
     argv = ["report", str(stray), "--data-dir", str(data_dir), "--out", str(out)]
-    assert main(argv) == 2
+    assert main(argv) == 1
     assert "no stored session has this recording" in capsys.readouterr().err
 
 

@@ -136,7 +136,7 @@ def test_a_recording_that_cannot_be_opened_stops_before_the_session_in_one_line(
     monkeypatch.setattr(recording_writer, "open", read_only_open, raising=False)
     argv = ["train", "--student", "Kim", "--routine", "test-one-kick", "--headless", "--fast"]
     argv += ["--data-dir", str(data_dir), "--calibration", str(four_calibration)]
-    assert main([*argv, "--layout", "four"]) == 2
+    assert main([*argv, "--layout", "four"]) == 1
     err = capsys.readouterr().err
     (line,) = [x for x in err.splitlines() if "error" in x]
     assert line.startswith("dojo: error: ") and "Traceback" not in err

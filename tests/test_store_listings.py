@@ -59,7 +59,7 @@ def test_sessions_list_as_text_csv_and_json(
     listed = json.loads(capsys.readouterr().out)
     assert [r["session_id"] for r in listed] == [1, 2] and listed[1]["overall_pct"] is None
 
-    assert main(["sessions", "--student", "nobody", "--data-dir", str(data_dir)]) == 2
+    assert main(["sessions", "--student", "nobody", "--data-dir", str(data_dir)]) == 1
     assert "no student 'nobody'" in capsys.readouterr().err
 
 

@@ -27,19 +27,27 @@ class UserError(TrainerError):
 ERROR_ROOTS: Final = (TrainerError, CaptureError, ExpertDbError, ContentError, ScoringError)
 
 
+# Exit statuses, as Unix tools use them: 2 is argparse's for a command line it cannot parse
+# (an unknown flag, a bad value); a command that ran and failed (a file that is not what
+# it should be, a routine that is not there, a sensor that never answered) exits 1.
+EXIT_FAILED: Final = 1
+EXIT_USAGE: Final = 2
+
+
 def call_command(args: argparse.Namespace) -> int:
-    """Run the parsed command; what the user can fix becomes one ``dojo: error:`` line."""
+    """Run the parsed command; what the user can fix becomes one ``dojo: error:`` line
+    and ``EXIT_FAILED``."""
     try:
         code: int = args.func(args)
     except ERROR_ROOTS as exc:
         print(f"dojo: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_FAILED
     except ModuleNotFoundError as exc:
         message = missing_extra_message(exc)
         if message is None:
             raise
         print(f"dojo: error: {message}", file=sys.stderr)
-        return 2
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print("dojo: interrupted", file=sys.stderr)
         return 130
