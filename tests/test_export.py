@@ -425,12 +425,16 @@ def test_export_command_writes_bvh_and_csv(
     salsa: MotionClip, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     store = FakeStore({"abc123": salsa.sliced(0, 60)})
-    bvh, csv = tmp_path / "a.bvh", tmp_path / "a.csv"
+    bvh, kinect, table = tmp_path / "a.bvh", tmp_path / "a.csv", tmp_path / "t.csv"
     assert run_export(_export_args("abc123", "bvh", bvh), store=store) == 0
-    assert run_export(_export_args("abc123", "csv", csv), store=store) == 0
-    assert "metres, y up" in capsys.readouterr().out
+    assert run_export(_export_args("abc123", "kinect-csv", kinect), store=store) == 0
+    assert run_export(_export_args("abc123", "csv", table), store=store) == 0
+    said = capsys.readouterr().out
+    assert "metres, y up" in said and "a header row and 75 position columns" in said
     assert _read_back(bvh.read_text()).frame_count == 60
-    assert read_clip(csv).frame_count == 60
+    assert read_clip(kinect).frame_count == 60
+    lines = table.read_text().splitlines()
+    assert lines[0].startswith("frame,time_s,SpineBase_x_m") and len(lines) == 61
 
 
 def test_export_command_refuses_to_overwrite_without_force(
@@ -512,9 +516,34 @@ def test_export_command_opens_the_library_from_data_dir(tmp_path: Path) -> None:
     finally:
         store.close()
     out = tmp_path / "strikes.csv"
-    argv = ["export", clip_id, "--format", "csv", "--out", str(out), "--data-dir", str(data)]
+    argv = ["export", clip_id, "--format", "kinect-csv", "--out", str(out), "--data-dir", str(data)]
     args = _expert_parser().parse_args(argv)
     if hasattr(args, "no_builtin"):
         args.no_builtin = True  # keep the test library to the one clip
     assert args.func(args) == 0
     assert read_clip(out).frame_count > 0
+
+
+def test_the_csv_table_has_a_header_and_reads_back_in_a_spreadsheet_way(tmp_path: Path) -> None:
+    import csv
+
+    from expert_db.table_csv import HEADER, TableCsvError, write_table_csv
+
+    clip = read_clip(ASSETS / "clips" / "Seq1_1.csv")
+    positions = np.asarray(clip.positions_m, dtype=np.float64)
+    assert np.isnan(positions).any()  # Kinect v1 has no hand tips: empty cells
+    out = write_table_csv(clip, tmp_path / "strikes.csv")
+    with out.open(newline="") as f:
+        rows = list(csv.reader(f))
+    assert tuple(rows[0]) == HEADER and len(rows) == clip.frame_count + 1
+    assert rows[0][:5] == ["frame", "time_s", "SpineBase_x_m", "SpineBase_y_m", "SpineBase_z_m"]
+    table = np.genfromtxt(out, delimiter=",", names=True)
+    assert table["time_s"][10] == pytest.approx(10 / clip.fps)
+    back = np.stack([table[name] for name in HEADER[2:]], axis=1).reshape(positions.shape)
+    assert np.array_equal(np.isnan(back), np.isnan(positions))
+    assert np.nanmax(np.abs(back - positions)) < 1e-6
+    with pytest.raises(FileExistsError):
+        write_table_csv(clip, out)
+    empty = clip_from_positions(np.empty((0, 25, 3)), 30.0)
+    with pytest.raises(TableCsvError, match="no frames"):
+        write_table_csv(empty, tmp_path / "empty.csv")

@@ -21,7 +21,7 @@ from expert_db.store import StoreError
 from trainer.errors import UserError
 from trainer.library import add_store_arguments, open_store
 
-FORMATS = ("bvh", "csv")
+FORMATS = ("bvh", "csv", "kinect-csv")
 DEFAULT_PREVIEW_POSES = 6
 
 
@@ -57,14 +57,19 @@ def add_expert_show_export(expert_sub: argparse._SubParsersAction[argparse.Argum
 
     export = expert_sub.add_parser(
         "export",
-        help="write a clip as BVH (Blender, animation tools) or Kinect v2 CSV",
+        help="write a clip as BVH (Blender, animation tools), a spreadsheet CSV or Kinect v2 CSV",
         description="Write a library clip to a file. bvh: the Kinect joint tree, metres, "
-        "y up, one rotation per joint (import into Blender with scale 1.0). csv: the "
-        "Kinect v2 body-tracking CSV (kinect_v2_laban format) as the front sensor 2.5 m "
-        "away would record it. An existing --out is kept unless --force.",
+        "y up, one rotation per joint (import into Blender with scale 1.0). csv: a table "
+        "for spreadsheets, a header row (frame, time_s, then <Joint>_x_m, _y_m, _z_m for "
+        "the 25 joints, world metres, y up) and one row a frame, empty where a joint was not "
+        "seen. kinect-csv: the Kinect v2 body-tracking CSV (kinect_v2_laban format, no "
+        "header) as the front sensor 2.5 m away would record it. An existing --out is kept "
+        "unless --force.",
     )
     export.add_argument("id", metavar="ID", help="the clip's id (or a unique start of it)")
-    export.add_argument("--format", required=True, choices=FORMATS, help="bvh or csv")
+    export.add_argument(
+        "--format", required=True, choices=FORMATS, help="bvh, csv (a table) or kinect-csv"
+    )
     export.add_argument("--out", required=True, metavar="FILE", help="the file to write")
     export.add_argument("--force", action="store_true", help="replace --out if it exists")
     add_store_arguments(export)
@@ -166,6 +171,7 @@ def run_show(args: argparse.Namespace, store: ClipSource | None = None) -> int:
 def run_export(args: argparse.Namespace, store: ClipSource | None = None) -> int:
     from expert_db.bvh_export import BvhExportError, write_bvh
     from expert_db.csv_export import CsvExportError, write_kinect_csv
+    from expert_db.table_csv import HEADER, TableCsvError, write_table_csv
 
     out = Path(args.out)
     if args.format not in FORMATS:
@@ -180,6 +186,12 @@ def run_export(args: argparse.Namespace, store: ClipSource | None = None) -> int
                     f"BVH, {clip.frame_count} frames at {clip.fps:g} fps, metres, y up; "
                     "25 Kinect joints rooted at SpineBase"
                 )
+            elif args.format == "csv":
+                write_table_csv(clip, out, overwrite=args.force)
+                what = (
+                    f"CSV table, {clip.frame_count} frames at {clip.fps:g} fps, a header row "
+                    f"and {len(HEADER) - 2} position columns, world metres, y up"
+                )
             else:
                 result = write_kinect_csv(clip, out, overwrite=args.force)
                 x, y, z = result.sensor_in_world_m
@@ -189,7 +201,7 @@ def run_export(args: argparse.Namespace, store: ClipSource | None = None) -> int
                 )
         except FileExistsError as exc:
             raise UserError(f"{out}: exists; pass --force to replace it") from exc
-        except (BvhExportError, CsvExportError) as exc:
+        except (BvhExportError, CsvExportError, TableCsvError) as exc:
             raise UserError(f"clip {clip_id}: cannot export: {exc}") from exc
         except OSError as exc:
             raise UserError(f"{out}: cannot write: {exc.strerror or exc}") from exc
