@@ -27,6 +27,7 @@ import json
 import math
 import os
 import sqlite3
+import sys
 import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
@@ -94,12 +95,30 @@ class ClipEditError(StoreError):
     """A trim, mirror or standardisation cannot be applied to a clip."""
 
 
-def default_data_dir(env: Mapping[str, str] | None = None) -> Path:
-    """``$DOJO_DATA_DIR``, else ``$XDG_DATA_HOME/dojo``, else ``~/.local/share/dojo``."""
+# Where the data folder is by default, in words for the commands' help (argparse help
+# text: "%%" is its escape for a percent sign).
+DATA_DIR_DEFAULT_TEXT = (
+    f"${DATA_DIR_ENV}, else the platform's folder for a user's application data: "
+    "$XDG_DATA_HOME/dojo or ~/.local/share/dojo on Linux, %%LOCALAPPDATA%%\\dojo on "
+    "Windows, ~/Library/Application Support/dojo on macOS"
+)
+
+
+def default_data_dir(env: Mapping[str, str] | None = None, platform: str | None = None) -> Path:
+    """``$DOJO_DATA_DIR``, else the platform's convention for a user's application data
+    (as platformdirs' ``user_data_dir`` gives it, without the dependency): Windows
+    ``%LOCALAPPDATA%\\dojo`` (where Kinect v2 nodes run), macOS ``~/Library/Application
+    Support/dojo``, elsewhere ``$XDG_DATA_HOME/dojo``, else ``~/.local/share/dojo``."""
     env = os.environ if env is None else env
+    platform = sys.platform if platform is None else platform
     explicit = env.get(DATA_DIR_ENV, "").strip()
     if explicit:
         return Path(explicit).expanduser()
+    if platform.startswith("win"):
+        local = env.get("LOCALAPPDATA", "").strip()
+        return (Path(local) if local else Path.home() / "AppData" / "Local") / "dojo"
+    if platform == "darwin":
+        return Path.home() / "Library" / "Application Support" / "dojo"
     xdg = env.get("XDG_DATA_HOME", "").strip()
     if xdg and Path(xdg).is_absolute():  # the XDG spec ignores relative values
         return Path(xdg) / "dojo"

@@ -157,3 +157,20 @@ def test_the_command_shows_warnings_as_one_line(tmp_path: Path) -> None:
     warned = [line for line in proc.stderr.splitlines() if "warning" in line.lower()]
     assert warned and all(line.startswith("dojo: warning: ") for line in warned), proc.stderr
     assert "Warning:" not in proc.stderr and "Recording(" not in proc.stderr
+
+
+def test_every_command_s_help_renders() -> None:
+    """argparse formats help with %: a help text with a stray percent sign breaks --help."""
+    import argparse
+
+    from trainer.cli import build_parser
+
+    def walk(parser: argparse.ArgumentParser) -> int:
+        assert parser.format_help()
+        count = 1
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                count += sum(walk(p) for p in set(action.choices.values()))
+        return count
+
+    assert walk(build_parser()) > 30

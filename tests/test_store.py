@@ -386,7 +386,13 @@ def test_default_data_dir() -> None:
     )
     assert default_data_dir({"XDG_DATA_HOME": "/x"}) == Path("/x/dojo")
     assert default_data_dir({"XDG_DATA_HOME": "relative"}) == home / ".local/share/dojo"
-    assert default_data_dir({}) == home / ".local/share/dojo"
+    assert default_data_dir({}, "linux") == home / ".local/share/dojo"  # today's path kept
+    # Each platform's own convention (what platformdirs' user_data_dir gives).
+    local = {"LOCALAPPDATA": "C:/Users/kim/AppData/Local", "XDG_DATA_HOME": "/x"}
+    assert default_data_dir(local, "win32") == Path("C:/Users/kim/AppData/Local/dojo")
+    assert default_data_dir({}, "win32") == home / "AppData" / "Local" / "dojo"
+    assert default_data_dir({}, "darwin") == home / "Library" / "Application Support" / "dojo"
+    assert default_data_dir({"DOJO_DATA_DIR": "/srv/dojo"}, "win32") == Path("/srv/dojo")
 
 
 def test_a_new_data_folder_is_private(tmp_path: Path) -> None:

@@ -14,7 +14,7 @@ from content.errors import ContentError
 from expert_db.errors import ClipReadError
 from expert_db.importer import SEED_FINGERPRINT_KEY, ImportSummary, SeedClip, seed_from
 from expert_db.store import (
-    DATA_DIR_ENV,
+    DATA_DIR_DEFAULT_TEXT,
     ClipStore,
     StoreError,
     clip_resolver,
@@ -33,8 +33,7 @@ def add_store_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--data-dir",
         metavar="D",
-        help=f"the library folder (default: ${DATA_DIR_ENV}, else $XDG_DATA_HOME/dojo, "
-        "else ~/.local/share/dojo)",
+        help=f"the library folder (default: {DATA_DIR_DEFAULT_TEXT})",
     )
     parser.add_argument(
         "--no-builtin",

@@ -20,7 +20,7 @@ from content.fields import read_toml
 from content.formats import program_from_data, routine_from_data
 from content.loader import BUNDLED_CONTENT, ContentSet, load_folders
 from content.model import Program, Routine
-from expert_db.store import DATA_DIR_ENV
+from expert_db.store import DATA_DIR_DEFAULT_TEXT
 from trainer.errors import UserError
 from trainer.library import STRUCTURE_ONLY, data_dir_from, library_resolver
 
@@ -81,8 +81,8 @@ def _data_dir_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--data-dir",
         default=argparse.SUPPRESS,  # leaves a top-level --data-dir, if there is one, alone
-        help=f"the data folder (default: ${DATA_DIR_ENV}, else $XDG_DATA_HOME/dojo, else "
-        "~/.local/share/dojo); your content is in its content/ folder",
+        help=f"the data folder (default: {DATA_DIR_DEFAULT_TEXT}); your content is in its "
+        "content/ folder",
     )
 
 

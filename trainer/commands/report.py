@@ -16,15 +16,15 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from expert_db.store import DATA_DIR_ENV
+from expert_db.store import DATA_DIR_DEFAULT_TEXT
 from trainer.errors import UserError
 from trainer.progress.files import default_reports_dir
 from trainer.progress.store import ProgressStore
 from trainer.progress.table import rows_csv, session_rows, student_rows
 
 _DATA_DIR_HELP = (
-    f"the data folder holding the progress store (default: ${DATA_DIR_ENV}, else "
-    "$XDG_DATA_HOME/dojo, else ~/.local/share/dojo; the clip library's folder)"
+    f"the data folder holding the progress store (default: {DATA_DIR_DEFAULT_TEXT}; the "
+    "clip library's folder)"
 )
 _OUT_HELP = (
     "folder to write the report into, as a new sub-folder (default: <data dir>/reports, "

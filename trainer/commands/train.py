@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, cast
 
 from content.loader import BUNDLED_CONTENT, load_folders
+from expert_db.store import DATA_DIR_DEFAULT_TEXT
 from scoring.scorers import SCORERS
 from trainer.arg_types import add_scorer_argument, non_negative_int, window_size
 from trainer.errors import UserError
@@ -79,7 +80,7 @@ def _data_dir_arg(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--data-dir",
         help="the data folder holding the library, the progress store and the sessions "
-        "(default: $DOJO_DATA_DIR, else $XDG_DATA_HOME/dojo, else ~/.local/share/dojo)",
+        f"(default: {DATA_DIR_DEFAULT_TEXT})",
     )
 
 

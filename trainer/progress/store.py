@@ -1,11 +1,12 @@
 """The progress store: students and their training sessions, in one SQLite file.
 
 The file is ``<data dir>/progress.sqlite``, in the same data folder as the clip library
-(``expert_db.store.default_data_dir``: ``$DOJO_DATA_DIR``, else ``$XDG_DATA_HOME/dojo``,
-else ``~/.local/share/dojo``). It holds students' names and records, so a folder this
-module creates is made readable by its owner only (0700) and the database file is 0600
-(SQLite gives its journal the database's mode). A folder that already exists is never
-changed: when other users can read it, :attr:`ProgressStore.warnings` says so.
+(``expert_db.store.default_data_dir``: ``$DOJO_DATA_DIR``, else the platform's folder for
+application data, ``~/.local/share/dojo`` on Linux). It holds students' names and records,
+so a folder this module creates is made readable by its owner only (0700) and the
+database file is 0600 (SQLite gives its journal the database's mode). A folder that
+already exists is never changed: when other users can read it,
+:attr:`ProgressStore.warnings` says so.
 
 Sessions are only ever added: ids are never reused (``AUTOINCREMENT``) and triggers refuse
 any ``UPDATE`` or ``DELETE`` of a stored session. Each write is one ``BEGIN IMMEDIATE``
