@@ -114,15 +114,20 @@ def default_data_dir(env: Mapping[str, str] | None = None, platform: str | None 
     explicit = env.get(DATA_DIR_ENV, "").strip()
     if explicit:
         return Path(explicit).expanduser()
-    if platform.startswith("win"):
-        local = env.get("LOCALAPPDATA", "").strip()
-        return (Path(local) if local else Path.home() / "AppData" / "Local") / "dojo"
-    if platform == "darwin":
-        return Path.home() / "Library" / "Application Support" / "dojo"
+    linux = Path.home() / ".local" / "share" / "dojo"
+    if platform.startswith(("win", "darwin")):
+        if platform.startswith("win"):
+            local = env.get("LOCALAPPDATA", "").strip()
+            own = (Path(local) if local else Path.home() / "AppData" / "Local") / "dojo"
+        else:
+            own = Path.home() / "Library" / "Application Support" / "dojo"
+        # Earlier versions used the Linux path everywhere: a library and progress made
+        # there stay in use rather than seeming lost.
+        return linux if linux.is_dir() and not own.exists() else own
     xdg = env.get("XDG_DATA_HOME", "").strip()
     if xdg and Path(xdg).is_absolute():  # the XDG spec ignores relative values
         return Path(xdg) / "dojo"
-    return Path.home() / ".local" / "share" / "dojo"
+    return linux
 
 
 # ----------------------------------------------------------------------------- content

@@ -395,6 +395,19 @@ def test_default_data_dir() -> None:
     assert default_data_dir({"DOJO_DATA_DIR": "/srv/dojo"}, "win32") == Path("/srv/dojo")
 
 
+def test_a_data_folder_of_an_earlier_version_stays_in_use(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(Path, "home", lambda: tmp_path)
+    old = tmp_path / ".local" / "share" / "dojo"
+    assert default_data_dir({}, "darwin") == tmp_path / "Library/Application Support/dojo"
+    old.mkdir(parents=True)
+    assert default_data_dir({}, "darwin") == old
+    assert default_data_dir({"LOCALAPPDATA": str(tmp_path / "L")}, "win32") == old
+    (tmp_path / "L" / "dojo").mkdir(parents=True)  # once the new one exists, it wins
+    assert default_data_dir({"LOCALAPPDATA": str(tmp_path / "L")}, "win32") == tmp_path / "L/dojo"
+
+
 def test_a_new_data_folder_is_private(tmp_path: Path) -> None:
     import stat
 
