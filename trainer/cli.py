@@ -92,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate = sub.add_parser("eval", help="evaluations on the simulated studio, against the truth")
     eval_sub = evaluate.add_subparsers(dest="eval_command", metavar="WHAT", required=True)
     add_eval_commands(eval_sub)
+    from trainer.commands.completion import add_completion_command
+
+    add_completion_command(sub, parser)  # last: the script covers every command above
     return parser
 
 
