@@ -6,6 +6,7 @@ and that nothing of the user's was lost or left behind (no ``.tmp`` / ``.partial
 
 from __future__ import annotations
 
+import json
 import shutil
 import tempfile
 from pathlib import Path
@@ -251,7 +252,10 @@ def test_reconstruct_makes_the_missing_folders_of_its_output(
     rec_path, cal_path = studio_files
     out = tmp_path / "new" / "deep" / "fused.mcap"
     argv = ["reconstruct", str(rec_path), "--calibration", str(cal_path)]
-    assert main([*argv, "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main([*argv, "--out", str(out), "--json"]) == 0
+    said = json.loads(capsys.readouterr().out)
+    assert said["out"] == str(out) and said["frames"] > 0 and said["method"] == "robust"
     assert Recording(out).sensor_ids == ("fused",)
     assert _leftovers(tmp_path) == []
     blocked = tmp_path / "afile"

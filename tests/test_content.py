@@ -555,6 +555,11 @@ def test_cli_check_resolves_clip_names_with_a_library(
     assert f"{path}: segment[1].end_s: 1.5 s is past the end of clip" in out
     assert "2 problems" in out and "checked against the library" in out
     assert seen == [tmp_path]
+    # --json: the same findings for a script.
+    assert _run(["content", "check", str(path), "--json", "--data-dir", str(tmp_path)]) == 1
+    found = json.loads(capsys.readouterr().out)
+    assert (found["kind"], found["ok"], len(found["problems"])) == ("routine", False, 2)
+    assert found["problems"][0] == f"{path}: segment[0].clip: no clip named 'ghost'"
 
 
 def test_cli_check_programs_catalogs_and_bad_files(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import threading
@@ -51,6 +52,11 @@ def test_parse_imu_spec() -> None:
 def test_imu_list_runs(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["imu", "list"]) == 0
     assert capsys.readouterr().out.strip()
+    assert main(["imu", "list", "--json"]) == 0
+    ports = json.loads(capsys.readouterr().out)
+    assert isinstance(ports, list) and all(
+        set(p) == {"device", "description", "note"} for p in ports
+    )
 
 
 @needs_pty

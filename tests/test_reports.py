@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import stat
@@ -434,6 +435,16 @@ def test_cli_commands(built, tmp_path: Path, capsys: pytest.CaptureFixture[str])
         main(["dashboard", "--week", "2024-W19", "--data-dir", str(data), "--out", str(out)]) == 0
     )
     assert "dashboard: " in capsys.readouterr().out
+    # --json: where the page went, for scripts.
+    argv = ["report", str(ids["kim-3"]), "--json", "--data-dir", str(data), "--out", str(out)]
+    assert main(argv) == 0
+    said = json.loads(capsys.readouterr().out)
+    assert Path(said["page"]).is_file() and said["session_id"] == ids["kim-3"]
+    argv = ["dashboard", "--week", "2024-W19", "--json", "--data-dir", str(data), "--out", str(out)]
+    assert main(argv) == 0
+    assert Path(json.loads(capsys.readouterr().out)["page"]).is_file()
+    assert main(["dashboard", "--csv", "--json", "--data-dir", str(data)]) == 1
+    assert "give one of them" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

@@ -368,6 +368,25 @@ def test_train_and_replay_commands(
     assert report["replayed_overall_pct"] == pytest.approx(report["recorded_overall_pct"], abs=0.05)
 
 
+def test_train_json_is_the_result_alone_on_stdout(
+    data_dir: Path, four_calibration: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["train", "--student", "Kim", "--routine", "test-one-kick", "--headless", "--fast"]
+    argv += ["--layout", "four", "--calibration", str(four_calibration), "--json"]
+    assert main([*argv, "--data-dir", str(data_dir)]) == 0
+    out, err = capsys.readouterr()
+    result = json.loads(out)  # nothing but the JSON
+    assert result["complete"] and result["session_id"] == 1 and Path(result["recording"]).is_file()
+    assert 0 < result["score"]["overall_pct"] <= 100 and set(result["score"]["per_limb_pct"]) == {
+        "left_arm",
+        "right_arm",
+        "left_leg",
+        "right_leg",
+        "torso",
+    }
+    assert "Kim: One front kick (complete)" in err  # the text went to stderr
+
+
 def test_train_refuses_bad_input(data_dir: Path, capsys) -> None:
     assert (
         main(

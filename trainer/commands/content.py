@@ -69,10 +69,13 @@ def add_content_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser
         "segment ends are also checked against the clip library when it is available (the "
         "output says whether it was); a program's routine ids against the bundled and your "
         "own routines; a catalog's files against the assets folder. Exit status 1 when a "
-        "check finds a problem, 2 when the file cannot be read as one of the three (the "
-        "error names the line or field).",
+        "check finds a problem or the file cannot be read as one of the three (the error "
+        "names the line or field).",
     )
     check.add_argument("file", metavar="FILE", help="the TOML file to check")
+    check.add_argument(
+        "--json", action="store_true", help="print the findings as JSON (file, kind, ok, problems)"
+    )
     _data_dir_option(check)
     check.set_defaults(func=run_check)
 
@@ -365,14 +368,21 @@ def run_check(args: argparse.Namespace) -> int:
     data_dir = data_dir_from(args)
     data, source = read_toml(path)
     if "day" in data:
+        kind = "program"
         problems, summary, note = _program_findings(program_from_data(data, source), data_dir)
     elif "clip" in data:
+        kind = "catalog"
         catalog = catalog_from_data(data, source, path.resolve().parent.parent)
         problems = catalog.missing_files()
         summary = f"catalog: {len(catalog.clips)} clips"
         note = f"files checked under {catalog.assets_dir}"
     else:
+        kind = "routine"
         problems, summary, note = _routine_findings(routine_from_data(data, source), data_dir)
+    if args.json:
+        found = {"file": source, "kind": kind, "ok": not problems, "problems": problems}
+        print(json.dumps({**found, "summary": summary, "note": note}, indent=2))
+        return 1 if problems else 0
     for problem in problems:
         print(problem)
     verdict = f"{len(problems)} problem{'s' if len(problems) != 1 else ''}" if problems else "ok"

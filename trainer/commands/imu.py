@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import signal
 import sys
 import threading
@@ -78,6 +79,10 @@ def list_ports() -> list[tuple[str, str, str]]:
 
 def run_imu_list(args: argparse.Namespace) -> int:
     ports = list_ports()
+    if args.json:
+        keys = ("device", "description", "note")
+        print(json.dumps([dict(zip(keys, port, strict=True)) for port in ports], indent=2))
+        return 0
     if not ports:
         print("no serial ports found")
         return 0
@@ -210,6 +215,7 @@ def add_imu_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -
     imu = sub.add_parser("imu", help="foot IMUs on serial ports: list, monitor, simulate")
     isub = imu.add_subparsers(dest="imu_command", metavar="ACTION", required=True)
     lst = isub.add_parser("list", help="the serial ports of this computer")
+    lst.add_argument("--json", action="store_true", help="print the ports as JSON")
     lst.set_defaults(func=run_imu_list)
     mon = isub.add_parser(
         "monitor",

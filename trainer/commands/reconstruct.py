@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 import sys
 import time
@@ -45,6 +46,9 @@ def add_reconstruct_command(sub: argparse._SubParsersAction[argparse.ArgumentPar
     )
     rec.add_argument("--out", required=True, help="fused recording to write (.mcap)")
     rec.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    rec.add_argument(
+        "--json", action="store_true", help="print what was written as JSON (out, frames, ...)"
+    )
     rec.set_defaults(func=run_reconstruct)
 
 
@@ -126,6 +130,10 @@ def run_reconstruct(args: argparse.Namespace) -> int:
     except (RecordingError, FileExistsError) as exc:
         raise UserError(str(exc)) from exc
     took = time.perf_counter() - start
+    if args.json:
+        done = {"out": str(out), "frames": len(sequence.times_ns), "method": args.method}
+        print(json.dumps({**done, "sensors": list(sequence.sensor_ids), "seconds": round(took, 2)}))
+        return 0
     print(
         f"wrote {out}: {len(sequence.times_ns)} fused frames from "
         f"{len(sequence.sensor_ids)} sensors with '{args.method}' in {took:.1f} s"

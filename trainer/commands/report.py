@@ -39,9 +39,18 @@ _PRIVATE = (
 def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="DIR", help=_OUT_HELP)
     parser.add_argument("--data-dir", metavar="D", help=_DATA_DIR_HELP)
+    parser.add_argument(
+        "--json", action="store_true", help='print where the page went as JSON ({"page": ...})'
+    )
+
+
+def _one_output(args: argparse.Namespace) -> None:
+    if getattr(args, "csv", False) and getattr(args, "json", False):
+        raise UserError("--csv and --json: give one of them")
 
 
 def _open_store(args: argparse.Namespace) -> ProgressStore:
+    _one_output(args)
     data_dir = Path(args.data_dir).expanduser() if args.data_dir else None
     store = ProgressStore.open(data_dir, create=False)
     for warning in store.warnings:
@@ -87,8 +96,16 @@ def run_report(args: argparse.Namespace) -> int:
         if isinstance(session_id, Path):
             session_id = _session_of_recording(store, session_id)
         path = write_session_report(store, session_id, out)
-    print(f"session report: {path}")
+    _print_page(args, "session report", path, session_id=session_id)
     return 0
+
+
+def _print_page(args: argparse.Namespace, what: str, path: Path, **extra: Any) -> None:
+    """Where the page went: a line, or with --json an object (``page``, and ``extra``)."""
+    if args.json:
+        print(json.dumps({"page": str(path), **extra}, indent=2))
+    else:
+        print(f"{what}: {path}")
 
 
 def _session_of_recording(store: ProgressStore, recording: Path) -> int:
@@ -119,7 +136,7 @@ def run_progress(args: argparse.Namespace) -> int:
             sys.stdout.write(rows_csv(session_rows(entries)))
             return 0
         path = write_progress_report(store, args.student, out, weeks=args.weeks)
-    print(f"progress page: {path}")
+    _print_page(args, "progress page", path, student=args.student, weeks=args.weeks)
     return 0
 
 
@@ -136,7 +153,7 @@ def run_dashboard(args: argparse.Namespace) -> int:
             sys.stdout.write(rows_csv(session_rows(store.sessions(since=since, until=until))))
             return 0
         path = write_dashboard(store, out, week=args.week)
-    print(f"dashboard: {path}")
+    _print_page(args, "dashboard", path)
     return 0
 
 

@@ -10,6 +10,7 @@ real recording of someone other than the expert as the student.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -152,6 +153,11 @@ def add_train_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         "--fast", action="store_true", help="run as fast as the machine can, not at real-time pace"
     )
     train.add_argument(
+        "--json",
+        action="store_true",
+        help="print each session's result as JSON on stdout (the text goes to stderr)",
+    )
+    train.add_argument(
         "--imu",
         help="foot IMUs on serial ports: left=PORT,right=PORT (either or both; docs/imu.md); "
         "in the simulated studio a port may be 'sim' (a simulated board on a pty). Their "
@@ -231,7 +237,10 @@ def run_train(args: argparse.Namespace) -> int:
         while True:
             request = train_request(args, routine_id, data_dir, tempo=tempo, mirror=mirror)
             studio = SimulatedStudioOptions(args.layout, args.studio_seed, args.seed, args.fast)
-            result = train_once(request, studio, window=window)
+            with _text_to_stderr(args.json):
+                result = train_once(request, studio, window=window)
+            if args.json:
+                print(json.dumps(result.to_dict(), indent=2))
             again = result.stats.restart
             if again is None and not window.headless:
                 again = _results_then_progress(window, result)
@@ -243,6 +252,11 @@ def run_train(args: argparse.Namespace) -> int:
     finally:
         window.close()
     return 0
+
+
+def _text_to_stderr(json_out: bool) -> contextlib.AbstractContextManager[Any]:
+    """With --json, stdout holds the JSON alone: the session's text goes to stderr."""
+    return contextlib.redirect_stdout(sys.stderr) if json_out else contextlib.nullcontext()
 
 
 def _choose_routine(window: Any, student: str, data_dir: Path) -> str | None:
@@ -305,7 +319,10 @@ def run_train_networked(args: argparse.Namespace, data_dir: Path) -> int:
         if routine_id is None:
             return 0
         request = train_request(args, routine_id, data_dir, tempo=args.tempo, mirror=args.mirror)
-        result = train_networked_once(request, studio_file, window=window)
+        with _text_to_stderr(args.json):
+            result = train_networked_once(request, studio_file, window=window)
+        if args.json:
+            print(json.dumps(result.to_dict(), indent=2))
         if not window.headless:
             _results_then_progress(window, result)
     finally:

@@ -141,6 +141,15 @@ class TrainResult:
     results: ResultsSnapshot
     progress: ProgressSnapshot
 
+    def to_dict(self) -> dict[str, Any]:
+        """What ``dojo train --json`` prints: where the session went and how it scored."""
+        return {
+            "session_id": self.session_id,
+            "recording": None if self.recording is None else str(self.recording),
+            "results_png": None if self.results_png is None else str(self.results_png),
+            **self.outcome.result_dict(),
+        }
+
 
 @dataclass
 class FootImuSetup:
