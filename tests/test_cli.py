@@ -174,3 +174,40 @@ def test_every_command_s_help_renders() -> None:
         return count
 
     assert walk(build_parser()) > 30
+
+
+def test_motion_takes_a_library_clip_by_name_id_or_clip_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from expert_db.clip_file import is_clip_file
+    from trainer.errors import UserError
+    from trainer.library import open_library
+    from trainer.motion_input import load_motion
+
+    library = tmp_path / "library"
+    monkeypatch.setenv("DOJO_DATA_DIR", str(library))
+    by_name = load_motion("precog-front-kick-p3")  # a bundled clip, seeded on first use
+    with open_library(library) as store:
+        clip_id = store.resolve_id("precog-front-kick-p3")
+        clip_file = store.path_of(clip_id)
+    assert is_clip_file(clip_file)
+    by_id = load_motion(clip_id[:8])
+    by_file = load_motion(clip_file)
+    assert by_name.frame_count == by_id.frame_count == by_file.frame_count > 0
+    out = tmp_path / "kick.mcap"
+    argv = ["studio", "simulate", "--motion", "precog-front-kick-p3", "--layout", "four"]
+    assert main([*argv, "--seconds", "0.5", "--out", str(out)]) == 0
+    assert out.is_file()
+    capsys.readouterr()
+    assert (
+        main(["studio", "simulate", "--motion", "no-such-clip", "--out", str(tmp_path / "x.mcap")])
+        == 1
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert (
+        len(err) == 1 and "'no-such-clip': no such motion file, and no such library clip" in err[0]
+    )
+    with pytest.raises(UserError, match=r"missing\.bvh: no such motion file"):
+        load_motion(tmp_path / "missing.bvh")
+    with pytest.raises(UserError, match="carries its own frame rate"):
+        load_motion(clip_file, fps=60.0)

@@ -120,3 +120,10 @@ def window_size(text: str) -> tuple[int, int]:
             f"expected a window of at least {MIN_WINDOW[0]}x{MIN_WINDOW[1]}, got {text!r}"
         )
     return size
+
+
+# The --motion flag's help, wherever a command takes one (trainer.motion_input reads it).
+MOTION_HELP = (
+    "the motion: a file (BVH, C3D, Kinect v2 or PRECOG CSV, a library clip file .mcap) or a "
+    "library clip's id, unique id start or name (see 'dojo expert list')"
+)

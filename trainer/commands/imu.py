@@ -36,7 +36,13 @@ from capture.imu.driver import (
     TimedSample,
 )
 from capture.imu.series import SIDES
-from trainer.arg_types import non_negative_float, non_negative_int, positive_float, positive_int
+from trainer.arg_types import (
+    MOTION_HELP,
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
 from trainer.errors import UserError
 
 # USB vendor ids of the boards and USB-serial chips hobby IMU boards use.
@@ -256,9 +262,7 @@ def add_imu_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -
         description="Simulate an MPU-6050 on one ankle strap from a motion clip (a T-pose "
         "first) and play its frames on a pty in real time; prints the port to open.",
     )
-    sim.add_argument(
-        "--motion", required=True, help="motion file: BVH, Kinect v2 CSV or PRECOG CSV"
-    )
+    sim.add_argument("--motion", required=True, help=MOTION_HELP)
     sim.add_argument("--side", choices=SIDES, default="left", help="which foot (default left)")
     sim.add_argument(
         "--rate", type=rate_hz, default=200, help=f"sample rate, 1-{MAX_RATE_HZ} Hz (default 200)"

@@ -20,7 +20,13 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from trainer.arg_types import non_negative_float, non_negative_int, positive_float, positive_int
+from trainer.arg_types import (
+    MOTION_HELP,
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
 from trainer.errors import UserError, call_command
 from trainer.studio_network import claim_output, open_studio
 
@@ -66,7 +72,7 @@ def add_node_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -
     )
     node.add_argument("--loop", action="store_true", help="sim/replay: start over at the end")
     sim = node.add_argument_group("sim driver")
-    sim.add_argument("--motion", help="motion file (default: the bundled salsa clip)")
+    sim.add_argument("--motion", help=f"{MOTION_HELP} (default: the bundled salsa clip)")
     sim.add_argument("--layout", default="eight", help="bundled layout or a TOML file")
     sim.add_argument("--seconds", type=positive_float, help="seconds of motion (default: the clip)")
     sim.add_argument(

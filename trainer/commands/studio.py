@@ -26,6 +26,7 @@ from capture.sim.studio import (
 )
 from trainer.arg_types import (
     FPS_HELP,
+    MOTION_HELP,
     motion_fps,
     non_negative_float,
     non_negative_int,
@@ -45,9 +46,7 @@ def add_studio_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]
         description="Play a real motion clip in the simulated studio and record what each "
         "sensor reports (skeletons, optionally depth) plus the ground truth.",
     )
-    sim.add_argument(
-        "--motion", required=True, help="motion file: BVH, Kinect v2 CSV or PRECOG CSV"
-    )
+    sim.add_argument("--motion", required=True, help=MOTION_HELP)
     sim.add_argument(
         "--layout", default="eight", help="bundled layout (four, eight) or a TOML file"
     )
@@ -143,9 +142,7 @@ def add_studio_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]
         "joints' error against the truth by how the performer faced the sensor, and the "
         "share of frames with left and right swapped.",
     )
-    err.add_argument(
-        "--motion", required=True, help="motion file: BVH, Kinect v2 CSV or PRECOG CSV"
-    )
+    err.add_argument("--motion", required=True, help=MOTION_HELP)
     err.add_argument(
         "--layout", default="eight", help="bundled layout (four, eight) or a TOML file"
     )

@@ -36,7 +36,7 @@ from capture.reconstruct import (
 from capture.sim.studio import SimulatedStudio, SimulationConfig
 from capture.skeleton import Joint as J
 from scoring.accuracy import joint_errors_mm, limb_accuracies
-from trainer.arg_types import FPS_HELP, motion_fps, non_negative_int, positive_float
+from trainer.arg_types import FPS_HELP, MOTION_HELP, motion_fps, non_negative_int, positive_float
 from trainer.errors import UserError
 from trainer.motion_input import load_motion
 from trainer.paths import SHARED_DATA, WAND_CLIP
@@ -227,7 +227,7 @@ def add_eval_accuracy(sub: argparse._SubParsersAction[argparse.ArgumentParser]) 
         "paper's eq. 10 accuracy per limb, joint errors, wrong-side frames.",
     )
     clips = acc.add_mutually_exclusive_group()
-    clips.add_argument("--motion", help="motion file (BVH, Kinect v2 CSV, PRECOG CSV)")
+    clips.add_argument("--motion", help=MOTION_HELP)
     clips.add_argument(
         "--suite",
         action="store_true",
