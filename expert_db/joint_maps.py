@@ -26,6 +26,10 @@ from capture.placement import HAND_TIP_EXTENSION, NECK_FRACTION, SPINE_MID_FRACT
 from capture.skeleton import INFERRED, JOINT_COUNT, NOT_TRACKED, TRACKED, Joint
 
 END_SITE_SUFFIX = "/End"
+# A hand point derived from the forearm lies this share of the elbow->wrist length past the
+# wrist, along it: Kinect v2's hand point is mid-palm, about 0.4 of a hand length (0.108 of
+# the height) past the wrist, and the forearm is 0.146 of the height (Winter's tables).
+HAND_FROM_FOREARM = 0.3
 
 
 @dataclass(frozen=True)
@@ -288,7 +292,301 @@ MOTIONBUILDER = Naming(
     },
 )
 
-NAMINGS: tuple[Naming, ...] = (DAZ, CMU_3DSMAX, MOTIONBUILDER)
+
+def _limbs(
+    names: Mapping[str, str], left: str, right: str, *, extra: Mapping[str, tuple[Source, ...]]
+) -> dict[Joint, tuple[Source, ...]]:
+    """Both sides' limb joints from one pattern: ``names`` maps a Kinect part (Shoulder,
+    Elbow, ...) to the file's joint with ``{s}`` for the side, ``left``/``right`` the side
+    words (``Left``/``Right``, ``_L``/``_R``, ``.L``/``.R``, ...); ``extra`` other sources per
+    part, with ``{s}`` in their names too."""
+
+    def side(word: str) -> dict[str, tuple[Source, ...]]:
+        out: dict[str, tuple[Source, ...]] = {
+            part: (at(pattern.format(s=word)),) for part, pattern in names.items()
+        }
+        for part, sources in extra.items():
+            out[part] = out.get(part, ()) + tuple(_sided_source(src, word) for src in sources)
+        return out
+
+    return _sided(side(left), side(right))
+
+
+def _sided_source(src: Source, word: str) -> Source:
+    if isinstance(src, AlongChain):
+        return AlongChain(src.start.format(s=word), src.end.format(s=word), src.fraction)
+    return Blend(tuple((n.format(s=word), w) for n, w in src.weights))
+
+
+def _signature(*names: str, left: str = "", right: str = "") -> frozenset[str]:
+    """Lower-case joint names that identify a scheme; ``{s}`` names come in both sides."""
+    out: set[str] = set()
+    for n in names:
+        if "{s}" in n:
+            out |= {n.format(s=left).lower(), n.format(s=right).lower()}
+        else:
+            out.add(n.lower())
+    return frozenset(out)
+
+
+def _trunk(pelvis: str, neck: str, head: str) -> dict[Joint, tuple[Source, ...]]:
+    """SpineBase to Head for a skeleton with a pelvis root, a neck and a head joint."""
+    return {
+        Joint.SpineBase: (at(pelvis),),
+        Joint.SpineMid: (AlongChain(pelvis, neck, SPINE_MID_FRACTION),),
+        Joint.SpineShoulder: (at(neck),),
+        Joint.Neck: (at(head),),
+        Joint.Head: (between(head, end_of(head)), at(head)),
+    }
+
+
+# Unity's humanoid avatar names, as Unity-made BVH (and the Bandai-Namco research motion
+# dataset) write them: Hips Spine Chest Neck Head, Shoulder_L (the clavicle) UpperArm_L
+# LowerArm_L Hand_L, UpperLeg_L LowerLeg_L Foot_L Toes_L. Hands often end in a zero-length
+# End Site, so the hand point is derived from the forearm (fill_missing_joints).
+UNITY = Naming(
+    name="unity",
+    description="Unity humanoid (Hips, UpperArm_L, LowerArm_L, UpperLeg_L, ...)",
+    signature=_signature(
+        "Hips",
+        "Neck",
+        "Head",
+        "UpperArm{s}",
+        "LowerArm{s}",
+        "Hand{s}",
+        "UpperLeg{s}",
+        "LowerLeg{s}",
+        "Foot{s}",
+        left="_L",
+        right="_R",
+    ),
+    sources={
+        **_trunk("Hips", "Neck", "Head"),
+        **_limbs(
+            {
+                "Shoulder": "UpperArm{s}",
+                "Elbow": "LowerArm{s}",
+                "Wrist": "Hand{s}",
+                "Hip": "UpperLeg{s}",
+                "Knee": "LowerLeg{s}",
+                "Ankle": "Foot{s}",
+            },
+            "_L",
+            "_R",
+            extra={"Foot": (at("Toes{s}"), at(end_of("Foot{s}")))},
+        ),
+    },
+)
+
+# Xsens MVN's segments (MVN Analyze/Animate exports): Pelvis L5 L3 T12 T8 Neck Head,
+# RightShoulder (the clavicle) RightUpperArm RightForeArm RightHand, RightUpperLeg
+# RightLowerLeg RightFoot RightToe. A joint sits at the start of its segment.
+XSENS_MVN = Naming(
+    name="xsens_mvn",
+    description="Xsens MVN (Pelvis, L5, T8, RightUpperArm, RightUpperLeg, ...)",
+    signature=_signature(
+        "Pelvis",
+        "L5",
+        "T8",
+        "Neck",
+        "Head",
+        "{s}UpperArm",
+        "{s}ForeArm",
+        "{s}Hand",
+        "{s}UpperLeg",
+        "{s}LowerLeg",
+        "{s}Foot",
+        left="Left",
+        right="Right",
+    ),
+    sources={
+        **_trunk("Pelvis", "Neck", "Head"),
+        **_limbs(
+            {
+                "Shoulder": "{s}UpperArm",
+                "Elbow": "{s}ForeArm",
+                "Wrist": "{s}Hand",
+                "Hip": "{s}UpperLeg",
+                "Knee": "{s}LowerLeg",
+                "Ankle": "{s}Foot",
+            },
+            "Left",
+            "Right",
+            extra={
+                "Hand": (at(end_of("{s}Hand")),),
+                "Foot": (at("{s}Toe"), at(end_of("{s}Foot"))),
+            },
+        ),
+    },
+)
+
+# The BVH that MVN (and many exporters after it) write with joint names: Hips Chest Chest2
+# ... Neck Head, LeftCollar LeftShoulder LeftElbow LeftWrist, LeftHip LeftKnee LeftAnkle
+# LeftToe; unlike CMU's 3ds Max release there is no LHipJoint.
+COLLAR_ELBOW = Naming(
+    name="mvn_bvh",
+    description="MVN-style BVH (Hips, Chest, LeftCollar, LeftShoulder, LeftElbow, LeftHip, ...)",
+    signature=_signature(
+        "Hips",
+        "Chest",
+        "Neck",
+        "Head",
+        "{s}Collar",
+        "{s}Shoulder",
+        "{s}Elbow",
+        "{s}Wrist",
+        "{s}Hip",
+        "{s}Knee",
+        "{s}Ankle",
+        left="Left",
+        right="Right",
+    ),
+    sources={
+        **_trunk("Hips", "Neck", "Head"),
+        **_limbs(
+            {
+                "Shoulder": "{s}Shoulder",
+                "Elbow": "{s}Elbow",
+                "Wrist": "{s}Wrist",
+                "Hip": "{s}Hip",
+                "Knee": "{s}Knee",
+                "Ankle": "{s}Ankle",
+            },
+            "Left",
+            "Right",
+            extra={
+                "Hand": (at(end_of("{s}Wrist")),),
+                "Foot": (at("{s}Toe"), at(end_of("{s}Ankle"))),
+            },
+        ),
+    },
+)
+
+# Rokoko's Newton skeleton (Rokoko Studio exports): Hips Spine1..Spine4 Neck Head,
+# LeftShoulder (the clavicle) LeftArm LeftForeArm LeftHand, LeftThigh LeftShin LeftFoot
+# LeftToe.
+ROKOKO = Naming(
+    name="rokoko",
+    description="Rokoko Newton (Hips, Spine4, LeftArm, LeftThigh, LeftShin, ...)",
+    signature=_signature(
+        "Hips",
+        "Neck",
+        "Head",
+        "{s}Arm",
+        "{s}ForeArm",
+        "{s}Hand",
+        "{s}Thigh",
+        "{s}Shin",
+        "{s}Foot",
+        left="Left",
+        right="Right",
+    ),
+    sources={
+        **_trunk("Hips", "Neck", "Head"),
+        **_limbs(
+            {
+                "Shoulder": "{s}Arm",
+                "Elbow": "{s}ForeArm",
+                "Wrist": "{s}Hand",
+                "Hip": "{s}Thigh",
+                "Knee": "{s}Shin",
+                "Ankle": "{s}Foot",
+            },
+            "Left",
+            "Right",
+            extra={"Foot": (at("{s}Toe"), at(end_of("{s}Foot")))},
+        ),
+    },
+)
+
+# SMPL's 24 joints (SMPL, SMPL-X and SMPL-H body exports, AMASS): Pelvis, L_Hip L_Knee
+# L_Ankle L_Foot, Spine1..3, Neck, Head, L_Collar L_Shoulder L_Elbow L_Wrist L_Hand.
+SMPL = Naming(
+    name="smpl",
+    description="SMPL (Pelvis, L_Hip, L_Knee, L_Shoulder, L_Elbow, ...)",
+    signature=_signature(
+        "Pelvis",
+        "Neck",
+        "Head",
+        "{s}_Shoulder",
+        "{s}_Elbow",
+        "{s}_Wrist",
+        "{s}_Hip",
+        "{s}_Knee",
+        "{s}_Ankle",
+        left="L",
+        right="R",
+    ),
+    sources={
+        **_trunk("Pelvis", "Neck", "Head"),
+        **_limbs(
+            {
+                "Shoulder": "{s}_Shoulder",
+                "Elbow": "{s}_Elbow",
+                "Wrist": "{s}_Wrist",
+                "Hip": "{s}_Hip",
+                "Knee": "{s}_Knee",
+                "Ankle": "{s}_Ankle",
+            },
+            "L",
+            "R",
+            extra={
+                "Hand": (at("{s}_Hand"),),
+                "HandTip": (at(end_of("{s}_Hand")),),
+                "Foot": (at("{s}_Foot"),),
+            },
+        ),
+    },
+)
+
+# Blender's human meta-rig (Rigify): spine (the hips) spine.001 ... spine.004 (the neck)
+# spine.006 (the head), shoulder.L (the clavicle) upper_arm.L forearm.L hand.L, thigh.L
+# shin.L foot.L toe.L. A BVH joint is a bone's head.
+BLENDER_RIGIFY = Naming(
+    name="blender_rigify",
+    description="Blender meta-rig/Rigify (spine, upper_arm.L, forearm.L, thigh.L, shin.L, ...)",
+    signature=_signature(
+        "spine",
+        "spine.004",
+        "spine.006",
+        "upper_arm{s}",
+        "forearm{s}",
+        "hand{s}",
+        "thigh{s}",
+        "shin{s}",
+        "foot{s}",
+        left=".L",
+        right=".R",
+    ),
+    sources={
+        **_trunk("spine", "spine.004", "spine.006"),
+        **_limbs(
+            {
+                "Shoulder": "upper_arm{s}",
+                "Elbow": "forearm{s}",
+                "Wrist": "hand{s}",
+                "Hip": "thigh{s}",
+                "Knee": "shin{s}",
+                "Ankle": "foot{s}",
+            },
+            ".L",
+            ".R",
+            extra={"Foot": (at("toe{s}"), at(end_of("foot{s}")))},
+        ),
+    },
+)
+
+NAMINGS: tuple[Naming, ...] = (
+    DAZ,
+    CMU_3DSMAX,
+    MOTIONBUILDER,
+    UNITY,
+    XSENS_MVN,
+    COLLAR_ELBOW,
+    ROKOKO,
+    SMPL,
+    BLENDER_RIGIFY,
+)
 
 # Without these a clip is of no use for scoring; the others may be synthesized or missing.
 REQUIRED_JOINTS: tuple[Joint, ...] = (
@@ -340,6 +638,8 @@ def fill_missing_joints(
     - SpineShoulder: midpoint of the shoulders;
     - SpineMid: :data:`SPINE_MID_FRACTION` of SpineBase -> SpineShoulder;
     - Neck: :data:`NECK_FRACTION` of SpineShoulder -> Head;
+    - Hand, where a rig has no hand point (a wrist ending in a zero-length End Site):
+      :data:`HAND_FROM_FOREARM` of the forearm beyond the wrist, along it;
     - HandTip: :data:`HAND_TIP_EXTENSION` wrist->hand lengths beyond the hand;
     - Thumb and Foot are not synthesized: their direction is not given by other joints.
     """
@@ -363,10 +663,12 @@ def fill_missing_joints(
         put(Joint.SpineMid, lerp(Joint.SpineBase, Joint.SpineShoulder, SPINE_MID_FRACTION))
     if not have[Joint.Neck] and have[Joint.SpineShoulder] and have[Joint.Head]:
         put(Joint.Neck, lerp(Joint.SpineShoulder, Joint.Head, NECK_FRACTION))
-    for wrist, hand, tip in (
-        (Joint.WristLeft, Joint.HandLeft, Joint.HandTipLeft),
-        (Joint.WristRight, Joint.HandRight, Joint.HandTipRight),
+    for elbow, wrist, hand, tip in (
+        (Joint.ElbowLeft, Joint.WristLeft, Joint.HandLeft, Joint.HandTipLeft),
+        (Joint.ElbowRight, Joint.WristRight, Joint.HandRight, Joint.HandTipRight),
     ):
+        if not have[hand] and have[elbow] and have[wrist]:
+            put(hand, lerp(elbow, wrist, 1.0 + HAND_FROM_FOREARM))
         if not have[tip] and have[wrist] and have[hand]:
             put(tip, lerp(wrist, hand, 1.0 + HAND_TIP_EXTENSION))
     pos[:, ~have] = np.nan

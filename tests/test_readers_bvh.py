@@ -525,3 +525,150 @@ def test_a_long_take_is_read_in_under_three_times_its_size(tmp_path: Path) -> No
         tracemalloc.stop()
     assert loaded.clip.frame_count == len(frames) * 6
     assert peak <= 3 * take.stat().st_size, f"{peak / take.stat().st_size:.2f}x the file"
+
+
+def _sides(mapping: dict[str, str]) -> dict[str, str]:
+    """A CMU 3ds Max -> other naming table given for the left side, with its right side."""
+    out = dict(mapping)
+    for name, new in mapping.items():
+        if name.startswith("Left"):
+            right_new = new.replace("Left", "Right").replace("_L", "_R").replace(".L", ".R")
+            right_new = right_new.replace("L_", "R_") if right_new.startswith("L_") else right_new
+            out["Right" + name[4:]] = right_new
+    return out
+
+
+# The cmu_131 skeleton under each convention's names (the trunk and limbs keep their
+# places, so every mapped joint must land where the 3ds Max naming puts it).
+CONVENTIONS: dict[str, dict[str, str]] = {
+    "unity": _sides(
+        {
+            "LHipJoint": "HipRoot_L",
+            "RHipJoint": "HipRoot_R",
+            "Chest": "Spine",
+            "Chest2": "Chest",
+            "LeftHip": "UpperLeg_L",
+            "LeftKnee": "LowerLeg_L",
+            "LeftAnkle": "Foot_L",
+            "LeftToe": "Toes_L",
+            "LeftCollar": "Shoulder_L",
+            "LeftShoulder": "UpperArm_L",
+            "LeftElbow": "LowerArm_L",
+            "LeftWrist": "Hand_L",
+        }
+    ),
+    "xsens_mvn": _sides(
+        {
+            "Hips": "Pelvis",
+            "lowerback": "L5",
+            "Chest": "L3",
+            "Chest2": "T8",
+            "LHipJoint": "LeftPelvis",
+            "RHipJoint": "RightPelvis",
+            "LeftHip": "LeftUpperLeg",
+            "LeftKnee": "LeftLowerLeg",
+            "LeftAnkle": "LeftFoot",
+            "LeftToe": "LeftToe",
+            "LeftCollar": "LeftShoulder",
+            "LeftShoulder": "LeftUpperArm",
+            "LeftElbow": "LeftForeArm",
+            "LeftWrist": "LeftHand",
+        }
+    ),
+    "mvn_bvh": {"LHipJoint": "LeftHipRoot", "RHipJoint": "RightHipRoot"},
+    "rokoko": _sides(
+        {
+            "LHipJoint": "LeftHipRoot",
+            "RHipJoint": "RightHipRoot",
+            "Chest": "Spine1",
+            "Chest2": "Spine2",
+            "LeftHip": "LeftThigh",
+            "LeftKnee": "LeftShin",
+            "LeftAnkle": "LeftFoot",
+            "LeftCollar": "LeftShoulder",
+            "LeftShoulder": "LeftArm",
+            "LeftElbow": "LeftForeArm",
+            "LeftWrist": "LeftHand",
+        }
+    ),
+    "smpl": _sides(
+        {
+            "Hips": "Pelvis",
+            "LHipJoint": "L_Pelvis",
+            "RHipJoint": "R_Pelvis",
+            "Chest": "Spine1",
+            "Chest2": "Spine2",
+            "LeftHip": "L_Hip",
+            "LeftKnee": "L_Knee",
+            "LeftAnkle": "L_Ankle",
+            "LeftToe": "L_Foot",
+            "LeftCollar": "L_Collar",
+            "LeftShoulder": "L_Shoulder",
+            "LeftElbow": "L_Elbow",
+            "LeftWrist": "L_Wrist",
+        }
+    ),
+    "blender_rigify": _sides(
+        {
+            "Hips": "spine",
+            "lowerback": "spine.001",
+            "Chest": "spine.002",
+            "Chest2": "spine.003",
+            "Neck": "spine.004",
+            "Head": "spine.006",
+            "LHipJoint": "pelvis.L",
+            "RHipJoint": "pelvis.R",
+            "LeftHip": "thigh.L",
+            "LeftKnee": "shin.L",
+            "LeftAnkle": "foot.L",
+            "LeftToe": "toe.L",
+            "LeftCollar": "shoulder.L",
+            "LeftShoulder": "upper_arm.L",
+            "LeftElbow": "forearm.L",
+            "LeftWrist": "hand.L",
+        }
+    ),
+}
+CORE = [
+    Joint.SpineBase,
+    Joint.SpineMid,
+    Joint.SpineShoulder,
+    Joint.Neck,
+    Joint.Head,
+    *(
+        Joint[f"{p}{s}"]
+        for s in ("Left", "Right")
+        for p in ("Shoulder", "Elbow", "Wrist", "Hip", "Knee", "Ankle", "Foot")
+    ),
+]
+
+
+@pytest.mark.parametrize("naming", sorted(CONVENTIONS))
+def test_each_common_convention_is_recognised_and_lands_where_it_should(
+    naming: str, tmp_path: Path
+) -> None:
+    base = _load(DATA / "cmu_131" / "scaled_131_02.bvh")
+    out = tmp_path / f"{naming}.bvh"
+    out.write_text(bvh_to_text(_renamed(base.bvh, CONVENTIONS[naming])))
+    imp = load_bvh(out)
+    assert imp.naming == naming
+    np.testing.assert_allclose(
+        imp.clip.positions_m[:, CORE], base.clip.positions_m[:30, CORE], atol=1e-5
+    )
+    # Every joint the scorer and the simulator use is there, mapped or derived.
+    assert np.isfinite(imp.clip.positions_m[:, [*CORE, Joint.HandLeft, Joint.HandRight]]).all()
+
+
+def test_a_rig_without_hand_points_gets_them_from_the_forearm(tmp_path: Path) -> None:
+    from expert_db.joint_maps import HAND_FROM_FOREARM
+
+    base = _load(DATA / "cmu_131" / "scaled_131_02.bvh")
+    out = tmp_path / "unity.bvh"
+    out.write_text(bvh_to_text(_renamed(base.bvh, CONVENTIONS["unity"])))
+    imp = load_bvh(out)
+    pos = imp.clip.positions_m
+    for side in ("Left", "Right"):
+        elbow, wrist, hand = (pos[:, Joint[f"{p}{side}"]] for p in ("Elbow", "Wrist", "Hand"))
+        np.testing.assert_allclose(hand, wrist + HAND_FROM_FOREARM * (wrist - elbow), atol=1e-5)
+        assert (imp.clip.tracking[:, Joint[f"Hand{side}"]] == INFERRED).all()
+        assert imp.joint_sources[f"Hand{side}"] == "synthesized"

@@ -379,7 +379,8 @@ def test_store_refuses_bad_input(tmp_path: Path, precog_kicks: MotionClip) -> No
         ClipStore(newer)
 
 
-def test_default_data_dir() -> None:
+def test_default_data_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(Path, "home", lambda: tmp_path)  # no data folder of an earlier version
     home = Path.home()
     assert default_data_dir({"DOJO_DATA_DIR": "/srv/dojo", "XDG_DATA_HOME": "/x"}) == Path(
         "/srv/dojo"
