@@ -75,6 +75,16 @@ def add_expert_commands(
         help="file joint or marker names to Kinect v2 joint names (BVH and C3D), as "
         "'Name = \"KinectJoint\"' lines, optionally under [joints]",
     )
+    imp.add_argument(
+        "--show-map",
+        action="store_true",
+        help="print where each Kinect joint came from in the file (the naming scheme found)",
+    )
+    imp.add_argument(
+        "--write-map",
+        metavar="MAP.toml",
+        help="write the mapping the import used as a --joint-map file to edit and import with",
+    )
     imp.add_argument("--json", action="store_true", help="print JSON instead of text")
     add_store_arguments(imp)
     imp.set_defaults(func=run_import)
@@ -171,6 +181,10 @@ def run_import(args: argparse.Namespace) -> int:
         raise UserError(f"{path}: no such file or folder")
     if path.is_file() and not (args.title and args.title.strip()):
         raise UserError("--title is required when importing a file")
+    if (args.show_map or args.write_map) and path.is_dir():
+        raise UserError("--show-map and --write-map apply to one file, not a folder")
+    if args.write_map and Path(args.write_map).exists():
+        raise UserError(f"{args.write_map}: exists; choose another --write-map file")
     joint_map = load_joint_map(args.joint_map) if args.joint_map else None
     store = open_store(args)
     try:
@@ -204,6 +218,8 @@ def run_import(args: argparse.Namespace) -> int:
             args.segment_by_label,
             joint_map,
         )
+        if args.show_map or args.write_map:
+            _show_map(store, results[0].clip_id, args)
     except UnknownSkeletonError as exc:
         if joint_map:
             raise _fail(exc) from exc
@@ -218,6 +234,41 @@ def run_import(args: argparse.Namespace) -> int:
         for r in results:
             print(r.describe())
     return 0
+
+
+def joint_map_text(naming: str, sources: dict[str, str]) -> str:
+    """A --joint-map file of the mapping an import used: a line per Kinect joint taken from
+    one file joint; the others (blends, End Sites, derived, missing) as comments."""
+    lines = [
+        f"# The joint map an import used (naming: {naming}): file joint = Kinect v2 joint.",
+        "# Edit and import again with --joint-map; a line left out keeps the naming's choice.",
+        "[joints]",
+    ]
+    for kinect, source in sources.items():
+        plain = source not in ("synthesized", "missing") and not any(
+            mark in source for mark in ("/End", " + ", " along ")
+        )
+        if plain:
+            lines.append(f"{json.dumps(source)} = {json.dumps(kinect)}")
+        else:
+            lines.append(f"# {kinect}: {source}")
+    return "\n".join(lines) + "\n"
+
+
+def _show_map(store: ClipStore, clip_id: str, args: argparse.Namespace) -> None:
+    info = store.info(clip_id)
+    if args.show_map:
+        print(f"joint mapping ({info.naming}):", file=sys.stderr if args.json else sys.stdout)
+        for kinect, source in info.joint_sources.items():
+            print(f"  {kinect:<14} <- {source}", file=sys.stderr if args.json else sys.stdout)
+    if args.write_map:
+        out = Path(args.write_map)
+        if out.exists():
+            raise UserError(f"{out}: exists; choose another --write-map file")
+        try:
+            out.write_text(joint_map_text(info.naming, dict(info.joint_sources)), "utf-8")
+        except OSError as exc:
+            raise UserError(f"{out}: cannot write the joint map: {exc.strerror or exc}") from exc
 
 
 def _result_dict(r: object) -> dict[str, object]:
