@@ -63,8 +63,9 @@ def _has_only_ankles(clip: MotionClip) -> bool:
 
 
 # Where a source lacks joints the body model needs, they are placed from their neighbours
-# for the simulator (the Kinect would report them): hand tips one palm length past the
-# hand, thumbs beside the hand toward the front, feet a foot's length ahead of the ankle.
+# for the simulator (the Kinect would report them): hands along the forearm, hand tips one
+# palm length past the hand, thumbs beside the hand toward the front, feet a foot's length
+# ahead of the ankle.
 # Kinect v2's SpineMid sits at about this fraction of the SpineBase -> SpineShoulder
 # distance (0.31 m of 0.54 m in the kinect_v2_laban recordings).
 SPINE_MID_FRACTION = 0.57
@@ -74,6 +75,11 @@ NECK_FRACTION = 0.35
 # A synthesized HandTip lies this many wrist->hand lengths beyond the hand (Kinect v2 gives
 # wrist->hand 0.063 m and hand->tip 0.078 m in the same recordings; 1.0 stays conservative).
 HAND_TIP_EXTENSION = 1.0
+# A hand point derived from the forearm (a rig whose wrist is its last arm joint) lies this
+# share of the elbow->wrist length past the wrist, along it: Kinect v2's hand point is
+# mid-palm, about 0.4 of a hand length (0.108 of the height) past the wrist, and the
+# forearm is 0.146 of the height (Winter's tables).
+HAND_FROM_FOREARM = 0.3
 THUMB_FORWARD_M = 0.03
 FOOT_FORWARD_M = 0.10
 FOOT_DROP_M = 0.05
@@ -97,7 +103,9 @@ def complete_skeleton(positions_m: np.ndarray) -> np.ndarray:
     )
     forward = facing_direction(pos)
     for side in ("Left", "Right"):
-        wrist, hand = pos[:, J[f"Wrist{side}"]], pos[:, J[f"Hand{side}"]]
+        elbow, wrist = pos[:, J[f"Elbow{side}"]], pos[:, J[f"Wrist{side}"]]
+        fill(J[f"Hand{side}"], wrist + HAND_FROM_FOREARM * (wrist - elbow))
+        hand = pos[:, J[f"Hand{side}"]]
         fill(J[f"HandTip{side}"], hand + HAND_TIP_EXTENSION * (hand - wrist))
         fill(J[f"Thumb{side}"], 0.5 * (wrist + hand) + THUMB_FORWARD_M * forward)
         ankle = pos[:, J[f"Ankle{side}"]]

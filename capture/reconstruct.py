@@ -20,7 +20,7 @@ from capture.frames import SkeletonFrame
 from capture.fusion.cross_sensor_bones import cross_sensor_bone_lengths
 from capture.fusion.model import Fuser, MeanFuser, ReferenceModel, SensorView, SingleSensorFuser
 from capture.poses import t_pose_joints, t_pose_with_bones
-from capture.skeleton import BONES, RECONSTRUCTION_JOINTS, TRACKED, bone_lengths
+from capture.skeleton import BONES, JOINT_NAMES, RECONSTRUCTION_JOINTS, TRACKED, bone_lengths
 from capture.skeleton import Joint as J
 from capture.sync import SensorStream, SyncedSequence, synchronize
 
@@ -131,6 +131,17 @@ def reference_from_front(sequence: WorldSequence, all_sensors: bool = False) -> 
     tracked = (sequence.tracking[:, 0][:, list(RECONSTRUCTION_JOINTS)] == TRACKED).all(axis=1)
     tracked &= np.isfinite(joints[:, list(RECONSTRUCTION_JOINTS)]).all(axis=(1, 2))
     if tracked.sum() < MIN_TPOSE_FRAMES:
+        # A joint no sensor ever reports is the motion's lack (a rig without hands), not
+        # the performer's facing: say which.
+        body = list(RECONSTRUCTION_JOINTS)
+        seen = (sequence.tracking[:, :, body] == TRACKED).any(axis=(0, 1))
+        never = [JOINT_NAMES[j] for j, ok in zip(body, seen, strict=True) if not ok]
+        if never:
+            raise ReconstructionError(
+                f"no sensor ever tracks {', '.join(never)}: the motion lacks "
+                f"{'it' if len(never) == 1 else 'them'} (a clip needs every joint of the "
+                "reference model; map or derive them when importing it)"
+            )
         raise ReconstructionError(
             "the front sensor never tracks the whole body; the reference model (T-pose) "
             "needs the performer facing it at the start"

@@ -22,14 +22,15 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from capture.placement import HAND_TIP_EXTENSION, NECK_FRACTION, SPINE_MID_FRACTION
+from capture.placement import (
+    HAND_FROM_FOREARM,
+    HAND_TIP_EXTENSION,
+    NECK_FRACTION,
+    SPINE_MID_FRACTION,
+)
 from capture.skeleton import INFERRED, JOINT_COUNT, NOT_TRACKED, TRACKED, Joint
 
 END_SITE_SUFFIX = "/End"
-# A hand point derived from the forearm lies this share of the elbow->wrist length past the
-# wrist, along it: Kinect v2's hand point is mid-palm, about 0.4 of a hand length (0.108 of
-# the height) past the wrist, and the forearm is 0.146 of the height (Winter's tables).
-HAND_FROM_FOREARM = 0.3
 
 
 @dataclass(frozen=True)

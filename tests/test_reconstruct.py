@@ -156,3 +156,24 @@ def test_evaluation_on_a_short_clip(four_calibration: Path) -> None:
     # Fusing several sensors beats the one in front on the limb metric.
     assert methods["robust"]["accuracy"]["average"] > methods["single"]["accuracy"]["average"]
     assert methods["robust"]["mean_error_mm"] < methods["mean"]["mean_error_mm"]
+
+
+def test_a_joint_no_sensor_ever_tracks_is_named_not_blamed_on_the_facing(
+    four_calibration: Path,
+) -> None:
+    from dataclasses import replace
+
+    from capture.skeleton import Joint
+
+    clip = load_motion(CLIP)
+    sim = SimulatedStudio(
+        clip,
+        load_layout("four"),
+        SimulationConfig(seconds=3, seed=3, placement_seed=0, tpose_seconds=2),
+    )
+    frames = [f for f in sim.frames(("skeleton",)) if isinstance(f, SkeletonFrame)]
+    sequence = to_world(streams_from_frames(frames), load_calibration(four_calibration))
+    tracking = sequence.tracking.copy()
+    tracking[:, :, [Joint.HandLeft, Joint.HandRight]] = 0  # a driver that never reports hands
+    with pytest.raises(ReconstructionError, match=r"no sensor ever tracks HandLeft, HandRight"):
+        reference_from_front(replace(sequence, tracking=tracking))

@@ -123,3 +123,41 @@ def test_tpose_hold_after_the_wand_with_the_clips_own_bones(precog_kicks: Motion
     assert np.allclose(bone_lengths(pose), clip_bones, atol=0.005)
     assert motion.clip_start_s == pytest.approx(1.0 + 1.5 + 0.5)
     assert np.isnan(motion.joints_at(np.array([0.5]))).all()  # nobody during the wand phase
+
+
+def test_a_motion_without_hands_is_simulated_with_hands_along_the_forearm(
+    precog_kicks: MotionClip,
+) -> None:
+    from capture.clip import clip_from_positions
+    from capture.placement import HAND_FROM_FOREARM, complete_skeleton
+
+    pos = np.array(precog_kicks.positions_m[:120], dtype=np.float64)
+    pos[:, [J.HandLeft, J.HandRight]] = np.nan  # a rig whose arms end at the wrist
+    filled = complete_skeleton(pos)
+    for side in ("Left", "Right"):
+        wrist, elbow = pos[:, J[f"Wrist{side}"]], pos[:, J[f"Elbow{side}"]]
+        np.testing.assert_allclose(
+            filled[:, J[f"Hand{side}"]], wrist + HAND_FROM_FOREARM * (wrist - elbow)
+        )
+    clip = clip_from_positions(pos, precog_kicks.fps)
+    config = SimulationConfig(seconds=3, seed=3, placement_seed=0, tpose_seconds=2)
+    frames = SimulatedStudio(clip, load_layout("four"), config).frames(("skeleton",))
+    skeletons = [f for f in frames if isinstance(f, SkeletonFrame)]
+    assert np.mean([f.body_tracked for f in skeletons]) > 0.8
+
+
+def test_a_motion_lacking_a_joint_that_cannot_be_derived_is_refused_by_name(
+    precog_kicks: MotionClip,
+) -> None:
+    from capture.clip import clip_from_positions
+    from capture.sim.studio import SimulationError
+
+    pos = np.array(precog_kicks.positions_m[:60], dtype=np.float64)
+    pos[:, [J.Head, J.KneeLeft]] = (
+        np.nan
+    )  # and so the Neck, placed from the Head (Kinect v1 has none)
+    clip = clip_from_positions(pos, precog_kicks.fps)
+    with pytest.raises(
+        SimulationError, match=r"the motion has no Neck, Head, KneeLeft in any frame"
+    ):
+        SimulatedStudio(clip, load_layout("four"), SimulationConfig(seconds=1, placement_seed=0))

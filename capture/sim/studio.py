@@ -33,8 +33,8 @@ from capture.sim.clocks import FrameSchedule, SensorClock, frame_schedule, sampl
 from capture.sim.depth import Room, apply_kinect_noise, background_depth, render_depth
 from capture.sim.tracker import TrackerOutput, simulate_tracker
 from capture.sim.wand import WandPath, scripted_wand_path
+from capture.skeleton import JOINT_NAMES, bone_lengths
 from capture.skeleton import Joint as J
-from capture.skeleton import bone_lengths
 
 DepthMode = Literal["none", "calibration", "all"]
 
@@ -142,6 +142,16 @@ class TrueMotion:
 
     def __init__(self, clip: MotionClip, start_s: float, tpose_s: float = 0.0) -> None:
         positions = complete_skeleton(clip.positions_m)
+        never = ~np.isfinite(positions).all(axis=2).any(axis=0)
+        if never.any():
+            # The body surface and the tracker need every joint: say which the motion
+            # lacks rather than simulate a body no sensor can track.
+            names = ", ".join(JOINT_NAMES[j] for j in np.flatnonzero(never))
+            raise SimulationError(
+                f"the motion has no {names} in any frame, and they cannot be derived from "
+                "its other joints; the simulated body needs every joint (map them when "
+                "importing the clip: dojo expert import --joint-map)"
+            )
         if tpose_s > 0:
             positions = _with_tpose_lead_in(positions, clip.fps, tpose_s)
         self.positions = positions
