@@ -341,240 +341,114 @@ def _trunk(pelvis: str, neck: str, head: str) -> dict[Joint, tuple[Source, ...]]
     }
 
 
+def _scheme(
+    name: str,
+    description: str,
+    trunk: tuple[str, str, str],
+    limbs: Mapping[str, str],
+    sides: tuple[str, str],
+    extra: Mapping[str, tuple[Source, ...]] | None = None,
+) -> Naming:
+    """A scheme whose trunk is ``(pelvis, neck, head)`` and whose limbs follow one pattern
+    per side (``_limbs``); it is recognised by those joints, on both sides."""
+    left, right = sides
+    return Naming(
+        name=name,
+        description=description,
+        signature=_signature(*trunk, *limbs.values(), left=left, right=right),
+        sources={**_trunk(*trunk), **_limbs(limbs, left, right, extra=extra or {})},
+    )
+
+
+def _limb_names(
+    shoulder: str, elbow: str, wrist: str, hip: str, knee: str, ankle: str
+) -> dict[str, str]:
+    """The file's joint (with ``{s}`` for the side) at each Kinect limb joint."""
+    return {
+        "Shoulder": shoulder,
+        "Elbow": elbow,
+        "Wrist": wrist,
+        "Hip": hip,
+        "Knee": knee,
+        "Ankle": ankle,
+    }
+
+
 # Unity's humanoid avatar names, as Unity-made BVH (and the Bandai-Namco research motion
 # dataset) write them: Hips Spine Chest Neck Head, Shoulder_L (the clavicle) UpperArm_L
 # LowerArm_L Hand_L, UpperLeg_L LowerLeg_L Foot_L Toes_L. Hands often end in a zero-length
 # End Site, so the hand point is derived from the forearm (fill_missing_joints).
-UNITY = Naming(
-    name="unity",
-    description="Unity humanoid (Hips, UpperArm_L, LowerArm_L, UpperLeg_L, ...)",
-    signature=_signature(
-        "Hips",
-        "Neck",
-        "Head",
-        "UpperArm{s}",
-        "LowerArm{s}",
-        "Hand{s}",
-        "UpperLeg{s}",
-        "LowerLeg{s}",
-        "Foot{s}",
-        left="_L",
-        right="_R",
-    ),
-    sources={
-        **_trunk("Hips", "Neck", "Head"),
-        **_limbs(
-            {
-                "Shoulder": "UpperArm{s}",
-                "Elbow": "LowerArm{s}",
-                "Wrist": "Hand{s}",
-                "Hip": "UpperLeg{s}",
-                "Knee": "LowerLeg{s}",
-                "Ankle": "Foot{s}",
-            },
-            "_L",
-            "_R",
-            extra={"Foot": (at("Toes{s}"), at(end_of("Foot{s}")))},
-        ),
-    },
+UNITY = _scheme(
+    "unity",
+    "Unity humanoid (Hips, UpperArm_L, LowerArm_L, UpperLeg_L, ...)",
+    ("Hips", "Neck", "Head"),
+    _limb_names("UpperArm{s}", "LowerArm{s}", "Hand{s}", "UpperLeg{s}", "LowerLeg{s}", "Foot{s}"),
+    ("_L", "_R"),
+    {"Foot": (at("Toes{s}"), at(end_of("Foot{s}")))},
 )
 
 # Xsens MVN's segments (MVN Analyze/Animate exports): Pelvis L5 L3 T12 T8 Neck Head,
 # RightShoulder (the clavicle) RightUpperArm RightForeArm RightHand, RightUpperLeg
 # RightLowerLeg RightFoot RightToe. A joint sits at the start of its segment.
-XSENS_MVN = Naming(
-    name="xsens_mvn",
-    description="Xsens MVN (Pelvis, L5, T8, RightUpperArm, RightUpperLeg, ...)",
-    signature=_signature(
-        "Pelvis",
-        "L5",
-        "T8",
-        "Neck",
-        "Head",
-        "{s}UpperArm",
-        "{s}ForeArm",
-        "{s}Hand",
-        "{s}UpperLeg",
-        "{s}LowerLeg",
-        "{s}Foot",
-        left="Left",
-        right="Right",
-    ),
-    sources={
-        **_trunk("Pelvis", "Neck", "Head"),
-        **_limbs(
-            {
-                "Shoulder": "{s}UpperArm",
-                "Elbow": "{s}ForeArm",
-                "Wrist": "{s}Hand",
-                "Hip": "{s}UpperLeg",
-                "Knee": "{s}LowerLeg",
-                "Ankle": "{s}Foot",
-            },
-            "Left",
-            "Right",
-            extra={
-                "Hand": (at(end_of("{s}Hand")),),
-                "Foot": (at("{s}Toe"), at(end_of("{s}Foot"))),
-            },
-        ),
-    },
+XSENS_MVN = _scheme(
+    "xsens_mvn",
+    "Xsens MVN (Pelvis, L5, T8, RightUpperArm, RightUpperLeg, ...)",
+    ("Pelvis", "Neck", "Head"),
+    _limb_names("{s}UpperArm", "{s}ForeArm", "{s}Hand", "{s}UpperLeg", "{s}LowerLeg", "{s}Foot"),
+    ("Left", "Right"),
+    {"Hand": (at(end_of("{s}Hand")),), "Foot": (at("{s}Toe"), at(end_of("{s}Foot")))},
 )
 
 # The BVH that MVN (and many exporters after it) write with joint names: Hips Chest Chest2
 # ... Neck Head, LeftCollar LeftShoulder LeftElbow LeftWrist, LeftHip LeftKnee LeftAnkle
-# LeftToe; unlike CMU's 3ds Max release there is no LHipJoint.
-COLLAR_ELBOW = Naming(
-    name="mvn_bvh",
-    description="MVN-style BVH (Hips, Chest, LeftCollar, LeftShoulder, LeftElbow, LeftHip, ...)",
-    signature=_signature(
-        "Hips",
-        "Chest",
-        "Neck",
-        "Head",
-        "{s}Collar",
-        "{s}Shoulder",
-        "{s}Elbow",
-        "{s}Wrist",
-        "{s}Hip",
-        "{s}Knee",
-        "{s}Ankle",
-        left="Left",
-        right="Right",
-    ),
-    sources={
-        **_trunk("Hips", "Neck", "Head"),
-        **_limbs(
-            {
-                "Shoulder": "{s}Shoulder",
-                "Elbow": "{s}Elbow",
-                "Wrist": "{s}Wrist",
-                "Hip": "{s}Hip",
-                "Knee": "{s}Knee",
-                "Ankle": "{s}Ankle",
-            },
-            "Left",
-            "Right",
-            extra={
-                "Hand": (at(end_of("{s}Wrist")),),
-                "Foot": (at("{s}Toe"), at(end_of("{s}Ankle"))),
-            },
-        ),
-    },
+# LeftToe. CMU's 3ds Max release has these names too (and LHipJoint): its own table,
+# tried first, reads it.
+COLLAR_ELBOW = _scheme(
+    "mvn_bvh",
+    "MVN-style BVH (Hips, Chest, LeftCollar, LeftShoulder, LeftElbow, LeftHip, ...)",
+    ("Hips", "Neck", "Head"),
+    _limb_names("{s}Shoulder", "{s}Elbow", "{s}Wrist", "{s}Hip", "{s}Knee", "{s}Ankle"),
+    ("Left", "Right"),
+    {"Hand": (at(end_of("{s}Wrist")),), "Foot": (at("{s}Toe"), at(end_of("{s}Ankle")))},
 )
 
 # Rokoko's Newton skeleton (Rokoko Studio exports): Hips Spine1..Spine4 Neck Head,
 # LeftShoulder (the clavicle) LeftArm LeftForeArm LeftHand, LeftThigh LeftShin LeftFoot
 # LeftToe.
-ROKOKO = Naming(
-    name="rokoko",
-    description="Rokoko Newton (Hips, Spine4, LeftArm, LeftThigh, LeftShin, ...)",
-    signature=_signature(
-        "Hips",
-        "Neck",
-        "Head",
-        "{s}Arm",
-        "{s}ForeArm",
-        "{s}Hand",
-        "{s}Thigh",
-        "{s}Shin",
-        "{s}Foot",
-        left="Left",
-        right="Right",
-    ),
-    sources={
-        **_trunk("Hips", "Neck", "Head"),
-        **_limbs(
-            {
-                "Shoulder": "{s}Arm",
-                "Elbow": "{s}ForeArm",
-                "Wrist": "{s}Hand",
-                "Hip": "{s}Thigh",
-                "Knee": "{s}Shin",
-                "Ankle": "{s}Foot",
-            },
-            "Left",
-            "Right",
-            extra={"Foot": (at("{s}Toe"), at(end_of("{s}Foot")))},
-        ),
-    },
+ROKOKO = _scheme(
+    "rokoko",
+    "Rokoko Newton (Hips, Spine4, LeftArm, LeftThigh, LeftShin, ...)",
+    ("Hips", "Neck", "Head"),
+    _limb_names("{s}Arm", "{s}ForeArm", "{s}Hand", "{s}Thigh", "{s}Shin", "{s}Foot"),
+    ("Left", "Right"),
+    {"Foot": (at("{s}Toe"), at(end_of("{s}Foot")))},
 )
 
 # SMPL's 24 joints (SMPL, SMPL-X and SMPL-H body exports, AMASS): Pelvis, L_Hip L_Knee
 # L_Ankle L_Foot, Spine1..3, Neck, Head, L_Collar L_Shoulder L_Elbow L_Wrist L_Hand.
-SMPL = Naming(
-    name="smpl",
-    description="SMPL (Pelvis, L_Hip, L_Knee, L_Shoulder, L_Elbow, ...)",
-    signature=_signature(
-        "Pelvis",
-        "Neck",
-        "Head",
-        "{s}_Shoulder",
-        "{s}_Elbow",
-        "{s}_Wrist",
-        "{s}_Hip",
-        "{s}_Knee",
-        "{s}_Ankle",
-        left="L",
-        right="R",
-    ),
-    sources={
-        **_trunk("Pelvis", "Neck", "Head"),
-        **_limbs(
-            {
-                "Shoulder": "{s}_Shoulder",
-                "Elbow": "{s}_Elbow",
-                "Wrist": "{s}_Wrist",
-                "Hip": "{s}_Hip",
-                "Knee": "{s}_Knee",
-                "Ankle": "{s}_Ankle",
-            },
-            "L",
-            "R",
-            extra={
-                "Hand": (at("{s}_Hand"),),
-                "HandTip": (at(end_of("{s}_Hand")),),
-                "Foot": (at("{s}_Foot"),),
-            },
-        ),
+SMPL = _scheme(
+    "smpl",
+    "SMPL (Pelvis, L_Hip, L_Knee, L_Shoulder, L_Elbow, ...)",
+    ("Pelvis", "Neck", "Head"),
+    _limb_names("{s}_Shoulder", "{s}_Elbow", "{s}_Wrist", "{s}_Hip", "{s}_Knee", "{s}_Ankle"),
+    ("L", "R"),
+    {
+        "Hand": (at("{s}_Hand"),),
+        "HandTip": (at(end_of("{s}_Hand")),),
+        "Foot": (at("{s}_Foot"),),
     },
 )
 
 # Blender's human meta-rig (Rigify): spine (the hips) spine.001 ... spine.004 (the neck)
 # spine.006 (the head), shoulder.L (the clavicle) upper_arm.L forearm.L hand.L, thigh.L
 # shin.L foot.L toe.L. A BVH joint is a bone's head.
-BLENDER_RIGIFY = Naming(
-    name="blender_rigify",
-    description="Blender meta-rig/Rigify (spine, upper_arm.L, forearm.L, thigh.L, shin.L, ...)",
-    signature=_signature(
-        "spine",
-        "spine.004",
-        "spine.006",
-        "upper_arm{s}",
-        "forearm{s}",
-        "hand{s}",
-        "thigh{s}",
-        "shin{s}",
-        "foot{s}",
-        left=".L",
-        right=".R",
-    ),
-    sources={
-        **_trunk("spine", "spine.004", "spine.006"),
-        **_limbs(
-            {
-                "Shoulder": "upper_arm{s}",
-                "Elbow": "forearm{s}",
-                "Wrist": "hand{s}",
-                "Hip": "thigh{s}",
-                "Knee": "shin{s}",
-                "Ankle": "foot{s}",
-            },
-            ".L",
-            ".R",
-            extra={"Foot": (at("toe{s}"), at(end_of("foot{s}")))},
-        ),
-    },
+BLENDER_RIGIFY = _scheme(
+    "blender_rigify",
+    "Blender meta-rig/Rigify (spine, upper_arm.L, forearm.L, thigh.L, shin.L, ...)",
+    ("spine", "spine.004", "spine.006"),
+    _limb_names("upper_arm{s}", "forearm{s}", "hand{s}", "thigh{s}", "shin{s}", "foot{s}"),
+    (".L", ".R"),
+    {"Foot": (at("toe{s}"), at(end_of("foot{s}")))},
 )
 
 NAMINGS: tuple[Naming, ...] = (

@@ -117,14 +117,15 @@ def test_calibration_from_another_studio_is_refused(
     assert not out.exists()
 
 
+def _four_sensor_frames(seconds: float) -> list[SkeletonFrame]:
+    """The four-sensor studio's skeleton frames of the test clip, after a 2 s T-pose."""
+    config = SimulationConfig(seconds=seconds, seed=3, placement_seed=0, tpose_seconds=2)
+    sim = SimulatedStudio(load_motion(CLIP), load_layout("four"), config)
+    return [f for f in sim.frames(("skeleton",)) if isinstance(f, SkeletonFrame)]
+
+
 def test_a_sensor_dropping_out_degrades_but_never_stops(four_calibration: Path) -> None:
-    clip = load_motion(CLIP)
-    sim = SimulatedStudio(
-        clip,
-        load_layout("four"),
-        SimulationConfig(seconds=4, seed=3, placement_seed=0, tpose_seconds=2),
-    )
-    frames = [f for f in sim.frames(("skeleton",)) if isinstance(f, SkeletonFrame)]
+    frames = _four_sensor_frames(seconds=4)
     # The left sensor's PC dies 3 s in.
     cut = [f for f in frames if not (f.sensor_id == "left" and f.host_time_ns > 3.0e9)]
     sequence = to_world(streams_from_frames(cut), load_calibration(four_calibration))
@@ -165,13 +166,7 @@ def test_a_joint_no_sensor_ever_tracks_is_named_not_blamed_on_the_facing(
 
     from capture.skeleton import Joint
 
-    clip = load_motion(CLIP)
-    sim = SimulatedStudio(
-        clip,
-        load_layout("four"),
-        SimulationConfig(seconds=3, seed=3, placement_seed=0, tpose_seconds=2),
-    )
-    frames = [f for f in sim.frames(("skeleton",)) if isinstance(f, SkeletonFrame)]
+    frames = _four_sensor_frames(seconds=3)
     sequence = to_world(streams_from_frames(frames), load_calibration(four_calibration))
     tracking = sequence.tracking.copy()
     tracking[:, :, [Joint.HandLeft, Joint.HandRight]] = 0  # a driver that never reports hands
