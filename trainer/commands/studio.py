@@ -34,6 +34,7 @@ from trainer.arg_types import (
 )
 from trainer.errors import UserError
 from trainer.motion_input import load_motion
+from trainer.progress_bar import ProgressBar
 
 # Progress lines at most this often while depth images are rendered (slow work).
 PROGRESS_INTERVAL_S = 2.0
@@ -186,11 +187,14 @@ def simulate_to_file(
         ) as writer:
             for truth in studio.truth():
                 writer.write_truth(truth)
+            bar = ProgressBar("simulating", studio.end_s, "s")
             for frame in studio.frames():
                 writer.write(frame)
                 written += 1
+                bar.update(frame.host_time_ns / 1e9)
                 if (
-                    isinstance(frame, DepthFrame)
+                    not bar.enabled  # a log gets a line now and then instead of the bar
+                    and isinstance(frame, DepthFrame)
                     and time.monotonic() - last_report > PROGRESS_INTERVAL_S
                 ):
                     last_report = time.monotonic()
@@ -199,6 +203,7 @@ def simulate_to_file(
                         f"({written} frames)",
                         file=sys.stderr,
                     )
+            bar.close()
     except (RecordingError, FileExistsError) as exc:
         raise UserError(str(exc)) from exc
     return written

@@ -38,6 +38,7 @@ from trainer.errors import UserError
 from trainer.library import open_library
 from trainer.motion_input import load_motion
 from trainer.paths import WAND_CLIP
+from trainer.progress_bar import ProgressBar
 from trainer.session.engine import COUNTDOWN_S, TAIL_S, TPOSE_S
 from trainer.session.students import StudentPerformance, load_students, student_motion
 from trainer.session.timeline import Timeline, TimelineError, build_timeline
@@ -149,7 +150,9 @@ def calibrate_simulated(
     depths = (f for f in studio.frames(("depth",)) if isinstance(f, DepthFrame))
     sensors = [(s.sensor_id, s.intrinsics) for s in studio.sensors()]
     try:
-        data = gather_calibration_data(sensors, skeletons, depths, "simulated wand phase")
+        with ProgressBar("simulated wand phase", studio.end_s, "s") as bar:
+            shown = bar.over(depths, lambda f: f.host_time_ns / 1e9)
+            data = gather_calibration_data(sensors, skeletons, shown, "simulated wand phase")
         outcome = calibrate(data, layout.reference_sensor)
     except CalibrationError as exc:
         raise UserError(f"the simulated studio's wand calibration failed: {exc}") from exc
