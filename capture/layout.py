@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+import tomli_w
 
 from assets import ASSETS_DIR
 from capture.errors import CaptureError
@@ -139,22 +141,26 @@ def parse_layout(data: dict[str, object], source: str) -> StudioLayout:
 
 def layout_to_toml(layout: StudioLayout) -> str:
     """The TOML text of a layout (round-trips through :func:`parse_layout`)."""
-    lines = [
-        f'name = "{layout.name}"',
-        f'description = "{layout.description}"',
-        f'reference_sensor = "{layout.reference_sensor}"',
-        f"nominal_fps = {layout.nominal_fps!r}",
-    ]
-    for s in layout.sensors:
-        lines += [
-            "",
-            "[[sensor]]",
-            f'id = "{s.sensor_id}"',
-            f"position_m = [{', '.join(repr(v) for v in s.position_m)}]",
-            f"target_m = [{', '.join(repr(v) for v in s.target_m)}]",
-            f"roll_deg = {s.roll_deg!r}",
-        ]
-    return "\n".join(lines) + "\n"
+    return tomli_w.dumps(layout_data(layout))
+
+
+def layout_data(layout: StudioLayout) -> dict[str, Any]:
+    """The layout as TOML data: its keys, then a ``sensor`` table per sensor."""
+    return {
+        "name": layout.name,
+        "description": layout.description,
+        "reference_sensor": layout.reference_sensor,
+        "nominal_fps": float(layout.nominal_fps),
+        "sensor": [
+            {
+                "id": s.sensor_id,
+                "position_m": [float(v) for v in s.position_m],
+                "target_m": [float(v) for v in s.target_m],
+                "roll_deg": float(s.roll_deg),
+            }
+            for s in layout.sensors
+        ],
+    }
 
 
 def load_layout(name_or_path: str | Path) -> StudioLayout:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import stat
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -70,7 +71,10 @@ def test_bad_ids_and_files() -> None:
 def test_cli_prints_the_studio_lines(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["studio", "keys", "--out", str(tmp_path), "--layout", "four"]) == 0
     out = capsys.readouterr().out
-    assert out.count("[[node]]") == 4 and "secret_key_file" in out
+    # What it prints for the studio file is TOML a studio file takes as it is.
+    studio = tomllib.loads(out.partition("# for the studio file:\n")[2])
+    assert len(studio["node"]) == 4 and studio["server"]["secret_key_file"].endswith("secret")
+    assert all(set(n) == {"id", "public_key"} for n in studio["node"])
     assert main(["studio", "keys", "--out", str(tmp_path), "--nodes", "front"]) == 1
     assert "exist" in capsys.readouterr().err
 

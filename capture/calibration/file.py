@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
+import tomli_w
 
 from capture.atomic import write_text_atomically
 from capture.errors import CaptureError
@@ -58,35 +59,28 @@ class Calibration:
         raise KeyError(f"no calibration for sensor {sensor_id!r}; calibrated: {self.sensor_ids}")
 
 
-def _matrix_toml(m: npt.NDArray[np.float64]) -> str:
-    rows = ", ".join("[" + ", ".join(repr(float(v)) for v in row) + "]" for row in m)
-    return f"[{rows}]"
-
-
-def _quote(text: str) -> str:
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
-
-
 def calibration_to_toml(cal: Calibration) -> str:
-    lines = [
-        f"format = {_quote(FORMAT_NAME)}",
-        f"version = {FORMAT_VERSION}",
-        f"reference_sensor = {_quote(cal.reference_sensor)}",
-        f"made_at = {_quote(cal.made_at)}",
-        f"recording = {_quote(cal.recording)}",
+    sensors = [
+        {
+            "id": s.sensor_id,
+            "world_from_sensor": [[float(v) for v in row] for row in s.world_from_sensor],
+            "residual_rms_mm": float(s.residual_rms_mm),
+            "samples": int(s.samples),
+            "time_offset_ms": float(s.time_offset_ms),
+            "chained_through": list(s.chained_through),
+        }
+        for s in cal.sensors
     ]
-    for s in cal.sensors:
-        lines += [
-            "",
-            "[[sensor]]",
-            f"id = {_quote(s.sensor_id)}",
-            f"world_from_sensor = {_matrix_toml(s.world_from_sensor)}",
-            f"residual_rms_mm = {float(s.residual_rms_mm)!r}",
-            f"samples = {int(s.samples)}",
-            f"time_offset_ms = {float(s.time_offset_ms)!r}",
-            "chained_through = [" + ", ".join(_quote(c) for c in s.chained_through) + "]",
-        ]
-    return "\n".join(lines) + "\n"
+    return tomli_w.dumps(
+        {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "reference_sensor": cal.reference_sensor,
+            "made_at": cal.made_at,
+            "recording": cal.recording,
+            "sensor": sensors,
+        }
+    )
 
 
 def write_calibration(cal: Calibration, path: Path, force: bool = False) -> None:

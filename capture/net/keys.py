@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+import tomli_w
 import zmq
 import zmq.auth
 from zmq.utils import z85
@@ -105,14 +106,10 @@ class StudioKeys:
 
     def studio_toml(self) -> str:
         """The ``[server]`` and ``[[node]]`` lines to put in a studio file."""
-        lines = [
-            "[server]",
-            'bind = "tcp://0.0.0.0:5555"',
-            f'secret_key_file = "{(self.folder / (SERVER_KEY_NAME + SECRET_SUFFIX)).as_posix()}"',
-        ]
-        for node_id, key in self.node_public.items():
-            lines += ["", "[[node]]", f'id = "{node_id}"', f'public_key = "{key}"']
-        return "\n".join(lines) + "\n"
+        secret = (self.folder / (SERVER_KEY_NAME + SECRET_SUFFIX)).as_posix()
+        server = {"bind": "tcp://0.0.0.0:5555", "secret_key_file": secret}
+        nodes = [{"id": node_id, "public_key": key} for node_id, key in self.node_public.items()]
+        return tomli_w.dumps({"server": server, "node": nodes})
 
 
 def _public_text(path: Path) -> str:

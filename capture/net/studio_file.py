@@ -24,10 +24,13 @@ from __future__ import annotations
 import ipaddress
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 from urllib.parse import urlsplit
 
+import tomli_w
+
 from capture.errors import CaptureError
-from capture.layout import LayoutError, StudioLayout, layout_to_toml, load_layout, parse_layout
+from capture.layout import LayoutError, StudioLayout, layout_data, load_layout, parse_layout
 from capture.net.keys import KeyFileError, check_node_id, check_z85_key
 from capture.toml_file import TomlFileError, read_toml_file, unknown_key_message
 
@@ -245,10 +248,6 @@ def load_studio_file(path: str | Path) -> StudioFile:
     return StudioFile(**{**studio.__dict__, "path": p})
 
 
-def _quote(text: str) -> str:
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
-
-
 def _rel(path: Path, base: Path) -> str:
     try:
         return path.relative_to(base).as_posix()
@@ -258,27 +257,28 @@ def _rel(path: Path, base: Path) -> str:
 
 def studio_file_to_toml(studio: StudioFile, base: Path) -> str:
     """The TOML text of a studio (round-trips through :func:`parse_studio_file` at ``base``)."""
-    lines: list[str] = []
-    sensor_tables = ""
+    data: dict[str, Any] = {}
     if studio.layout_ref is not None:
-        lines += [f"name = {_quote(studio.name)}", f"layout = {_quote(studio.layout_ref)}"]
+        data |= {"name": studio.name, "layout": studio.layout_ref}
         if studio.description != studio.layout.description:
-            lines.append(f"description = {_quote(studio.description)}")
+            data["description"] = studio.description
     else:
-        # The layout's own keys first; its [[sensor]] tables go last, after every plain key.
-        head, _, tables = layout_to_toml(studio.layout).partition("\n[[sensor]]")
-        lines += head.rstrip("\n").split("\n")
-        sensor_tables = "\n[[sensor]]" + tables
+        data |= layout_data(studio.layout)  # the layout's own keys and its sensor tables
     if studio.calibration is not None:
-        lines.append(f"calibration = {_quote(_rel(studio.calibration, base))}")
-    lines += ["", "[server]", f"bind = {_quote(studio.server.bind)}"]
+        data["calibration"] = _rel(studio.calibration, base)
+    server: dict[str, Any] = {"bind": studio.server.bind}
     if studio.server.secret_key_file is not None:
-        lines.append(f"secret_key_file = {_quote(_rel(studio.server.secret_key_file, base))}")
-    lines.append(f"heartbeat_timeout_s = {studio.server.heartbeat_timeout_s!r}")
+        server["secret_key_file"] = _rel(studio.server.secret_key_file, base)
+    server["heartbeat_timeout_s"] = float(studio.server.heartbeat_timeout_s)
+    data["server"] = server
+    nodes = []
     for n in studio.nodes:
-        lines += ["", "[[node]]", f"id = {_quote(n.node_id)}"]
+        node: dict[str, Any] = {"id": n.node_id}
         if n.public_key is not None:
-            lines.append(f"public_key = {_quote(n.public_key)}")
+            node["public_key"] = n.public_key
         if n.host is not None:
-            lines.append(f"host = {_quote(n.host)}")
-    return "\n".join(lines) + "\n" + sensor_tables
+            node["host"] = n.host
+        nodes.append(node)
+    if nodes:
+        data["node"] = nodes
+    return tomli_w.dumps(data)

@@ -14,6 +14,8 @@ import tomllib
 from collections.abc import Callable
 from pathlib import Path
 
+import tomli_w
+
 from capture.recording.format import RecordingError
 from expert_db.errors import ClipReadError, UnknownSkeletonError
 from expert_db.importer import ImportSummary, import_file, import_folder
@@ -237,22 +239,23 @@ def run_import(args: argparse.Namespace) -> int:
 
 
 def joint_map_text(naming: str, sources: dict[str, str]) -> str:
-    """A --joint-map file of the mapping an import used: a line per Kinect joint taken from
-    one file joint; the others (blends, End Sites, derived, missing) as comments."""
-    lines = [
+    """A --joint-map file of the mapping an import used: the Kinect joints taken from one
+    file joint, as ``"FileJoint" = "KinectJoint"`` under [joints]; the others (blends, End
+    Sites, derived, missing) listed in comments above it."""
+    plain: dict[str, str] = {}
+    others: list[str] = []
+    for kinect, source in sources.items():
+        derived = source in ("synthesized", "missing")
+        if derived or any(mark in source for mark in ("/End", " + ", " along ")):
+            others.append(f"# {kinect}: {' '.join(source.splitlines())}")
+        else:
+            plain[source] = kinect
+    head = [
         f"# The joint map an import used (naming: {naming}): file joint = Kinect v2 joint.",
         "# Edit and import again with --joint-map; a line left out keeps the naming's choice.",
-        "[joints]",
+        *(["# Not from one file joint:", *others] if others else []),
     ]
-    for kinect, source in sources.items():
-        plain = source not in ("synthesized", "missing") and not any(
-            mark in source for mark in ("/End", " + ", " along ")
-        )
-        if plain:
-            lines.append(f"{json.dumps(source)} = {json.dumps(kinect)}")
-        else:
-            lines.append(f"# {kinect}: {source}")
-    return "\n".join(lines) + "\n"
+    return "\n".join(head) + "\n" + tomli_w.dumps({"joints": plain})
 
 
 def _show_map(store: ClipStore, clip_id: str, args: argparse.Namespace) -> None:
