@@ -5,7 +5,6 @@ output on SDL's dummy audio driver (a real mixer, nothing heard)."""
 from __future__ import annotations
 
 import math
-import time
 import wave
 from pathlib import Path
 
@@ -208,12 +207,11 @@ def test_the_sound_output_plays_cues_headless_without_waiting(tmp_path: Path) ->
     out = SoundOut(headless=True)
     try:
         assert out.working and out.note == "no sound (headless)"
-        start = time.perf_counter()
         out.play([Cue("click", True), Cue("click")], muted=False)
-        handed_s = time.perf_counter() - start
         assert out.played == 2
-        # Handed to the mixer's own thread, not played out here (a click lasts 50 ms).
-        assert handed_s < 0.04
+        # Handed to the mixer's own thread: still sounding when play() has returned (what
+        # that costs the live loop is measured by `dojo bench live`, not asserted here).
+        assert pygame.mixer.get_busy()
         music = _wav(tmp_path / "song.wav")
         out.play([Cue("music_start", position_s=0.0, path=str(music))], muted=False)
         assert pygame.mixer.music.get_busy()
