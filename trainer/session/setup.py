@@ -67,7 +67,7 @@ class StudioCalibration:
             SensorStatus(
                 s.sensor_id,
                 v != "redo",
-                f"{v}: reference (the others are placed against it), {s.samples} samples"
+                f"{v}: the reference"  # the others are placed against it: no residual of its own
                 if s.sensor_id == reference
                 else f"{v}: {s.residual_rms_mm:.1f} mm, {s.samples} samples",
             )
