@@ -52,3 +52,20 @@ def test_a_terminal_sees_one_line_redrawn_and_a_log_sees_nothing(
         bar.update(0.5)
     assert off.getvalue() == ""
     assert list(ProgressBar("x", 3.0, stream=log).over([1, 2, 3], float)) == [1, 2, 3]
+
+
+def test_a_note_goes_above_the_bar_on_a_terminal_and_is_a_plain_line_in_a_log(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(progress_bar.sys, "stdout", Terminal())
+    out = Terminal()
+    bar = ProgressBar("importing", 2.0, stream=out, clock=lambda: 5.0)
+    bar.update(1.0)
+    bar.note("[1/2] a.bvh: imported")
+    lines = out.getvalue().split("\r")
+    # The bar, wiped, the note on its own line, the bar drawn again under it.
+    assert lines[1].startswith("importing [") and lines[2].strip() == ""
+    assert lines[3].startswith("[1/2] a.bvh: imported\n") and lines[4].startswith("importing [")
+    log = io.StringIO()
+    ProgressBar("importing", 2.0, stream=log).note("[1/2] a.bvh: imported")
+    assert log.getvalue() == "[1/2] a.bvh: imported\n"

@@ -91,6 +91,16 @@ class ProgressBar:
         self.stream.write(f"\r{line}{pad}")
         self.stream.flush()
 
+    def note(self, text: str) -> None:
+        """A line of its own (a file's outcome): above the bar on a terminal, which is drawn
+        again under it; as a plain line anywhere else, so a log keeps it."""
+        if self.enabled and self._width:
+            self.stream.write("\r" + " " * self._width + "\r")
+        self.stream.write(text + "\n")
+        if self.enabled and self._width:
+            self._draw(self._clock())
+        self.stream.flush()
+
     def close(self) -> None:
         if self.enabled and self._width:
             self._draw(self._clock())

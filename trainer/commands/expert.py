@@ -27,6 +27,7 @@ from expert_db.store import (
 )
 from trainer.errors import UserError
 from trainer.library import add_store_arguments, open_store
+from trainer.progress_bar import ProgressBar
 
 
 def add_expert_commands(
@@ -173,8 +174,16 @@ JOINT_MAP_HINT = (
 )
 
 
-def _progress(done: int, total: int, path: Path, outcome: str) -> None:
-    print(f"[{done}/{total}] {path.name}: {outcome}", file=sys.stderr, flush=True)
+def _folder_progress() -> tuple[ProgressBar, Callable[[int, int, Path, str], None]]:
+    """A folder import's progress: each file's outcome as a line, under a bar on a terminal."""
+    bar = ProgressBar("importing", 1.0, "")
+
+    def progress(done: int, total: int, path: Path, outcome: str) -> None:
+        bar.total = float(total)
+        bar.update(float(done))
+        bar.note(f"[{done}/{total}] {path.name}: {outcome}")
+
+    return bar, progress
 
 
 def run_import(args: argparse.Namespace) -> int:
@@ -191,20 +200,22 @@ def run_import(args: argparse.Namespace) -> int:
     store = open_store(args)
     try:
         if path.is_dir():
-            summary = import_folder(
-                store,
-                path,
-                style=args.style,
-                title=args.title,
-                performer=args.performer,
-                fps=args.fps,
-                start_s=args.start,
-                end_s=args.end,
-                mirror=args.mirror,
-                segment_by_label=args.segment_by_label,
-                joint_map=joint_map,
-                progress=None if args.json else _progress,
-            )
+            bar, progress = _folder_progress()
+            with bar:
+                summary = import_folder(
+                    store,
+                    path,
+                    style=args.style,
+                    title=args.title,
+                    performer=args.performer,
+                    fps=args.fps,
+                    start_s=args.start,
+                    end_s=args.end,
+                    mirror=args.mirror,
+                    segment_by_label=args.segment_by_label,
+                    joint_map=joint_map,
+                    progress=None if args.json else progress,
+                )
             _print_summary(summary, args.json)
             return 1 if summary.failed or summary.no_files else 0
         results = import_file(
