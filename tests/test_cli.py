@@ -205,7 +205,7 @@ def test_motion_takes_a_library_clip_by_name_id_or_clip_file(
     )
     err = capsys.readouterr().err.strip().splitlines()
     assert (
-        len(err) == 1 and "'no-such-clip': no such motion file, and no such library clip" in err[0]
+        len(err) == 1 and "'no-such-clip': no such motion file, recording or library clip" in err[0]
     )
     with pytest.raises(UserError, match=r"missing\.bvh: no such motion file"):
         load_motion(tmp_path / "missing.bvh")

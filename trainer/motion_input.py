@@ -15,7 +15,7 @@ from expert_db.bvh import known_true_fps
 from expert_db.clip_file import is_clip_file, read_clip_file
 from expert_db.errors import ClipReadError, UnknownSkeletonError
 from expert_db.readers import read_clip
-from expert_db.store import StoreError
+from expert_db.store import ClipInfo, ClipStore, StoreError
 from trainer.errors import UserError
 
 # What a path to a file ends in: such a name that is not there is a missing file, not a
@@ -32,7 +32,10 @@ def load_motion(
     if not p.exists():
         if p.suffix.lower() in MOTION_FILE_SUFFIXES or len(p.parts) > 1:
             raise UserError(f"{p}: no such motion file")
-        clip = library_clip(str(path), data_dir)
+        from trainer.library import open_library
+
+        with open_library(data_dir) as store:
+            clip = library_clip(store, str(path))[1]
     elif p.is_file() and is_clip_file(p):
         if fps is not None:
             raise UserError(f"{p}: a library clip file carries its own frame rate; drop the fps")
@@ -62,17 +65,15 @@ def _motion_file(p: Path, fps: float | None) -> MotionClip:
         raise UserError(str(exc)) from exc
 
 
-def library_clip(text: str, data_dir: Path | None = None) -> MotionClip:
-    """The library clip whose id, unique start of an id, or name is ``text``."""
-    from trainer.library import open_library
-
-    store = open_library(data_dir)
+def library_clip(store: ClipStore, text: str) -> tuple[str, MotionClip, ClipInfo]:
+    """``(id, clip, info)`` of the library clip whose id, unique start of an id, or name
+    is ``text`` (asked for where no file has that name)."""
     try:
-        with store:
-            clip, _ = store.get(store.resolve_id(text))
+        clip_id = store.resolve_id(text)
+        clip, info = store.get(clip_id)
     except StoreError as exc:
         raise UserError(
-            f"{text!r}: no such motion file, and no such library clip ({exc}; "
+            f"{text!r}: no such motion file, recording or library clip ({exc}; "
             "see 'dojo expert list')"
         ) from exc
-    return clip
+    return clip_id, clip, info

@@ -21,12 +21,11 @@ from capture.frames import SkeletonFrame
 from capture.recording.format import FUSED_SENSOR_ID
 from capture.recording.reader import Recording
 from expert_db.clip_file import is_clip_file, read_clip_file
-from expert_db.store import StoreError
 from trainer.arg_types import add_scorer_argument
 from trainer.bench.writer import write_bench_section
 from trainer.errors import UserError
 from trainer.library import open_store
-from trainer.motion_input import load_motion
+from trainer.motion_input import library_clip, load_motion
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 # An argument with one of these endings, or with a folder in it, names a file; anything
@@ -231,14 +230,8 @@ def load_score_input(
         store = open_store(args)
     except UserError as exc:
         raise UserError(f"{text!r} is no file, and the library cannot be opened: {exc}") from exc
-    try:
-        with store:
-            clip_id = store.resolve_id(text)
-            clip, info = store.get(clip_id)
-    except StoreError as exc:
-        raise UserError(
-            f"{text!r}: no such motion file, recording or library clip ({exc})"
-        ) from exc
+    with store:
+        clip_id, clip, info = library_clip(store, text)
     return ScoreInput(clip, "library clip", f"{clip_id} ({info.title})")
 
 

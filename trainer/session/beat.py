@@ -125,13 +125,24 @@ def part_beats(start_s: float, end_s: float, interval_s: float) -> list[Beat]:
     ]
 
 
-def count_in(interval_s: float, available_s: float) -> list[Beat]:
-    """Up to ``COUNT_IN_BEATS`` beats before 0, ``interval_s`` apart, the last one beat
-    before the start, all within the ``available_s`` before it (the countdown). A beat too
-    slow for ``MIN_COUNT_IN_BEATS`` of it to fit is counted in at twice its rate (as a
-    musician counts a slow tune in halves), so a half-speed start still gets a count."""
+def beat_interval_s(bpm: float, tempo: float) -> float:
+    """Seconds between two beats of a part played at ``tempo`` of a ``bpm`` beat."""
+    return 60.0 / bpm / tempo
+
+
+def count_in_interval_s(interval_s: float, available_s: float) -> float:
+    """The count-in's beat: the first part's ``interval_s``, or twice its rate (and again)
+    while fewer than ``MIN_COUNT_IN_BEATS`` of it fit in ``available_s`` (as a musician
+    counts a slow tune in halves), so a half-speed start still gets a count."""
     while interval_s > MIN_COUNT_IN_INTERVAL_S and available_s / interval_s < MIN_COUNT_IN_BEATS:
         interval_s /= 2.0
+    return interval_s
+
+
+def count_in(interval_s: float, available_s: float) -> list[Beat]:
+    """Up to ``COUNT_IN_BEATS`` beats before 0 at :func:`count_in_interval_s`, the last one
+    beat before the start, all within the ``available_s`` before it (the countdown)."""
+    interval_s = count_in_interval_s(interval_s, available_s)
     fits = min(COUNT_IN_BEATS, math.floor(available_s / interval_s + 1e-9))
     first = COUNT_IN_BEATS - fits + 1  # the count ends on the bar's last beat: "2, 3, 4"
     return [Beat(-(fits - k) * interval_s, first + k == 1, True, first + k) for k in range(fits)]

@@ -41,6 +41,7 @@ from scoring.features import FEATURE_NAMES, SCORING_FPS
 from scoring.scorers import DEFAULT_SCORER, scorer_named
 from scoring.session import SessionScore
 from trainer.errors import TrainerError
+from trainer.session.beat import beat_interval_s
 from trainer.session.file import SessionWriter
 from trainer.session.gesture import HandRaise
 from trainer.session.moves import MOVE_MARGIN_S, MoveVerdict, live_verdict, session_verdicts
@@ -213,10 +214,15 @@ class SessionEngine:
         return self._last_time_s
 
     @property
+    def _unpaused_s(self) -> float:
+        """The session clock less the time spent paused: what the phases run on."""
+        return self._last_time_s - self._held_s
+
+    @property
     def routine_s(self) -> float:
-        """The routine's clock: the session clock less the time spent paused (negative
-        in the T-pose and the countdown, 0 as the practice starts)."""
-        return self._last_time_s - self._held_s - self.practice_start_s
+        """The routine's clock (negative in the T-pose and the countdown, 0 as the
+        practice starts), standing still while paused."""
+        return self._unpaused_s - self.practice_start_s
 
     def set_paused(self, paused: bool, by: str = "key") -> None:
         """Pause or resume: the routine's clock and the music stand still while paused;
@@ -263,7 +269,7 @@ class SessionEngine:
         return len(instants)
 
     def _step(self, instant: WorldInstant) -> int:
-        t = self._last_time_s - self._held_s
+        t = self._unpaused_s
         if self.phase == "tpose":
             if t < self.plan.tpose_s:
                 self._tpose.append(instant)
@@ -409,7 +415,7 @@ class SessionEngine:
         return [sid for sid, ok in zip(self.capture.sensor_ids, seen, strict=True) if not ok]
 
     def snapshot(self) -> TPoseSnapshot | CountdownSnapshot | PracticeSnapshot:
-        t = self._last_time_s - self._held_s
+        t = self._unpaused_s
         if self.phase == "tpose":
             left = max(0.0, self.plan.tpose_s - t)
             unseen = self._sensors_without_body()
@@ -590,7 +596,7 @@ def coming_lead_s(timeline: Timeline, start_s: float) -> float:
     """How long ahead a move starting at ``start_s`` is shown: ``NEXT_MOVE_AHEAD_S``, or
     ``NEXT_MOVE_BEATS`` of its part's beats where they are slower."""
     part = timeline.part_at(start_s)
-    beat_s = 60.0 / timeline.bpm / part.tempo if part is not None else 0.0
+    beat_s = beat_interval_s(timeline.bpm, part.tempo) if part is not None else 0.0
     return max(NEXT_MOVE_AHEAD_S, NEXT_MOVE_BEATS * beat_s)
 
 

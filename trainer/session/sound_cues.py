@@ -10,9 +10,7 @@ Pure: no sound here (``trainer.ui.sound`` plays the cues).
 
 from __future__ import annotations
 
-import numpy as np
-
-from trainer.session.beat import Beat, BeatClock, count_in
+from trainer.session.beat import Beat, BeatClock, count_in, count_in_interval_s
 from trainer.session.timeline import Timeline
 from trainer.ui.snapshots import Cue
 
@@ -20,11 +18,7 @@ from trainer.ui.snapshots import Cue
 class SessionSound:
     def __init__(self, timeline: Timeline, countdown_s: float) -> None:
         self.count_in = tuple(count_in(timeline.count_in_interval_s, countdown_s))
-        gaps = np.diff([b.time_s for b in self.count_in])
-        # The count-in's own rate (the first part's beat, or twice it: count_in).
-        self.count_in_bpm = (
-            60.0 / float(gaps[0]) if gaps.size else 60.0 / timeline.count_in_interval_s
-        )
+        self.count_in_bpm = 60.0 / count_in_interval_s(timeline.count_in_interval_s, countdown_s)
         self._clock = BeatClock([*self.count_in, *timeline.beats])
         self._music = timeline.music
         self._music_offset_s = timeline.music_offset_s

@@ -22,7 +22,7 @@ from capture.mirror import mirror_clip
 from content.model import Routine, Segment
 from scoring.features import SCORING_FPS
 from trainer.errors import TrainerError
-from trainer.session.beat import DEFAULT_BPM, Beat, motion_bpm, part_beats
+from trainer.session.beat import DEFAULT_BPM, Beat, beat_interval_s, motion_bpm, part_beats
 from trainer.session.moves import Move, segment_moves
 from trainer.session.views import FRONT, view_for
 
@@ -84,8 +84,7 @@ class Timeline:
     @property
     def count_in_interval_s(self) -> float:
         """The beat of the first part: the count-in's."""
-        tempo = self.parts[0].tempo if self.parts else self.practice_tempo
-        return 60.0 / self.bpm / tempo
+        return beat_interval_s(self.bpm, self.parts[0].tempo if self.parts else self.practice_tempo)
 
     def part_at(self, time_s: float) -> TimelinePart | None:
         """The part playing at ``time_s``, else the next one (None once the motion ends)."""
@@ -231,7 +230,9 @@ def build_timeline(
             frames += one.shape[0]
     positions = np.concatenate(pieces)
     bpm, bpm_source = routine_bpm(routine, get)
-    beats = [b for p in parts for b in part_beats(p.start_s, p.end_s, 60.0 / bpm / p.tempo)]
+    beats = [
+        b for p in parts for b in part_beats(p.start_s, p.end_s, beat_interval_s(bpm, p.tempo))
+    ]
     music, note = routine.music_path(), ""
     if music is not None and any(p.tempo != 1.0 for p in parts):
         music, note = None, "the music plays at full speed only (this practice is slower)"

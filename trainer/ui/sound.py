@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from trainer.ui._pygame import pygame
+from trainer.ui._pygame import dummy_driver, pygame
 from trainer.ui.snapshots import Cue
 
 SAMPLE_RATE = 44100
@@ -83,16 +83,8 @@ class SoundOut:
     def _start(self, dummy: bool) -> None:
         if pygame.mixer.get_init():
             return
-        previous = os.environ.get("SDL_AUDIODRIVER")
-        if dummy:
-            os.environ["SDL_AUDIODRIVER"] = "dummy"
-        try:
+        with dummy_driver("SDL_AUDIODRIVER", dummy):
             pygame.mixer.init(SAMPLE_RATE, -16, 2, BUFFER_SAMPLES)
-        finally:
-            if previous is None:
-                os.environ.pop("SDL_AUDIODRIVER", None)
-            else:
-                os.environ["SDL_AUDIODRIVER"] = previous
 
     @property
     def working(self) -> bool:

@@ -195,18 +195,25 @@ def panel_inner(rect: pygame.Rect, height: int) -> pygame.Rect:
     return pygame.Rect(rect.left, rect.top + cap_h, rect.width, rect.height - cap_h)
 
 
-def panel(surface: pygame.Surface, theme: Theme, rect: pygame.Rect, caption: str) -> pygame.Rect:
-    """A dark panel with a caption at its top; returns the drawing area under the caption."""
+def panel(
+    surface: pygame.Surface,
+    theme: Theme,
+    rect: pygame.Rect,
+    caption: str,
+    caption_width: int | None = None,
+) -> pygame.Rect:
+    """A dark panel with a caption at its top, centred; with ``caption_width`` at its top
+    left in that many pixels (room left at the right). Returns the area under the caption."""
     pygame.draw.rect(surface, PANEL, rect)
+    pad = theme.px(0.01)
     if caption:
-        theme.text(
-            surface,
-            caption,
-            "small",
-            DIM_TEXT,
-            max_width=rect.width - 2 * theme.px(0.01),
-            midtop=(rect.centerx, rect.top + theme.px(0.01)),
+        at: dict[str, tuple[int, int]] = (
+            {"midtop": (rect.centerx, rect.top + pad)}
+            if caption_width is None
+            else {"topleft": (rect.left + pad, rect.top + pad)}
         )
+        width = rect.width - 2 * pad if caption_width is None else max(10, caption_width)
+        theme.text(surface, caption, "small", DIM_TEXT, max_width=width, **at)
     return panel_inner(rect, theme.height)
 
 

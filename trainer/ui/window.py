@@ -15,7 +15,7 @@ from capture.atomic import write_atomically
 from expert_db.private_paths import make_private_folder
 from trainer.errors import UserError
 from trainer.ui import screens
-from trainer.ui._pygame import pygame
+from trainer.ui._pygame import dummy_driver, pygame
 from trainer.ui.snapshots import Command, Cue, Snapshot
 from trainer.ui.sound import SoundOut
 from trainer.ui.theme import Theme
@@ -87,21 +87,9 @@ class Window:
         self.sound = SoundOut(headless)
 
     def _open(self, size: tuple[int, int], dummy: bool) -> None:
-        if dummy:
-            # SDL reads the driver when the display starts; restore the variable after so
-            # nothing started later (a subprocess, another window) inherits it by accident.
-            if pygame.display.get_init() and pygame.display.get_driver() != "dummy":
-                pygame.display.quit()
-            previous = os.environ.get("SDL_VIDEODRIVER")
-            os.environ["SDL_VIDEODRIVER"] = "dummy"
-            try:
-                pygame.display.init()
-            finally:
-                if previous is None:
-                    del os.environ["SDL_VIDEODRIVER"]
-                else:
-                    os.environ["SDL_VIDEODRIVER"] = previous
-        else:
+        if dummy and pygame.display.get_init() and pygame.display.get_driver() != "dummy":
+            pygame.display.quit()
+        with dummy_driver("SDL_VIDEODRIVER", dummy):
             pygame.display.init()
         if not pygame.font.get_init():
             pygame.font.init()

@@ -172,8 +172,7 @@ def draw(surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme) -> None:
     # reach that high); the expert's leaves room for the coming move's inset.
     caption_w = lay.expert_frame.width - _inset_rect(lay.expert_frame, m).width - 2 * m
     if snap.layout == "overlay":
-        panel(surface, theme, lay.expert_frame, "")
-        _caption(surface, theme, lay.expert_frame, f"Expert (grey) and you{side}", caption_w)
+        panel(surface, theme, lay.expert_frame, f"Expert (grey) and you{side}", caption_w)
         width = line_width(lay.student_panel)
         draw_skeleton(
             surface,
@@ -186,10 +185,8 @@ def draw(surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme) -> None:
         )
     else:
         expert = "Expert (mirrored)" if snap.mirror else "Expert"
-        panel(surface, theme, lay.expert_frame, "")
-        _caption(surface, theme, lay.expert_frame, expert + side, caption_w)
-        panel(surface, theme, lay.student_frame, "")
-        _caption(surface, theme, lay.student_frame, "You" + side, lay.student_frame.width - 2 * m)
+        panel(surface, theme, lay.expert_frame, expert + side, caption_w)
+        panel(surface, theme, lay.student_frame, "You" + side, lay.student_frame.width - 2 * m)
         draw_skeleton(
             surface, snap.expert_joints, lay.expert_panel, EXPERT, reflect=snap.mirror, view=view
         )
@@ -224,21 +221,6 @@ def draw(surface: pygame.Surface, snap: PracticeSnapshot, theme: Theme) -> None:
             surface, line, "small", colour, max_width=lay.lag.width, topleft=(lay.lag.left, y)
         )
         y += line_h
-
-
-def _caption(
-    surface: pygame.Surface, theme: Theme, frame: pygame.Rect, text: str, width: int
-) -> None:
-    """A panel's caption at its top left, in at most ``width`` pixels."""
-    pad = theme.px(0.01)
-    theme.text(
-        surface,
-        text,
-        "small",
-        DIM_TEXT,
-        max_width=max(10, width),
-        topleft=(frame.left + pad, frame.top + pad),
-    )
 
 
 def _inset_rect(frame: pygame.Rect, m: int) -> pygame.Rect:
