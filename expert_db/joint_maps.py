@@ -100,6 +100,17 @@ def _sided(
     return out
 
 
+def _trunk(pelvis: str, neck: str, head: str) -> dict[Joint, tuple[Source, ...]]:
+    """SpineBase to Head for a skeleton with a pelvis root, a neck and a head joint."""
+    return {
+        Joint.SpineBase: (at(pelvis),),
+        Joint.SpineMid: (AlongChain(pelvis, neck, SPINE_MID_FRACTION),),
+        Joint.SpineShoulder: (at(neck),),
+        Joint.Neck: (at(head),),
+        Joint.Head: (between(head, end_of(head)), at(head)),
+    }
+
+
 # cgspeed's Daz/Poser-friendly CMU release (the cmu_salsa files): hip abdomen chest neck
 # head, r/l Collar Shldr ForeArm Hand with two-segment fingers, Buttock Thigh Shin Foot.
 DAZ = Naming(
@@ -194,11 +205,7 @@ CMU_3DSMAX = Naming(
         }
     ),
     sources={
-        Joint.SpineBase: (at("Hips"),),
-        Joint.SpineMid: (AlongChain("Hips", "Neck", SPINE_MID_FRACTION),),
-        Joint.SpineShoulder: (at("Neck"),),
-        Joint.Neck: (at("Head"),),
-        Joint.Head: (between("Head", end_of("Head")), at("Head")),
+        **_trunk("Hips", "Neck", "Head"),
         **_sided(
             {
                 "Shoulder": (at("LeftShoulder"),),
@@ -328,17 +335,6 @@ def _signature(*names: str, left: str = "", right: str = "") -> frozenset[str]:
         else:
             out.add(n.lower())
     return frozenset(out)
-
-
-def _trunk(pelvis: str, neck: str, head: str) -> dict[Joint, tuple[Source, ...]]:
-    """SpineBase to Head for a skeleton with a pelvis root, a neck and a head joint."""
-    return {
-        Joint.SpineBase: (at(pelvis),),
-        Joint.SpineMid: (AlongChain(pelvis, neck, SPINE_MID_FRACTION),),
-        Joint.SpineShoulder: (at(neck),),
-        Joint.Neck: (at(head),),
-        Joint.Head: (between(head, end_of(head)), at(head)),
-    }
 
 
 def _scheme(

@@ -272,9 +272,10 @@ def joint_map_text(naming: str, sources: dict[str, str]) -> str:
 def _show_map(store: ClipStore, clip_id: str, args: argparse.Namespace) -> None:
     info = store.info(clip_id)
     if args.show_map:
-        print(f"joint mapping ({info.naming}):", file=sys.stderr if args.json else sys.stdout)
+        shown = sys.stderr if args.json else sys.stdout  # --json keeps stdout for the JSON
+        print(f"joint mapping ({info.naming}):", file=shown)
         for kinect, source in info.joint_sources.items():
-            print(f"  {kinect:<14} <- {source}", file=sys.stderr if args.json else sys.stdout)
+            print(f"  {kinect:<14} <- {source}", file=shown)
     if args.write_map:
         out = Path(args.write_map)
         if out.exists():
