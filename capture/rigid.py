@@ -55,6 +55,16 @@ def rotation_of_covariance(cov: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
     return vt.T @ np.diag([1.0, 1.0, d]) @ u.T, s
 
 
+def yaw_of_covariance(cov: npt.ArrayLike) -> FloatArray:
+    """The rotation about +y alone best taking centred points onto theirs, from the same
+    covariance ``sum w p q^T`` (for two frames that share their up axis: sensors levelled
+    on one floor). It maximises ``trace(R cov)``."""
+    c = np.asarray(cov, dtype=np.float64)
+    angle = np.arctan2(c[2, 0] - c[0, 2], c[0, 0] + c[2, 2])
+    cos, sin = float(np.cos(angle)), float(np.sin(angle))
+    return np.array([[cos, 0.0, sin], [0.0, 1.0, 0.0], [-sin, 0.0, cos]])
+
+
 def rotation_angle_deg(rotation: npt.ArrayLike) -> float:
     """Angle of a 3x3 rotation (degrees, 0..180)."""
     r = np.asarray(rotation, dtype=np.float64)

@@ -1,5 +1,6 @@
 """Calibration from the body: a simulated studio's sensors found from half a minute of a
-real salsa take, no wand; time offsets of seconds found too; bad input named."""
+real salsa take, no wand; time offsets of seconds found too; each sensor levelled on the
+floor its depth shows where the recording has depth; bad input named."""
 
 from __future__ import annotations
 
@@ -9,12 +10,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from capture.calibration.body import BodyFrames, body_frames, calibrate_from_body, solve_from_body
+from capture.calibration.body import (
+    BodyFrames,
+    SensorFloor,
+    body_frames,
+    calibrate_from_body,
+    sensor_floors,
+    solve_from_body,
+)
+from capture.calibration.solve import CalibrationOutcome
+from capture.calibration.truth import errors_against_truth
 from capture.errors import CalibrationError
 from capture.frames import SkeletonFrame
 from capture.geometry import invert_pose
 from capture.layout import load_layout
-from capture.rigid import pose_difference
+from capture.rigid import pose_difference, yaw_of_covariance
 from capture.sim.studio import SimulatedStudio, SimulationConfig
 from trainer.cli import main
 from trainer.motion_input import load_motion
@@ -30,6 +40,59 @@ def studio() -> SimulatedStudio:
 
 def frames_of(studio: SimulatedStudio) -> dict[str, BodyFrames]:
     return body_frames(f for f in studio.frames(("skeleton",)) if isinstance(f, SkeletonFrame))
+
+
+def floors_of(studio: SimulatedStudio) -> dict[str, SensorFloor]:
+    infos = studio.sensors()
+    backgrounds = [studio.background_frame(s.sensor_id) for s in infos]
+    return sensor_floors(backgrounds, {s.sensor_id: s.intrinsics for s in infos})
+
+
+def test_the_turn_about_the_vertical_alone() -> None:
+    rng = np.random.default_rng(3)
+    p = rng.normal(size=(200, 3))
+    angle = np.radians(37.0)
+    yaw = np.array(
+        [[np.cos(angle), 0, np.sin(angle)], [0, 1, 0], [-np.sin(angle), 0, np.cos(angle)]]
+    )
+    q = p @ yaw.T + rng.normal(scale=0.01, size=p.shape)
+    np.testing.assert_allclose(yaw_of_covariance(p.T @ q), yaw, atol=2e-3)
+    # A tilt in the data cannot leak in: the result turns about +y only.
+    tilt = np.array([[1, 0, 0], [0, np.cos(0.2), -np.sin(0.2)], [0, np.sin(0.2), np.cos(0.2)]])
+    r = yaw_of_covariance(p.T @ (q @ tilt.T))
+    np.testing.assert_array_equal(r[1], [0.0, 1.0, 0.0])
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+
+
+def test_every_sensor_levelled_on_the_floor_its_depth_shows(studio: SimulatedStudio) -> None:
+    truth = studio.true_world_from_sensor
+    floors = floors_of(studio)
+    assert set(floors) == set(truth)
+    for sid, floor in floors.items():
+        true_up = invert_pose(truth[sid])[:3, :3] @ np.array([0.0, 1.0, 0.0])
+        assert np.degrees(np.arccos(min(1.0, floor.normal @ true_up))) < 0.05, sid
+        assert abs(-floor.offset - truth[sid][1, 3]) < 0.005, sid  # the sensor's height
+    frames = frames_of(studio)
+    levelled = calibrate_from_body(frames, "front", floors=floors)
+    feet = calibrate_from_body(frames, "front")
+    assert (levelled.floor_from, feet.floor_from) == ("every sensor's depth", "the feet")
+
+    def worst(outcome: CalibrationOutcome) -> tuple[float, float]:
+        errors = errors_against_truth(
+            {s.sensor_id: s.world_from_sensor for s in outcome.sensors}, truth, "front"
+        )
+        return max(e.rotation_deg for e in errors.values()), max(
+            e.translation_mm for e in errors.values()
+        )
+
+    # Regression bounds (measured 0.23 deg, 11.5 mm levelled; 1.07 deg, 33.9 mm from the feet).
+    rot, trans = worst(levelled)
+    assert rot < 0.5 and trans < 20.0, (rot, trans)
+    assert worst(feet)[0] > 2 * rot
+    # Levelled, each sensor keeps the floor: its up is the reference's up.
+    for s in levelled.sensors:
+        sensor_up = s.world_from_sensor[:3, :3] @ floors[s.sensor_id].normal
+        np.testing.assert_allclose(sensor_up, [0.0, 1.0, 0.0], atol=1e-9)
 
 
 def test_poses_and_time_offsets_from_the_body(studio: SimulatedStudio) -> None:
@@ -70,6 +133,7 @@ def test_the_calibration_file_and_the_verdicts(
     assert main(["calibrate", "--from-body", str(rec), "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "verdict (from the body)" in text and out.is_file()
+    assert "(the floor from the feet)" in text  # skeletons only: no depth to level on
     outcome = calibrate_from_body(frames_of(studio), "front")
     assert {s.verdict for s in outcome.sensors} == {"good"}
     assert 0.8 < outcome.sensor_height_m < 1.6
@@ -81,3 +145,24 @@ def test_a_sensor_that_never_sees_a_body_is_named(studio: SimulatedStudio) -> No
     frames["right"] = replace(blind, states=np.zeros_like(blind.states))
     with pytest.raises(CalibrationError, match="sensor right never tracked a body"):
         solve_from_body(frames, "front")
+
+
+def test_a_recording_with_depth_levels_every_sensor(
+    studio: SimulatedStudio, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import json
+
+    from capture.recording.writer import RecordingWriter
+
+    rec = tmp_path / "body_depth.mcap"
+    truth = studio.true_world_from_sensor
+    with RecordingWriter(rec, studio.sensors(), true_sensor_poses=truth) as w:
+        for s in studio.sensors():
+            w.write(studio.background_frame(s.sensor_id))
+        for f in studio.frames(("skeleton",)):
+            w.write(f)
+    out = tmp_path / "cal.toml"
+    assert main(["calibrate", "--from-body", str(rec), "--out", str(out), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["floor_from"] == "every sensor's depth"
+    assert max(s["truth_rotation_deg"] for s in report["sensors"]) < 0.5

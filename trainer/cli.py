@@ -144,6 +144,14 @@ def add_eval_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) 
         help="also calibrate from the body alone (a minute of the salsa and a PRECOG take, "
         "no wand) and report its pose and time-offset errors beside the wand's",
     )
+    cal.add_argument(
+        "--body-floor",
+        default=None,
+        choices=("depth", "feet"),
+        help="with --from-body: level each sensor on the floor its empty-room depth frame "
+        "shows (default, as a recording with depth has it), or place the floor from the "
+        "feet alone (as imported body-tracking files, which have no depth, must)",
+    )
     add_error_model_flag(cal)
     cal.add_argument("--json", action="store_true", help="print JSON instead of text")
     cal.set_defaults(func=run_eval_calibration)

@@ -15,10 +15,14 @@ reference sensor see of one person at once (a T-pose, then free movement).
      reports them swapped; two sensors that both see it swapped agree, which is all a rigid
      fit needs);
    - the pose again from every joint both track, labels resolved, trimmed against outliers.
-3. The floor from the feet: every sensor's lower foot of each frame, in the reference's
-   space, a plane by trimmed total least squares, its normal up, lowered by the foot
-   joint's height; the world frame then follows the wand calibration's conventions
-   (:func:`capture.calibration.solve.world_from_floor`).
+3. The floor. Where every sensor's depth shows it (each sensor's floor plane from its
+   empty-room frame, :class:`SensorFloor`), each sensor is first levelled on it, so that
+   every pair shares its up axis and its floor: the pose of step 2 is then a turn about the
+   vertical and a horizontal shift only, and the world's floor is the reference's. Without
+   depth (imported body-tracking files), the floor from the feet: every sensor's lower foot
+   of each frame, in the reference's space, a plane by trimmed total least squares, its
+   normal up, lowered by the foot joint's height. The world frame then follows the wand
+   calibration's conventions (:func:`capture.calibration.solve.world_from_floor`).
 
 Everything here is pure: the frames come in as arrays.
 """
@@ -27,7 +31,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -35,12 +39,18 @@ from scipy.optimize import minimize_scalar
 
 from capture.arrays import BoolArray, FloatArray, IntArray
 from capture.calibration.extrinsics import chain_parents, parents_first, trimmed_kabsch
-from capture.calibration.solve import CalibrationOutcome, SensorOutcome, world_from_floor
+from capture.calibration.pointcloud import rotation_between
+from capture.calibration.solve import (
+    CalibrationOutcome,
+    SensorOutcome,
+    floor_from_depth,
+    world_from_floor,
+)
 from capture.calibration.wand_sync import SensorTrack, build_track
 from capture.errors import CalibrationError
-from capture.frames import SkeletonFrame
-from capture.geometry import transform_points
-from capture.rigid import DegenerateGeometryError, rotation_of_covariance
+from capture.frames import DepthFrame, Intrinsics, SkeletonFrame
+from capture.geometry import invert_pose, transform_points
+from capture.rigid import DegenerateGeometryError, rotation_of_covariance, yaw_of_covariance
 from capture.skeleton import JOINT_COUNT, MIRROR, TRACKED
 from capture.skeleton import Joint as J
 
@@ -110,6 +120,23 @@ class BodyFrames:
     host_ns: IntArray
     joints: FloatArray
     states: npt.NDArray[np.uint8]
+
+
+@dataclass(frozen=True)
+class SensorFloor:
+    """The floor in one sensor's own space, from its depth: ``normal . p = offset``, the
+    normal up (:func:`capture.calibration.solve.floor_from_depth`)."""
+
+    normal: FloatArray
+    offset: float
+
+    def levelled_from_sensor(self) -> FloatArray:
+        """``(4, 4)``: the least turn taking the normal to +y, then the floor to y = 0 (the
+        sensor's heading about the vertical is kept as it is)."""
+        out = np.eye(4)
+        out[:3, :3] = rotation_between(self.normal, (0.0, 1.0, 0.0))
+        out[1, 3] = -self.offset
+        return out
 
 
 @dataclass(frozen=True)
@@ -260,7 +287,8 @@ def _uncrossed(joints: FloatArray, swapped: BoolArray) -> FloatArray:
 def _centred_cost(a: FloatArray, b: FloatArray) -> float:
     """The robust cost of fitting ``b`` onto ``a`` (``(T, J, 3)``, NaN where unknown), each
     joint about its own mean (a tracker's constant joint offsets do not count); ``inf``
-    with too few pairs."""
+    with too few pairs. Levelled or not, the rotation is free here: restricting it to a
+    turn about the vertical moved no time offset (measured on salsa, eight sensors)."""
     valid = np.isfinite(a[..., 0]) & np.isfinite(b[..., 0])
     if np.count_nonzero(valid) < MIN_COMMON_SAMPLES:
         return float("inf")
@@ -348,9 +376,11 @@ class CentredFit:
     points_used: int
 
 
-def centred_fit(source: FloatArray, target: FloatArray) -> CentredFit:
+def centred_fit(source: FloatArray, target: FloatArray, levelled: bool = False) -> CentredFit:
     """``target_from_source`` from two sensors' joints ``(T, 25, 3)`` (NaN where unknown),
     each joint free to carry its own constant offset between the two trackers.
+    ``levelled``: both are in frames levelled on one floor (:class:`SensorFloor`), so the
+    fit is a turn about +y and a horizontal shift only.
 
     A tracker's joint centres are not the anatomical ones, and two trackers place them
     differently: a constant offset per joint, which a plain fit of all points turns into a
@@ -373,7 +403,8 @@ def centred_fit(source: FloatArray, target: FloatArray) -> CentredFit:
     residual = np.zeros(valid.shape)
     for _ in range(CENTRED_ROUNDS):
         w = np.where(keep, weight[None, :], 0.0)[..., None]
-        rotation, _ = rotation_of_covariance((p * w).reshape(-1, 3).T @ q.reshape(-1, 3))
+        cov = (p * w).reshape(-1, 3).T @ q.reshape(-1, 3)
+        rotation = yaw_of_covariance(cov) if levelled else rotation_of_covariance(cov)[0]
         residual = np.where(valid, np.linalg.norm(p @ rotation.T - q, axis=2), np.nan)
         spread = np.full(JOINT_COUNT, np.inf)
         spread[enough] = np.nanmedian(residual[:, enough], axis=0)  # each has samples
@@ -385,6 +416,8 @@ def centred_fit(source: FloatArray, target: FloatArray) -> CentredFit:
     out = np.eye(4)
     out[:3, :3] = rotation
     out[:3, 3] = (shifts * weight[:, None]).sum(axis=0) / weight.sum()
+    if levelled:
+        out[1, 3] = 0.0  # both floors are y = 0: the depth places them, not the joints
     kept = residual[keep]
     rms = float(np.sqrt(np.mean(kept**2)) * 1e3) if kept.size else float("inf")
     return CentredFit(out, rms, int(np.count_nonzero(keep)))
@@ -421,9 +454,11 @@ def solve_body_pair(
     source_id: str,
     source: Mapping[int, SensorTrack],
     period_s: float = SAMPLE_PERIOD_S,
+    levelled: bool = False,
 ) -> BodyPairSolution:
     """``target_from_source`` and the time offset of one pair of sensors (steps 2 above;
-    both track the torso: :func:`solve_from_body` checks)."""
+    both track the torso: :func:`solve_from_body` checks). ``levelled``: both tracks are
+    in frames levelled on the floor (:func:`centred_fit`)."""
     period = round(period_s * 1e9)
     coarse = _best_coarse(target_id, target, source_id, source, period)
     t0, t1 = _span(target)
@@ -453,13 +488,13 @@ def solve_body_pair(
         swapped = np.zeros(t.size, dtype=bool)
         for _ in range(LABEL_ROUNDS):
             swapped = _swapped(transform_points(transform, b_all), a_all)
-            fit = centred_fit(_uncrossed(b_all, swapped), a_all)
+            fit = centred_fit(_uncrossed(b_all, swapped), a_all, levelled)
             transform = fit.target_from_source
         # The offset once more, on every joint now that the labels are known; then the pose.
         step = round(FINE_STEP_S * 1e9)
         offset = _refine(lambda d: _cost_at(target, source, every, t, d, swapped), offset, step)
         b_all = _positions(source, every, t + offset)
-        fit = centred_fit(_uncrossed(b_all, swapped), a_all)
+        fit = centred_fit(_uncrossed(b_all, swapped), a_all, levelled)
         transform = fit.target_from_source
     except DegenerateGeometryError as exc:
         raise CalibrationError(
@@ -495,16 +530,53 @@ def _common_torso_samples(
     )
 
 
+def sensor_floors(
+    depth: Iterable[DepthFrame], intrinsics: Mapping[str, Intrinsics]
+) -> dict[str, SensorFloor]:
+    """Each sensor's floor from the first of its depth frames given (its empty-room frame,
+    best; a person standing in it leaves the floor the largest plane). A sensor whose frame
+    shows no floor is left out: the floor then comes from the feet, and the outcome's
+    ``floor_from`` says so."""
+    out: dict[str, SensorFloor] = {}
+    for frame in depth:
+        sid = frame.sensor_id
+        if sid in out or sid not in intrinsics:
+            continue
+        try:
+            normal, offset = floor_from_depth(frame.depth_mm, intrinsics[sid], sid)
+        except CalibrationError:
+            continue
+        out[sid] = SensorFloor(normal, offset)
+    return out
+
+
+def _levelling(
+    frames: Mapping[str, BodyFrames], floors: Mapping[str, SensorFloor] | None
+) -> dict[str, FloatArray] | None:
+    """Each sensor's ``levelled_from_sensor`` where every sensor has its floor, else None."""
+    if floors is None or any(sid not in floors for sid in frames):
+        return None
+    return {sid: floors[sid].levelled_from_sensor() for sid in frames}
+
+
 def solve_from_body(
     frames: Mapping[str, BodyFrames],
     reference: str,
     period_s: float = SAMPLE_PERIOD_S,
     on_sensor: Callable[[int, int], None] | None = None,
+    floors: Mapping[str, SensorFloor] | None = None,
 ) -> dict[str, BodySensorSolution]:
     """Every sensor's ``ref_from_sensor`` and time offset from the body (steps 1 and 2).
-    ``on_sensor(done, total)`` after each sensor is solved (a progress line's)."""
+    ``on_sensor(done, total)`` after each sensor is solved (a progress line's). With the
+    floor of every sensor (``floors``), each is levelled on it first (step 3)."""
     if reference not in frames:
         raise CalibrationError(f"reference sensor {reference} is not among {', '.join(frames)}")
+    level = _levelling(frames, floors)
+    if level is not None:
+        frames = {
+            sid: replace(f, joints=transform_points(level[sid], f.joints))
+            for sid, f in frames.items()
+        }
     tracks = {sid: joint_tracks(f) for sid, f in frames.items()}
     for sid, t in tracks.items():
         if not any(j in t for j in LABEL_FREE):
@@ -536,7 +608,7 @@ def solve_from_body(
     order = parents_first(parents, reference)
     for done, sid in enumerate(order, start=1):
         p = parents[sid]
-        pair = solve_body_pair(p, tracks[p], sid, tracks[sid], period_s)
+        pair = solve_body_pair(p, tracks[p], sid, tracks[sid], period_s, level is not None)
         if on_sensor is not None:
             on_sensor(done, len(order))
         offsets[sid] = offsets[p] + pair.offset_ns
@@ -550,6 +622,12 @@ def solve_from_body(
             chain,
             pair.swapped_share,
         )
+    if level is not None:  # back from the levelled frames to the sensors' own
+        ref_from_levelled = invert_pose(level[reference])
+        out = {
+            sid: replace(s, ref_from_sensor=ref_from_levelled @ s.ref_from_sensor @ level[sid])
+            for sid, s in out.items()
+        }
     return {s: out[s] for s in ids}
 
 
@@ -589,15 +667,25 @@ def calibrate_from_body(
     frames: Mapping[str, BodyFrames],
     reference: str,
     on_sensor: Callable[[int, int], None] | None = None,
+    floors: Mapping[str, SensorFloor] | None = None,
 ) -> CalibrationOutcome:
     """Every sensor's ``world_from_sensor`` from the body (see the module docstring), as
-    the wand calibration reports it; ``on_sensor`` as :func:`solve_from_body`'s."""
+    the wand calibration reports it; ``on_sensor`` as :func:`solve_from_body`'s; ``floors``
+    each sensor's floor from its depth, where the recording has it."""
     start = time.perf_counter()
-    solved = solve_from_body(frames, reference, on_sensor=on_sensor)
-    feet = [
-        transform_points(solved[sid].ref_from_sensor, lower_feet(f)) for sid, f in frames.items()
-    ]
-    normal, offset = floor_from_feet(np.concatenate(feet), np.array([0.0, 1.0, 0.0]))
+    solved = solve_from_body(frames, reference, on_sensor=on_sensor, floors=floors)
+    if floors is not None and reference in floors:
+        normal, offset = floors[reference].normal, floors[reference].offset
+        floor_from = (
+            "every sensor's depth" if _levelling(frames, floors) else "the reference's depth"
+        )
+    else:
+        feet = [
+            transform_points(solved[sid].ref_from_sensor, lower_feet(f))
+            for sid, f in frames.items()
+        ]
+        normal, offset = floor_from_feet(np.concatenate(feet), np.array([0.0, 1.0, 0.0]))
+        floor_from = "the feet"
     positions = {sid: s.ref_from_sensor[:3, 3] for sid, s in solved.items()}
     world_from_ref, height = world_from_floor(normal, offset, positions)
     sensors = tuple(
@@ -613,7 +701,7 @@ def calibrate_from_body(
         )
         for sid, s in solved.items()
     )
-    return CalibrationOutcome(reference, sensors, height, time.perf_counter() - start)
+    return CalibrationOutcome(reference, sensors, height, time.perf_counter() - start, floor_from)
 
 
 def body_verdict(samples: int) -> str:

@@ -41,7 +41,7 @@ from capture.calibration.wand_sync import DEFAULT_SAMPLES, build_track
 from capture.camera import depth_to_points
 from capture.errors import CalibrationError
 from capture.frames import DepthFrame, Intrinsics, SkeletonFrame
-from capture.rigid import pose_difference, rotation_angle_deg
+from capture.rigid import DegenerateGeometryError, pose_difference, rotation_angle_deg
 from capture.skeleton import Joint as J
 
 # Verdicts. The wand residual is the RMS distance between paired tip samples after the fit:
@@ -226,6 +226,7 @@ class CalibrationOutcome:
     sensors: tuple[SensorOutcome, ...]
     sensor_height_m: float  # the reference sensor above its floor
     solve_s: float  # time of the solve (after tip detection)
+    floor_from: str = "the reference's depth"  # what placed the floor, for the report
 
     def to_calibration(self, source: str) -> Calibration:
         return Calibration(
@@ -262,16 +263,27 @@ def world_from_reference(
     reference: str,
 ) -> tuple[FloatArray, float]:
     """The world frame from the reference's floor; returns ``world_from_ref`` and its height."""
-    points = depth_to_points(background_mm, intrinsics).astype(np.float64)
+    normal, offset = floor_from_depth(background_mm, intrinsics, reference)
+    return world_from_floor(normal, offset, sensor_positions_in_ref)
+
+
+def floor_from_depth(
+    depth_mm: npt.NDArray[np.uint16], intrinsics: Intrinsics, sensor_id: str
+) -> tuple[FloatArray, float]:
+    """The floor in a sensor's own space from one of its depth frames (the empty room's,
+    best): ``(normal, offset)`` with ``normal . p = offset``, the normal up."""
+    points = depth_to_points(depth_mm, intrinsics).astype(np.float64)
     if points.shape[0] < 1000:
         raise CalibrationError(
-            f"sensor {reference}: its background frame shows too little of the room "
+            f"sensor {sensor_id}: its background frame shows too little of the room "
             f"({points.shape[0]} points) to find the floor"
         )
-    normal, offset = fit_floor_plane(
-        points, np.array([0.0, 1.0, 0.0]), np.random.default_rng(FLOOR_RANSAC_SEED)
-    )
-    return world_from_floor(normal, offset, sensor_positions_in_ref)
+    try:
+        return fit_floor_plane(
+            points, np.array([0.0, 1.0, 0.0]), np.random.default_rng(FLOOR_RANSAC_SEED)
+        )
+    except DegenerateGeometryError as exc:
+        raise CalibrationError(f"sensor {sensor_id}: no floor in its depth frame ({exc})") from exc
 
 
 def world_from_floor(

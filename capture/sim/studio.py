@@ -321,13 +321,9 @@ class SimulatedStudio:
         run = self.runs[sensor_id]
         s, t = run.schedule, run.tracker
         depth_at = set(run.depth_indices.tolist())
-        rng = np.random.default_rng([self._depth_seed, _stable_hash(sensor_id)])
-        pose = self.true_world_from_sensor[sensor_id]
+        rng = self._depth_rng(sensor_id)
         if depth_at and depth:
-            background = background_depth(
-                pose, run.info.intrinsics, self.room, rng, self.range_error(sensor_id)
-            )
-            yield DepthFrame(sensor_id, -1, int(s.device_time_ns[0]) - 1, 0, background, True)
+            yield self._background_frame(sensor_id, rng)
         for i in range(s.frame_index.size):
             if skeleton:
                 yield SkeletonFrame(
@@ -347,6 +343,26 @@ class SimulatedStudio:
                     int(s.host_time_ns[i]),
                     self.render_depth(sensor_id, i, rng),
                 )
+
+    def _depth_rng(self, sensor_id: str) -> np.random.Generator:
+        return np.random.default_rng([self._depth_seed, _stable_hash(sensor_id)])
+
+    def _background_frame(self, sensor_id: str, rng: np.random.Generator) -> DepthFrame:
+        run = self.runs[sensor_id]
+        image = background_depth(
+            self.true_world_from_sensor[sensor_id],
+            run.info.intrinsics,
+            self.room,
+            rng,
+            self.range_error(sensor_id),
+        )
+        t_ns = int(run.schedule.device_time_ns[0]) - 1
+        return DepthFrame(sensor_id, -1, t_ns, 0, image, True)
+
+    def background_frame(self, sensor_id: str) -> DepthFrame:
+        """The sensor's empty-room frame, as its depth stream starts with it (depth modes
+        other than ``none``), whatever the depth mode."""
+        return self._background_frame(sensor_id, self._depth_rng(sensor_id))
 
     def render_depth(
         self, sensor_id: str, index: int, rng: np.random.Generator

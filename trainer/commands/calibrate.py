@@ -79,7 +79,7 @@ def calibrate_recording(
 ) -> tuple[CalibrationOutcome, Recording, float]:
     """Read, detect and solve; returns the outcome, the recording and the total seconds.
     ``progress``: the tip detection's progress line on a terminal."""
-    from capture.calibration.body import body_frames, calibrate_from_body
+    from capture.calibration.body import body_frames, calibrate_from_body, sensor_floors
 
     start = time.perf_counter()
     rec = Recording(path)
@@ -94,9 +94,15 @@ def calibrate_recording(
     try:
         if from_body:
             frames = body_frames(skeletons)
+            # Each sensor's floor from its empty-room frame where the recording has one
+            # (imported body-tracking files have none: the floor then comes from the feet).
+            intrinsics = {s.sensor_id: s.intrinsics for s in rec.sensors}
+            floors = sensor_floors(rec.background_frames().values(), intrinsics)
             others = max(1, len(frames) - 1)
             with ProgressBar("solving from the body, sensors", others, enabled=shown) as solving:
-                outcome = calibrate_from_body(frames, ref, lambda done, _: solving.update(done))
+                outcome = calibrate_from_body(
+                    frames, ref, lambda done, _: solving.update(done), floors or None
+                )
         else:
             data = gather_calibration_data(sensors, skeletons, counted, path.name)
             bar.close()
@@ -154,6 +160,7 @@ def outcome_report(outcome: CalibrationOutcome, rec: Recording, total_s: float) 
     return {
         "reference": outcome.reference,
         "reference_height_m": round(outcome.sensor_height_m, 4),
+        "floor_from": outcome.floor_from,
         "solve_s": round(outcome.solve_s, 3),
         "total_s": round(total_s, 3),
         "verdict_rule": VERDICT_RULE,
@@ -176,7 +183,8 @@ def report_text(report: dict[str, Any]) -> str:
         line += "  " + (" -> ".join(s["chained_through"]) or "-")
         lines.append(line)
     lines.append(
-        f"reference {report['reference']}, {report['reference_height_m']:.3f} m above the floor"
+        f"reference {report['reference']}, {report['reference_height_m']:.3f} m above the floor "
+        f"(the floor from {report['floor_from']})"
     )
     lines.append(report["verdict_rule"])
     if has_truth:

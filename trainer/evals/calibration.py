@@ -110,11 +110,15 @@ def _body_clip(name: str) -> Any:
 
 
 def body_calibration_run(
-    clip_name: str, layout_name: str, seed: int, error_model: str = "kinect2"
+    clip_name: str,
+    layout_name: str,
+    seed: int,
+    error_model: str = "kinect2",
+    floor: str = "depth",
 ) -> dict[str, Any]:
     """Simulate ``clip_name``'s motion in a studio, calibrate from the body alone, and
     compare every sensor's pose and time offset with the truth."""
-    from capture.calibration.body import body_frames, calibrate_from_body
+    from capture.calibration.body import body_frames, calibrate_from_body, sensor_floors
 
     layout = load_layout(layout_name)
     config = SimulationConfig(
@@ -122,7 +126,14 @@ def body_calibration_run(
     )
     studio = SimulatedStudio(_body_clip(clip_name), layout, config)
     skeletons = (f for f in studio.frames(("skeleton",)) if isinstance(f, SkeletonFrame))
-    outcome = calibrate_from_body(body_frames(skeletons), layout.reference_sensor)
+    # The floor from each sensor's empty-room frame, as a recording with depth has it, or
+    # from the feet alone, as imported body-tracking files must.
+    infos = studio.sensors()
+    floors = None
+    if floor == "depth":
+        backgrounds = [studio.background_frame(s.sensor_id) for s in infos]
+        floors = sensor_floors(backgrounds, {s.sensor_id: s.intrinsics for s in infos})
+    outcome = calibrate_from_body(body_frames(skeletons), layout.reference_sensor, floors=floors)
     errors = errors_against_truth(
         {s.sensor_id: s.world_from_sensor for s in outcome.sensors},
         studio.true_world_from_sensor,
@@ -163,14 +174,18 @@ def body_calibration_run(
 
 
 def evaluate_body(
-    seeds: list[int], layouts: list[str], bar: ProgressBar, error_model: str = "kinect2"
+    seeds: list[int],
+    layouts: list[str],
+    bar: ProgressBar,
+    error_model: str = "kinect2",
+    floor: str = "depth",
 ) -> dict[str, Any]:
     runs = []
     for clip_name in BODY_CLIPS:
         for layout_name in layouts:
             for seed in seeds:
                 bar.note(f"  from the body: {clip_name}, {layout_name}, seed {seed} ...")
-                runs.append(body_calibration_run(clip_name, layout_name, seed, error_model))
+                runs.append(body_calibration_run(clip_name, layout_name, seed, error_model, floor))
                 bar.step()
     keys = ("rotation_deg", "translation_mm", "offset_error_ms")
     worst = {
@@ -185,13 +200,24 @@ def evaluate_body(
         for v in r["sensors"].values()
     )
     total = sum(len(r["sensors"]) for r in runs)
-    return {"runs": runs, "worst": worst, "sensors_within_goals": within, "sensors": total}
+    return {
+        "floor": floor,
+        "runs": runs,
+        "worst": worst,
+        "sensors_within_goals": within,
+        "sensors": total,
+    }
 
 
 def body_text(result: dict[str, Any]) -> str:
     lines = [
         "calibration from the body (no wand): "
-        f"{BODY_SECONDS:g} s of motion after a {BODY_TPOSE_S:g} s T-pose (or the whole clip)",
+        f"{BODY_SECONDS:g} s of motion after a {BODY_TPOSE_S:g} s T-pose (or the whole clip); "
+        + (
+            "each sensor levelled on the floor its depth shows"
+            if result["floor"] == "depth"
+            else "the floor from the feet"
+        ),
         f"{'clip':8s}{'layout':>7s}{'seed':>5s}  {'worst rot':>9s}{'worst pos':>11s}"
         f"{'worst offset':>14s}  per sensor: rot deg / pos mm / offset ms",
     ]
@@ -290,10 +316,16 @@ def _seeds(value: str | list[int]) -> list[int]:
 def run_eval_calibration(args: argparse.Namespace) -> int:
     seeds = _seeds(args.seeds)
     layouts = list(layout_names(args.layout))
+    if args.body_floor is not None and not args.from_body:
+        raise UserError("--body-floor goes with --from-body")
     runs = len(layouts) * len(seeds) * (1 + (len(BODY_CLIPS) if args.from_body else 0))
     with ProgressBar("evaluating", runs, enabled=False if args.json else None) as bar:
         results = [evaluate(name, seeds, args.icp, bar, args.error_model) for name in layouts]
-        body = evaluate_body(seeds, layouts, bar, args.error_model) if args.from_body else None
+        body = (
+            evaluate_body(seeds, layouts, bar, args.error_model, args.body_floor or "depth")
+            if args.from_body
+            else None
+        )
     if args.json:
         print(json.dumps(results if body is None else {"wand": results, "body": body}, indent=2))
     else:
