@@ -59,8 +59,14 @@ from capture.skeleton import Joint as J
 LABEL_FREE: tuple[int, ...] = (J.SpineBase, J.SpineMid, J.SpineShoulder, J.Neck, J.Head)
 # Paired joints on the left side (their mirrors are the right side's).
 LEFT_JOINTS: tuple[int, ...] = tuple(j for j in range(JOINT_COUNT) if MIRROR[j] > j)
-# Samples every 50 ms, as for the wand; every one of a minute of movement is used.
-SAMPLE_PERIOD_S = 0.05
+# Samples every 43.7 ms; every one of a minute of movement is used. The period is no
+# simple multiple of a 30 fps frame (33.3 ms): a sample between two frames is interpolated,
+# which averages their noise by an amount that depends on where in the frame it falls. At
+# 50 ms (1.5 frames) the samples fall at two phases only, and the offset search then
+# prefers the offsets that put them mid-frame, up to 8 ms from the truth; at 1.311 frames
+# the phases spread evenly and the pull cancels (the median offset error halved in every
+# clip and error model of `dojo eval calibration --from-body`: docs/calibration.md).
+SAMPLE_PERIOD_S = 0.0437
 # The coarse offset is searched this far either way: files of sensors started by hand, or
 # delivery latencies; the speed curves are sampled every COARSE_STEP_S for it.
 COARSE_OFFSET_S = 3.0
@@ -80,8 +86,9 @@ FINE_STEP_S = 0.005
 FINE_TOLERANCE_S = 0.0002
 # The offset's cost is robust beyond this residual (m): about a tracker's joint error.
 OFFSET_COST_SCALE_M = 0.05
-# Fewest common samples (50 ms apart) of the torso for a pair to be solved: 20 s.
-MIN_COMMON_SAMPLES = 400
+# Fewest common samples of the torso for a pair to be solved: 20 s.
+MIN_COMMON_S = 20.0
+MIN_COMMON_SAMPLES = round(MIN_COMMON_S / SAMPLE_PERIOD_S)
 # Rounds of label resolution and refit.
 LABEL_ROUNDS = 2
 # The final fit (centred_fit): a joint needs this many samples seen by both sensors to take
@@ -102,8 +109,8 @@ MIN_FLOOR_POINTS = 100
 # foot's height in the CMU salsa takes 60_01, 60_02 and 60_03 (3.2, 3.0 and 3.0 cm); in
 # 61_01 it is 4.2 cm, in PRECOG Seq1_1, Seq1_2 and Seq1_10 7.2, 1.3 and 2.3 cm.
 FOOT_ABOVE_FLOOR_M = 0.03
-# Verdict: 30 s of common view (50 ms samples) is good, the minimum (20 s) a check.
-GOOD_BODY_SAMPLES = 600
+# Verdict: 30 s of common view is good, the minimum (20 s) a check.
+GOOD_BODY_SAMPLES = round(30.0 / SAMPLE_PERIOD_S)
 BODY_VERDICT_RULE = (
     "verdict (from the body): good = 30 s or more seen with its parent sensor; check = "
     "20-30 s; the residual is the trackers' own joint error, not the calibration's"
@@ -467,7 +474,7 @@ def solve_body_pair(
     if end - start < MIN_COMMON_SAMPLES * period:
         raise CalibrationError(
             f"sensors {target_id} and {source_id} see the body together for only "
-            f"{max(0, end - start) / 1e9:.1f} s, need {MIN_COMMON_SAMPLES * period_s:.0f} s"
+            f"{max(0, end - start) / 1e9:.1f} s, need {MIN_COMMON_S:.0f} s"
         )
     t = np.arange(start, end, period, dtype=np.int64)
     offset = fine_offset_ns(target, source, t, coarse)
@@ -596,7 +603,7 @@ def solve_from_body(
     if lost:
         raise CalibrationError(
             f"sensors {', '.join(lost)} see the body together with no chain of sensors "
-            f"reaching {reference} for {MIN_COMMON_SAMPLES * period_s:.0f} s: move where "
+            f"reaching {reference} for {MIN_COMMON_S:.0f} s: move where "
             "neighbouring sensors see you at once"
         )
     out = {
