@@ -59,14 +59,13 @@ from capture.skeleton import Joint as J
 LABEL_FREE: tuple[int, ...] = (J.SpineBase, J.SpineMid, J.SpineShoulder, J.Neck, J.Head)
 # Paired joints on the left side (their mirrors are the right side's).
 LEFT_JOINTS: tuple[int, ...] = tuple(j for j in range(JOINT_COUNT) if MIRROR[j] > j)
-# Samples every 43.7 ms; every one of a minute of movement is used. The period is no
-# simple multiple of a 30 fps frame (33.3 ms): a sample between two frames is interpolated,
-# which averages their noise by an amount that depends on where in the frame it falls. At
-# 50 ms (1.5 frames) the samples fall at two phases only, and the offset search then
-# prefers the offsets that put them mid-frame, up to 8 ms from the truth; at 1.311 frames
-# the phases spread evenly and the pull cancels (the median offset error halved in every
-# clip and error model of `dojo eval calibration --from-body`: docs/calibration.md).
-SAMPLE_PERIOD_S = 0.0437
+# Samples every 21.3 ms, 0.639 of a 30 fps frame: more than one a frame, so that every
+# frame's motion counts, and in no simple ratio to the frame, so that the samples fall
+# evenly over its phases. A sample between two frames is interpolated, which averages their
+# noise by an amount that depends on where in the frame it falls: at 50 ms (1.5 frames) the
+# samples fell at two phases only and the offset search preferred offsets putting them
+# mid-frame, up to 8 ms from the truth (docs/calibration.md, "From the body").
+SAMPLE_PERIOD_S = 0.0213
 # The coarse offset is searched this far either way: files of sensors started by hand, or
 # delivery latencies; the speed curves are sampled every COARSE_STEP_S for it.
 COARSE_OFFSET_S = 3.0
