@@ -198,9 +198,9 @@ def report_text(report: dict[str, Any]) -> str:
             f"verdict {report['ready_after_wand_s']:.2f} s after the last frame"
         )
     else:
+        reading = "reading" if report.get("from_body") else "reading and tip detection"
         lines.append(
-            f"solve {report['solve_s']:.2f} s, total with reading and tip detection "
-            f"{report['total_s']:.1f} s"
+            f"solve {report['solve_s']:.2f} s, total with {reading} {report['total_s']:.1f} s"
         )
     return "\n".join(lines)
 
@@ -235,6 +235,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
         from capture.calibration.body import BODY_VERDICT_RULE
 
         report["verdict_rule"] = BODY_VERDICT_RULE
+        report["from_body"] = True
     try:
         write_calibration(outcome.to_calibration(Path(args.recording).name), out, args.force)
     except (CalibrationFileError, FileExistsError) as exc:
