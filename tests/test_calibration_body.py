@@ -166,3 +166,12 @@ def test_a_recording_with_depth_levels_every_sensor(
     report = json.loads(capsys.readouterr().out)
     assert report["floor_from"] == "every sensor's depth"
     assert max(s["truth_rotation_deg"] for s in report["sensors"]) < 0.5
+
+
+def test_a_depth_floor_that_is_not_under_the_feet_is_not_used(studio: SimulatedStudio) -> None:
+    floors = floors_of(studio)
+    table = floors["left"]  # a table top 0.7 m up, taken for the floor
+    floors["left"] = SensorFloor(table.normal, table.offset + 0.7)
+    outcome = calibrate_from_body(frames_of(studio), "front", floors=floors)
+    assert outcome.floor_from.startswith("the reference's depth; left's depth floor lies 0.6")
+    assert outcome.floor_from.endswith("m above its feet, not used")

@@ -108,6 +108,10 @@ MIN_FLOOR_POINTS = 100
 # foot's height in the CMU salsa takes 60_01, 60_02 and 60_03 (3.2, 3.0 and 3.0 cm); in
 # 61_01 it is 4.2 cm, in PRECOG Seq1_1, Seq1_2 and Seq1_10 7.2, 1.3 and 2.3 cm.
 FOOT_ABOVE_FLOOR_M = 0.03
+# A depth floor whose plane lies farther than this from where the feet put it is not the
+# floor the person stands on (a table or a stage edge seen as the largest level plane);
+# the foot joint's own height varies by centimetres, a wrong plane by tens of them.
+FLOOR_CHECK_M = 0.25
 # Verdict: 30 s of common view is good, the minimum (20 s) a check.
 GOOD_BODY_SAMPLES = round(30.0 / SAMPLE_PERIOD_S)
 BODY_VERDICT_RULE = (
@@ -669,6 +673,26 @@ def floor_from_feet(points: FloatArray, up_hint: FloatArray) -> tuple[FloatArray
     return normal, float(normal @ centre) - FOOT_ABOVE_FLOOR_M
 
 
+def _floors_under_the_feet(
+    frames: Mapping[str, BodyFrames], floors: Mapping[str, SensorFloor] | None
+) -> tuple[dict[str, SensorFloor] | None, str]:
+    """The floors that lie under the person's feet, and a note naming any that do not (a
+    table or a platform taken for the floor): the median height of a sensor's lower foot
+    above its depth floor must be within FLOOR_CHECK_M of a foot joint's usual height."""
+    if floors is None:
+        return None, ""
+    kept, doubted = {}, []
+    for sid, floor in floors.items():
+        feet = lower_feet(frames[sid]) if sid in frames else np.zeros((0, 3))
+        height = float(np.median(feet @ floor.normal - floor.offset)) if feet.size else None
+        if height is None or abs(height - FOOT_ABOVE_FLOOR_M) <= FLOOR_CHECK_M:
+            kept[sid] = floor  # no feet seen: nothing to doubt it by
+        else:
+            where = f"{height:.2f} m below" if height > 0 else f"{-height:.2f} m above"
+            doubted.append(f"{sid}'s depth floor lies {where} its feet, not used")
+    return kept, "; ".join(doubted)
+
+
 def calibrate_from_body(
     frames: Mapping[str, BodyFrames],
     reference: str,
@@ -679,6 +703,7 @@ def calibrate_from_body(
     the wand calibration reports it; ``on_sensor`` as :func:`solve_from_body`'s; ``floors``
     each sensor's floor from its depth, where the recording has it."""
     start = time.perf_counter()
+    floors, doubted = _floors_under_the_feet(frames, floors)
     solved = solve_from_body(frames, reference, on_sensor=on_sensor, floors=floors)
     if floors is not None and reference in floors:
         normal, offset = floors[reference].normal, floors[reference].offset
@@ -692,6 +717,8 @@ def calibrate_from_body(
         ]
         normal, offset = floor_from_feet(np.concatenate(feet), np.array([0.0, 1.0, 0.0]))
         floor_from = "the feet"
+    if doubted:
+        floor_from += f"; {doubted}"
     positions = {sid: s.ref_from_sensor[:3, 3] for sid, s in solved.items()}
     world_from_ref, height = world_from_floor(normal, offset, positions)
     sensors = tuple(
