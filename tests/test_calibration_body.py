@@ -175,3 +175,35 @@ def test_a_depth_floor_that_is_not_under_the_feet_is_not_used(studio: SimulatedS
     outcome = calibrate_from_body(frames_of(studio), "front", floors=floors)
     assert outcome.floor_from.startswith("the reference's depth; left's depth floor lies 0.6")
     assert outcome.floor_from.endswith("m above its feet, not used")
+
+
+def test_icp_after_the_body_only_between_sensors_that_see_the_same_surfaces(
+    studio: SimulatedStudio, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import json
+
+    from capture.frames import DepthFrame
+    from capture.recording.writer import RecordingWriter
+
+    rec = tmp_path / "body_icp.mcap"
+    with RecordingWriter(
+        rec, studio.sensors(), true_sensor_poses=studio.true_world_from_sensor
+    ) as w:
+        for s in studio.sensors():
+            w.write(studio.background_frame(s.sensor_id))
+        for f in studio.frames(("skeleton",)):
+            w.write(f)
+            # One depth frame of the T-pose hold per sensor, 1 s in: the cloud ICP needs.
+            if f.frame_index == 30:
+                rng = np.random.default_rng(0)
+                image = studio.render_depth(f.sensor_id, 30, rng)
+                w.write(DepthFrame(f.sensor_id, 30, f.device_time_ns, f.host_time_ns, image))
+    out = tmp_path / "cal.toml"
+    argv = ["calibrate", "--from-body", "--icp", str(rec), "--out", str(out), "--json"]
+    assert main(argv) == 0
+    report = json.loads(capsys.readouterr().out)
+    icp = {s["sensor"]: s.get("icp") for s in report["sensors"]}
+    assert icp["front"] is None  # the reference
+    # The four sensors stand 90 degrees apart: none sees enough of another's surfaces.
+    for sid in ("left", "back", "right"):
+        assert not icp[sid]["applied"] and "deg apart" in icp[sid]["reason"], icp[sid]

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 
 import numpy as np
@@ -41,6 +41,7 @@ from capture.calibration.wand_sync import DEFAULT_SAMPLES, build_track
 from capture.camera import depth_to_points
 from capture.errors import CalibrationError
 from capture.frames import DepthFrame, Intrinsics, SkeletonFrame
+from capture.geometry import invert_pose
 from capture.rigid import DegenerateGeometryError, pose_difference, rotation_angle_deg
 from capture.skeleton import Joint as J
 
@@ -60,6 +61,11 @@ TPOSE_PICK_DELAY_S = 0.8
 # overlap too little to be trusted and the wand solution is kept.
 ICP_MAX_CORRECTION_DEG = 2.0
 ICP_MAX_CORRECTION_M = 0.03
+# After a calibration from the body, ICP only between sensors whose views lie this close,
+# so that both see mostly the same surfaces: 45 degrees apart it took body starts of
+# 5-15 mm to 2-4 mm, 90 degrees apart it slid them 15-20 mm within the guard above
+# (docs/calibration.md, "From the body").
+ICP_BODY_MAX_VIEW_DEG = 60.0
 # The floor fit accepts planes tilted up to this much from the sensor's own up axis.
 FLOOR_RANSAC_SEED = 0
 
@@ -310,7 +316,7 @@ def world_from_floor(
 
 
 def _refine_with_icp(
-    ref: SensorData, other: SensorData, ref_from_sensor: FloatArray
+    ref: SensorData, other: SensorData, ref_from_sensor: FloatArray, start: str = "wand"
 ) -> tuple[FloatArray, IcpOutcome]:
     def cloud(d: SensorData) -> FloatArray | None:
         if d.tpose_depth_mm is None or d.background_mm is None or d.tpose_skeleton is None:
@@ -348,9 +354,34 @@ def _refine_with_icp(
         trans_mm,
         result.rms_m * 1000,
         plane_deg,
-        "applied" if ok else "correction too large: wand solution kept",
+        "applied" if ok else f"correction too large: {start} solution kept",
     )
     return (result.target_from_source if ok else ref_from_sensor), outcome
+
+
+def refine_body_with_icp(outcome: CalibrationOutcome, data: CalibrationData) -> CalibrationOutcome:
+    """A calibration from the body refined by ICP on the T-pose clouds, against the
+    reference, for the sensors whose view lies within ICP_BODY_MAX_VIEW_DEG of the
+    reference's (the others keep their pose, and their report says why)."""
+    world = {s.sensor_id: s.world_from_sensor for s in outcome.sensors}
+    ref = outcome.reference
+    refined = []
+    for s in outcome.sensors:
+        if s.sensor_id == ref:
+            refined.append(s)
+            continue
+        ref_from_sensor = invert_pose(world[ref]) @ s.world_from_sensor
+        view_deg = float(np.degrees(np.arccos(np.clip(ref_from_sensor[2, 2], -1.0, 1.0))))
+        if view_deg > ICP_BODY_MAX_VIEW_DEG:
+            reason = f"views {view_deg:.0f} deg apart: too little surface seen by both"
+            nan = float("nan")
+            refined.append(replace(s, icp=IcpOutcome(False, 0.0, 0.0, nan, nan, reason)))
+            continue
+        new, icp_outcome = _refine_with_icp(
+            data.sensors[ref], data.sensors[s.sensor_id], ref_from_sensor, "body"
+        )
+        refined.append(replace(s, world_from_sensor=world[ref] @ new, icp=icp_outcome))
+    return replace(outcome, sensors=tuple(refined))
 
 
 def calibrate(

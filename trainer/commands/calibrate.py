@@ -57,14 +57,16 @@ def add_calibrate_command(sub: argparse._SubParsersAction[argparse.ArgumentParse
         "--icp",
         action="store_true",
         help="refine each pose with ICP on the T-pose point clouds (off by default: "
-        "see docs/calibration.md for why)",
+        "see docs/calibration.md for why; with --from-body, only sensors whose view is "
+        "within 60 degrees of the reference's)",
     )
     cal.add_argument(
         "--from-body",
         action="store_true",
         help="no wand: find each sensor's time offset and pose from what the sensors see of "
-        "one person at once (a T-pose, then 20 s or more of free movement), the floor from "
-        "the feet (docs/calibration.md, 'From the body')",
+        "one person at once (a T-pose, then 20 s or more of free movement), each sensor "
+        "levelled on the floor its empty-room depth frame shows, else the floor from the "
+        "feet (docs/calibration.md, 'From the body')",
     )
     cal.add_argument("--json", action="store_true", help="print JSON instead of text")
     cal.set_defaults(func=run_calibrate)
@@ -80,6 +82,7 @@ def calibrate_recording(
     """Read, detect and solve; returns the outcome, the recording and the total seconds.
     ``progress``: the tip detection's progress line on a terminal."""
     from capture.calibration.body import body_frames, calibrate_from_body, sensor_floors
+    from capture.calibration.solve import refine_body_with_icp
 
     start = time.perf_counter()
     rec = Recording(path)
@@ -89,11 +92,12 @@ def calibrate_recording(
     depths = (f for f in rec.frames(kinds={"depth"}) if isinstance(f, DepthFrame))
     total = sum(n for topic, n in rec.message_counts.items() if topic.endswith("/depth"))
     shown = None if progress else False
-    bar = ProgressBar("finding the wand", total, enabled=shown)
+    bar = ProgressBar("reading depth" if from_body else "finding the wand", total, enabled=shown)
     counted = (f for _, f in bar.over(enumerate(depths, 1), lambda item: item[0]))
     try:
         if from_body:
-            frames = body_frames(skeletons)
+            skeleton_frames = list(skeletons)
+            frames = body_frames(skeleton_frames)
             # Each sensor's floor from its empty-room frame where the recording has one
             # (imported body-tracking files have none: the floor then comes from the feet).
             intrinsics = {s.sensor_id: s.intrinsics for s in rec.sensors}
@@ -103,6 +107,9 @@ def calibrate_recording(
                 outcome = calibrate_from_body(
                     frames, ref, lambda done, _: solving.update(done), floors or None
                 )
+            if use_icp:  # the T-pose clouds: the recording's depth frames read once
+                data = gather_calibration_data(sensors, skeleton_frames, counted, path.name)
+                outcome = refine_body_with_icp(outcome, data)
         else:
             data = gather_calibration_data(sensors, skeletons, counted, path.name)
             bar.close()
@@ -182,6 +189,17 @@ def report_text(report: dict[str, Any]) -> str:
             line += f"{s['truth_rotation_deg']:8.3f}deg{s['truth_translation_mm']:8.2f}mm"
         line += "  " + (" -> ".join(s["chained_through"]) or "-")
         lines.append(line)
+    for s in report["sensors"]:
+        icp = s.get("icp")
+        if icp is not None:
+            lines.append(
+                f"ICP {s['sensor']}: "
+                + (
+                    f"applied, moved {icp['correction_deg']:.3f} deg, {icp['correction_mm']:.1f} mm"
+                    if icp["applied"]
+                    else f"not applied ({icp['reason']})"
+                )
+            )
     lines.append(
         f"reference {report['reference']}, {report['reference_height_m']:.3f} m above the floor "
         f"(the floor from {report['floor_from']})"
@@ -210,8 +228,8 @@ def run_calibrate(args: argparse.Namespace) -> int:
     out = check_output_path(args.out, suffix=".toml", inputs=inputs)
     if out.exists() and not args.force:
         raise UserError(f"{out} exists; pass --force to replace it")
-    if args.from_body and (args.icp or args.studio):
-        raise UserError("--from-body reads a recording of the body: without --icp or --studio")
+    if args.from_body and args.studio:
+        raise UserError("--from-body reads a recording of the body: give it, not --studio")
     live = None
     if args.studio:
         from trainer.studio_network import gather_wand_recording
