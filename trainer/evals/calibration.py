@@ -158,6 +158,7 @@ def body_calibration_run(
         "seed": seed,
         "seconds": studio.end_s,
         "solve_s": outcome.solve_s,
+        "floor_from": outcome.floor_from,
         "sensors": {
             s.sensor_id: {
                 "rotation_deg": errors[s.sensor_id].rotation_deg,
