@@ -48,3 +48,55 @@ def simulated_session(
         log=lambda _text: None,
         **kw,
     )
+
+
+def session_with_node_processes(
+    request: TrainRequest, node_arguments: dict[str, list[str]], window: Any
+) -> Any:
+    """A networked session (``train_networked_once``) on loopback whose nodes are real
+    ``dojo node`` processes, one per sensor id with its own arguments (``--server`` and
+    ``--id`` added), started once the server listens and stopped after: its result."""
+    import subprocess
+    import sys
+
+    from capture.layout import load_layout
+    from capture.net.studio_file import NodeEntry, ServerConfig, StudioFile
+    from trainer.session.service import train_networked_once
+
+    layout = load_layout("four")
+    assert set(node_arguments) == set(layout.sensor_ids)
+    studio = StudioFile(
+        "four",
+        layout,
+        ServerConfig("tcp://127.0.0.1:0"),
+        tuple(NodeEntry(s) for s in layout.sensor_ids),
+    )
+    root = Path(__file__).resolve().parents[1]
+    procs: list[subprocess.Popen[bytes]] = []
+
+    def start_nodes(endpoint: str) -> None:
+        for sid, arguments in node_arguments.items():
+            command = [sys.executable, "-m", "trainer.commands.node", "node", *arguments]
+            procs.append(
+                subprocess.Popen(
+                    [*command, "--server", endpoint, "--id", sid],
+                    cwd=root,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
+            )
+
+    try:
+        return train_networked_once(
+            request,
+            studio,
+            window=window,
+            on_listening=start_nodes,
+            wait_for_nodes_s=15.0,
+            log=lambda _t: None,
+        )
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=10)

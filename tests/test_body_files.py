@@ -247,31 +247,11 @@ def test_a_studio_of_body_tracking_files_calibrates_reconstructs_and_trains(
 def _train_from_replaying_nodes(rec: Path, cal: Path, tmp_path: Path) -> None:
     """A networked session whose four nodes each replay their sensor of the imported
     recording (``dojo node --driver replay:rec.mcap --id ...``), with the body calibration."""
-    import subprocess
-    import sys
+    from studio_helpers import session_with_node_processes
 
     from capture.layout import load_layout
-    from capture.net.studio_file import NodeEntry, ServerConfig, StudioFile
     from trainer.session.file import read_session
-    from trainer.session.service import TrainRequest, train_networked_once
-
-    layout = load_layout("four")
-    studio = StudioFile(
-        "replayed", layout, ServerConfig("tcp://127.0.0.1:0"),
-        tuple(NodeEntry(s) for s in layout.sensor_ids),
-    )  # fmt: skip
-    root = Path(__file__).resolve().parents[1]
-    procs: list[subprocess.Popen[bytes]] = []
-
-    def start_nodes(endpoint: str) -> None:
-        for sid in layout.sensor_ids:
-            command = [sys.executable, "-m", "trainer.commands.node", "node", "--driver",
-                       f"replay:{rec}", "--id", sid, "--server", endpoint]  # fmt: skip
-            procs.append(
-                subprocess.Popen(
-                    command, cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-                )
-            )
+    from trainer.session.service import TrainRequest
 
     class Screen:  # headless: draws nothing, sends no command
         def draw(self, snapshot: object) -> None: ...
@@ -283,20 +263,12 @@ def _train_from_replaying_nodes(rec: Path, cal: Path, tmp_path: Path) -> None:
 
         def play(self, cues: list[Any], muted: bool) -> None: ...
 
-    try:
-        result = train_networked_once(
-            TrainRequest("Ana", "salsa-basic", tmp_path / "data", calibration_file=cal),
-            studio,
-            window=Screen(),
-            on_listening=start_nodes,
-            wait_for_nodes_s=15.0,
-            log=lambda _t: None,
-        )
-    finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            p.wait(timeout=10)
+    layout = load_layout("four")
+    result = session_with_node_processes(
+        TrainRequest("Ana", "salsa-basic", tmp_path / "data", calibration_file=cal),
+        {sid: ["--driver", f"replay:{rec}"] for sid in layout.sensor_ids},
+        Screen(),
+    )
     assert result.outcome.complete, result.outcome.reason
     assert result.outcome.score is not None
     # The nodes play the salsa take 61_01 from its T-pose on, the routine is the basic step:

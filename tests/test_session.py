@@ -451,67 +451,22 @@ def test_menu_picks_a_routine_with_the_arrow_keys(data_dir: Path) -> None:
 def test_a_session_over_the_network_with_four_node_processes(
     data_dir: Path, four_calibration: Path, tmp_path: Path
 ) -> None:
-    import subprocess
-    import sys
-
-    from capture.layout import load_layout
-    from capture.net.studio_file import NodeEntry, ServerConfig, StudioFile
-    from trainer.session.service import train_networked_once
+    from studio_helpers import session_with_node_processes
 
     layout = load_layout("four")
-    studio = StudioFile(
-        "four",
-        layout,
-        ServerConfig("tcp://127.0.0.1:0"),
-        tuple(NodeEntry(s) for s in layout.sensor_ids),
-    )
     root = Path(__file__).resolve().parents[1]
-    procs: list[subprocess.Popen[bytes]] = []
-
-    def start_nodes(endpoint: str) -> None:
-        # Each node plays its sensor of the simulated four-sensor studio (installation 0,
-        # the calibration's): a 2 s T-pose, then a real PRECOG sequence.
-        for k, sid in enumerate(layout.sensor_ids):
-            procs.append(
-                subprocess.Popen(
-                    [
-                        sys.executable,
-                        "-m",
-                        "trainer.commands.node",
-                        "node",
-                        "--driver",
-                        f"sim:{k}",
-                        "--server",
-                        endpoint,
-                        "--id",
-                        sid,
-                        "--layout",
-                        "four",
-                        "--seconds",
-                        "7",
-                        "--motion",
-                        str(root / "assets" / "clips" / "Seq1_1.csv"),
-                    ],
-                    cwd=root,
-                    stdout=subprocess.DEVNULL,
-                    stderr=subprocess.DEVNULL,
-                )
-            )
-
-    try:
-        result = train_networked_once(
-            TrainRequest("Kim", "test-one-kick", data_dir, calibration_file=four_calibration),
-            studio,
-            window=ScriptedScreen(),
-            on_listening=start_nodes,
-            wait_for_nodes_s=15.0,
-            log=lambda _t: None,
-        )
-    finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            p.wait(timeout=10)
+    # Each node plays its sensor of the simulated four-sensor studio (installation 0, the
+    # calibration's): a 2 s T-pose, then a real PRECOG sequence.
+    motion = str(root / "assets" / "clips" / "Seq1_1.csv")
+    nodes = {
+        sid: ["--driver", f"sim:{k}", "--layout", "four", "--seconds", "7", "--motion", motion]
+        for k, sid in enumerate(layout.sensor_ids)
+    }
+    result = session_with_node_processes(
+        TrainRequest("Kim", "test-one-kick", data_dir, calibration_file=four_calibration),
+        nodes,
+        ScriptedScreen(),
+    )
     assert result.outcome.complete, result.outcome.reason
     assert result.outcome.score is not None
     # The nodes play performer 1's whole sequence, not the kick: scored, and not as one.
