@@ -207,3 +207,64 @@ def test_icp_after_the_body_only_between_sensors_that_see_the_same_surfaces(
     # The four sensors stand 90 degrees apart: none sees enough of another's surfaces.
     for sid in ("left", "back", "right"):
         assert not icp[sid]["applied"] and "deg apart" in icp[sid]["reason"], icp[sid]
+
+
+def test_icp_after_the_body_refines_a_neighbour_45_degrees_away() -> None:
+    from capture.calibration.solve import (
+        CalibrationData,
+        CalibrationOutcome,
+        SensorData,
+        SensorOutcome,
+        refine_body_with_icp,
+    )
+
+    clip = load_motion(str(DEMO_CLIP), DEMO_CLIP_FPS)
+    eight = SimulatedStudio(
+        clip, load_layout("eight"), SimulationConfig(seconds=0.5, seed=0, tpose_seconds=1.0)
+    )
+    truth = eight.true_world_from_sensor
+    skeletons = {
+        f.sensor_id: f
+        for f in eight.frames(("skeleton",))
+        if isinstance(f, SkeletonFrame) and f.frame_index == 15  # half a second in
+    }
+    data = {}
+    for s in eight.sensors():
+        sid = s.sensor_id
+        tpose = None
+        if sid in ("front", "front_left"):  # the T-pose clouds of these two only
+            tpose = eight.render_depth(sid, 15, np.random.default_rng(1))
+        data[sid] = SensorData(
+            sid,
+            s.intrinsics,
+            background_mm=eight.background_frame(sid).depth_mm,
+            tpose_depth_mm=tpose,
+            tpose_skeleton=skeletons[sid] if tpose is not None else None,
+        )
+    # A body calibration 12 mm off for every sensor but the reference.
+    shifted = {sid: pose.copy() for sid, pose in truth.items()}
+    for sid, pose in shifted.items():
+        if sid != "front":
+            pose[:3, 3] += [0.012, 0.0, 0.0]
+    outcome = CalibrationOutcome(
+        "front",
+        tuple(
+            SensorOutcome(sid, pose, 80.0, 600, 0.0, (), "good", None)
+            for sid, pose in shifted.items()
+        ),
+        1.1,
+        0.0,
+        "every sensor's depth",
+    )
+    result = refine_body_with_icp(outcome, CalibrationData(data, "t"))
+    refined = {s.sensor_id: s for s in result.sensors}
+    before = pose_difference(shifted["front_left"], truth["front_left"])[1]
+    after = pose_difference(refined["front_left"].world_from_sensor, truth["front_left"])[1]
+    icp = refined["front_left"].icp
+    assert icp is not None and icp.applied and after < before / 2, (before, after, icp)
+    # 45 degrees on the other side, but no T-pose cloud: kept, and said why.
+    kept = refined["front_right"]
+    assert kept.icp is not None and not kept.icp.applied and "T-pose" in kept.icp.reason
+    np.testing.assert_array_equal(kept.world_from_sensor, shifted["front_right"])
+    left = refined["left"].icp  # 90 degrees: kept without trying
+    assert left is not None and not left.applied and left.reason.startswith("views 90 deg")

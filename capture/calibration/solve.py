@@ -380,7 +380,8 @@ def refine_body_with_icp(outcome: CalibrationOutcome, data: CalibrationData) -> 
         new, icp_outcome = _refine_with_icp(
             data.sensors[ref], data.sensors[s.sensor_id], ref_from_sensor, "body"
         )
-        refined.append(replace(s, world_from_sensor=world[ref] @ new, icp=icp_outcome))
+        pose = world[ref] @ new if icp_outcome.applied else s.world_from_sensor
+        refined.append(replace(s, world_from_sensor=pose, icp=icp_outcome))
     return replace(outcome, sensors=tuple(refined))
 
 
