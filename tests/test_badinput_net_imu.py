@@ -344,6 +344,8 @@ def test_serve_flags(studio: Path, capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit):
         main(["studio", "serve", "--help"])
     assert "{single,mean,paper,robust}" in capsys.readouterr().out
+    err = error_of([*serve, "--backgrounds"], capsys)
+    assert "--backgrounds records the nodes' empty-room frames: give --record" in err
 
 
 # ------------------------------------------------------------------- 9. calibrate --studio

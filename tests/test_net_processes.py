@@ -55,7 +55,8 @@ NODE = [sys.executable, "-m", "trainer.commands.node", "node"]
 
 @pytest.fixture(scope="module")
 def recording(precog_kicks: MotionClip, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Eight sensors, a 1 s T-pose then 1.2 s of kicks (skeletons only)."""
+    """Eight sensors, a 1 s T-pose then 1.2 s of kicks (skeletons, and each sensor's
+    empty-room depth frame)."""
     studio = SimulatedStudio(
         precog_kicks, EIGHT, SimulationConfig(seconds=1.2, seed=6, tpose_seconds=1.0)
     )
@@ -63,6 +64,8 @@ def recording(precog_kicks: MotionClip, tmp_path_factory: pytest.TempPathFactory
     with RecordingWriter(
         path, studio.sensors(), true_sensor_poses=studio.true_world_from_sensor
     ) as w:
+        for s in studio.sensors():
+            w.write(studio.background_frame(s.sensor_id))
         for frame in studio.frames(kinds=("skeleton",)):
             w.write(frame)
     return path
@@ -170,6 +173,7 @@ def test_server_and_eight_nodes_fuse_what_the_pipeline_fuses_in_process(
             "--exit-when-done",
             "--record",
             str(got),
+            "--backgrounds",
             "--fused",
             str(fused),
             "--view-save",
@@ -190,6 +194,16 @@ def test_server_and_eight_nodes_fuse_what_the_pipeline_fuses_in_process(
         f for f in Recording(got).frames(kinds={"skeleton"}) if isinstance(f, SkeletonFrame)
     ]
     assert len(received) >= 0.98 * len(sent)
+    # --backgrounds: each node's empty-room frame was asked for and recorded, no other depth.
+    backgrounds = Recording(got).background_frames()
+    originals = rec.background_frames()
+    assert set(backgrounds) == set(EIGHT.sensor_ids)
+    for sid, frame in backgrounds.items():
+        assert np.array_equal(frame.depth_mm, originals[sid].depth_mm)
+    depth_messages = sum(
+        n for topic, n in Recording(got).message_counts.items() if topic.endswith("/depth")
+    )
+    assert depth_messages == len(EIGHT.sensor_ids)
     shift: dict[str, list[int]] = {}
     for f in received:
         original = sent[(f.sensor_id, f.frame_index)]

@@ -321,6 +321,13 @@ def add_studio_network_commands(sub: argparse._SubParsersAction[argparse.Argumen
     )
     serve.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     serve.add_argument("--points", action="store_true", help="ask the nodes for point clouds")
+    serve.add_argument(
+        "--backgrounds",
+        action="store_true",
+        help="with --record: ask each node for its empty-room depth frame at the start and "
+        "record it, then no more depth, so that 'dojo calibrate --from-body' can level every "
+        "sensor on the floor it shows (docs/calibration.md, 'From the body')",
+    )
     add_view_arguments(serve)
     serve.set_defaults(func=run_serve)
 
@@ -445,10 +452,20 @@ class _Outputs:
 class _Serving:
     """What the serve loop does with each batch: record, fuse, view, report."""
 
-    def __init__(self, studio: Any, outputs: _Outputs, fusion: Any, view: Any) -> None:
+    def __init__(
+        self,
+        studio: Any,
+        outputs: _Outputs,
+        fusion: Any,
+        view: Any,
+        backgrounds_wanted: bool = False,
+        points: bool = False,
+    ) -> None:
         self.studio, self.outputs, self.fusion, self.view = studio, outputs, fusion, view
         self.seen_events = 0
         self.counts: dict[str, int] = {}
+        self.backgrounds_wanted, self.points = backgrounds_wanted, points
+        self.backgrounds: set[str] = set()  # the nodes whose empty-room frame came
 
     def report(self) -> None:
         events = self.studio.events()
@@ -458,8 +475,14 @@ class _Serving:
                 self.view.log_event(text)
         self.seen_events = len(events)
 
+    def _background_received(self, sensor_id: str) -> None:
+        """That node's empty-room frame is in: no more depth from it."""
+        if sensor_id not in self.backgrounds:
+            self.backgrounds.add(sensor_id)
+            self.studio.request_streams(depth=False, points=self.points, sensor_ids=[sensor_id])
+
     def handle(self, batch: list[Any]) -> None:
-        from capture.frames import SkeletonFrame
+        from capture.frames import DepthFrame, SkeletonFrame
         from capture.net.wire import PointCloudFrame
 
         if self.studio.started:
@@ -472,6 +495,10 @@ class _Serving:
                 if self.view is not None:
                     self.view.log_points_from(frame)
                 continue
+            if isinstance(frame, DepthFrame) and self.backgrounds_wanted:
+                if not frame.is_background:
+                    continue  # only the empty-room frame was asked for
+                self._background_received(frame.sensor_id)
             if self.outputs.record is not None:
                 self.outputs.record.write(frame)
             if not isinstance(frame, SkeletonFrame):
@@ -498,6 +525,8 @@ class _Serving:
 
 
 def run_serve(args: argparse.Namespace) -> int:
+    if args.backgrounds and not args.record:
+        raise UserError("--backgrounds records the nodes' empty-room frames: give --record")
     _setup_logging(False)
     outputs = _Outputs(args)
     stop = threading.Event()
@@ -511,11 +540,14 @@ def run_serve(args: argparse.Namespace) -> int:
             cal = fusion.calibration
             outputs.sensor_poses = {s: cal.world_from_sensor(s) for s in cal.sensor_ids}
         view = open_view_for(args, studio, fusion)
-        serving = _Serving(studio, outputs, fusion, view)
+        serving = _Serving(studio, outputs, fusion, view, args.backgrounds, args.points)
         print(f"listening on {studio.endpoint}", flush=True)
         if fusion is None:
             print("no calibration: recording and reporting only, no fusion", flush=True)
-        if args.points:
+        if args.backgrounds:
+            # Depth at the lowest rate until each node's empty-room frame, which comes first.
+            studio.request_streams(depth=True, points=args.points, depth_fps=1.0)
+        elif args.points:
             studio.request_streams(depth=False, points=True)
         start = time.monotonic()
         while not stop.is_set():
