@@ -560,11 +560,18 @@ def sensor_floors(
     return out
 
 
+def _every_floor(
+    frames: Mapping[str, BodyFrames], floors: Mapping[str, SensorFloor] | None
+) -> bool:
+    """Does every sensor have its floor (so that all are levelled)?"""
+    return floors is not None and all(sid in floors for sid in frames)
+
+
 def _levelling(
     frames: Mapping[str, BodyFrames], floors: Mapping[str, SensorFloor] | None
 ) -> dict[str, FloatArray] | None:
     """Each sensor's ``levelled_from_sensor`` where every sensor has its floor, else None."""
-    if floors is None or any(sid not in floors for sid in frames):
+    if floors is None or not _every_floor(frames, floors):
         return None
     return {sid: floors[sid].levelled_from_sensor() for sid in frames}
 
@@ -708,7 +715,7 @@ def calibrate_from_body(
     if floors is not None and reference in floors:
         normal, offset = floors[reference].normal, floors[reference].offset
         floor_from = (
-            "every sensor's depth" if _levelling(frames, floors) else "the reference's depth"
+            "every sensor's depth" if _every_floor(frames, floors) else "the reference's depth"
         )
     else:
         feet = [
