@@ -243,7 +243,7 @@ def test_a_studio_of_body_tracking_files_calibrates_from_the_body_and_reconstruc
 ) -> None:
     from trainer.paths import DEMO_CLIP
 
-    rec = _imported_studio(tmp_path / "short", 2.0)
+    rec = _imported_studio(tmp_path / "studio", 2.0)
     cal, fused = tmp_path / "cal.toml", tmp_path / "fused.mcap"
     assert main(["calibrate", "--from-body", str(rec), "--out", str(cal)]) == 0
     assert main(["reconstruct", str(rec), "--calibration", str(cal), "--out", str(fused)]) == 0
@@ -252,99 +252,3 @@ def test_a_studio_of_body_tracking_files_calibrates_from_the_body_and_reconstruc
     score = json.loads(capsys.readouterr().out)
     # The student is the expert's own motion, captured and fused: a high score.
     assert score["score"]["overall_pct"] > 90, score["score"]
-
-
-def _as_k4abt_json(frames: list[SkeletonFrame], start_us: int) -> dict[str, Any]:
-    """A sensor's frames as the offline processor would write them (k4abt axes, mm, 32
-    joints: ours back in their places, the rest at the nearest one of ours)."""
-    from capture.k4abt_joints import K4ABT_OF_JOINT
-
-    ours_of = {k: j for j, k in enumerate(K4ABT_OF_JOINT)}
-    nearest = {4: J.SpineShoulder, 11: J.SpineShoulder, 27: J.Head, 28: J.Head, 29: J.Head,
-               30: J.Head, 31: J.Head}  # fmt: skip
-    out = []
-    for k, f in enumerate(frames):
-        bodies = []
-        if f.body_tracked and np.isfinite(f.joints_in_sensor[list(J)]).all():
-            mm = f.joints_in_sensor.astype(float) * np.array([-1000.0, -1000.0, 1000.0])
-            positions = [mm[ours_of.get(i, nearest.get(i, 0))].tolist() for i in range(32)]
-            bodies.append({"body_id": 1, "joint_positions": positions,
-                           "joint_orientations": [[1.0, 0.0, 0.0, 0.0]] * 32})  # fmt: skip
-        stamp = start_us + (f.device_time_ns - frames[0].device_time_ns) // 1000
-        out.append({"frame_id": k, "timestamp_usec": stamp, "num_bodies": len(bodies),
-                    "bodies": bodies})  # fmt: skip
-    return {"joint_names": list(K4ABT_JOINT_NAMES), "frames": out}
-
-
-def _imported_studio(folder: Path, tpose_s: float) -> Path:
-    """Four simulated sensors of 30 s of salsa after a T-pose, written as offline-processor
-    JSON files started 0.1 s apart by hand, imported into one studio recording."""
-    from capture.layout import load_layout
-    from capture.sim.studio import SimulatedStudio, SimulationConfig
-    from trainer.motion_input import load_motion
-    from trainer.paths import DEMO_CLIP, DEMO_CLIP_FPS
-
-    folder.mkdir()
-    clip = load_motion(str(DEMO_CLIP), DEMO_CLIP_FPS)
-    config = SimulationConfig(seconds=30.0, seed=2, tpose_seconds=tpose_s)
-    studio = SimulatedStudio(clip, load_layout("four"), config)
-    by: dict[str, list[SkeletonFrame]] = {}
-    for f in studio.frames(("skeleton",)):
-        if isinstance(f, SkeletonFrame):
-            by.setdefault(f.sensor_id, []).append(f)
-    files = []
-    for k, sid in enumerate(("front", "left", "back", "right")):  # files started by hand
-        files.append(write(folder / f"{sid}.json", _as_k4abt_json(by[sid], 100_000 * k)))
-    rec = folder / "studio.mcap"
-    assert main(["studio", "import", *map(str, files), "--out", str(rec)]) == 0
-    return rec
-
-
-def test_a_studio_of_body_tracking_files_calibrates_reconstructs_and_trains(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    from trainer.paths import DEMO_CLIP
-
-    rec = _imported_studio(tmp_path / "short", 2.0)
-    cal, fused = tmp_path / "cal.toml", tmp_path / "fused.mcap"
-    assert main(["calibrate", "--from-body", str(rec), "--out", str(cal)]) == 0
-    assert main(["reconstruct", str(rec), "--calibration", str(cal), "--out", str(fused)]) == 0
-    capsys.readouterr()
-    assert main(["score", str(DEMO_CLIP), str(fused), "--fps-expert", "60", "--json"]) == 0
-    score = json.loads(capsys.readouterr().out)
-    # The student is the expert's own motion, captured and fused: a high score.
-    assert score["score"]["overall_pct"] > 90, score["score"]
-
-
-def _train_from_replaying_nodes(rec: Path, cal: Path, tmp_path: Path) -> None:
-    """A networked session whose four nodes each replay their sensor of the imported
-    recording (``dojo node --driver replay:rec.mcap --id ...``), with the body calibration."""
-    from studio_helpers import session_with_node_processes
-
-    from capture.layout import load_layout
-    from trainer.session.file import read_session
-    from trainer.session.service import TrainRequest
-
-    class Screen:  # headless: draws nothing, sends no command
-        def draw(self, snapshot: object) -> None: ...
-        def commands(self) -> list[Any]:
-            return []
-
-        def save_png(self, path: str | Path) -> Path:
-            return Path(path)
-
-        def play(self, cues: list[Any], muted: bool) -> None: ...
-
-    layout = load_layout("four")
-    result = session_with_node_processes(
-        TrainRequest("Ana", "salsa-basic", tmp_path / "data", calibration_file=cal),
-        {sid: ["--driver", f"replay:{rec}"] for sid in layout.sensor_ids},
-        Screen(),
-    )
-    assert result.outcome.complete, result.outcome.reason
-    assert result.outcome.score is not None
-    # The nodes play the salsa take 61_01 from its T-pose on, the routine is the basic step:
-    # scored as salsa, neither as the routine itself nor as nothing.
-    assert 40.0 < result.outcome.score.overall_pct < 99.0
-    session = read_session(result.recording)
-    assert set(session.sensor_ids) == set(layout.sensor_ids)
